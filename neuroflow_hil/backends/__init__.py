@@ -1,0 +1,1 @@
+"""One small module per chip backend, each registered by URL scheme."""

@@ -1,0 +1,1 @@
+"""The backend-independent driver layer: the `Chip` interface, board limits, URL registry."""

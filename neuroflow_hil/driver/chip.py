@@ -1,0 +1,254 @@
+"""The one interface every chip backend implements.
+
+Callers use the public methods; backends implement the `_`-prefixed hooks. The public methods
+check the board limits and the open/closed state *before* anything reaches a backend, so an
+out-of-range request raises `LimitError` and changes nothing, whatever the transport.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from neuroflow_hil.driver.boards import Board, Limits
+from neuroflow_hil.driver.errors import ChipClosedError, LimitError
+
+
+@dataclass(frozen=True)
+class ChipInfo:
+    """What a chip says about itself (`neuroflow-hil info`)."""
+
+    backend: str
+    url: str
+    rows: int
+    cols: int
+    board: str
+    limits: Limits
+    firmware_version: str = ""
+    model_version: str = ""
+    serial: str = ""
+    calibration: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["limits"] = self.limits.as_dict()
+        return d
+
+
+class Chip(abc.ABC):
+    """A rows x cols array of floating-gate synaptic transistors behind some transport.
+
+    Units are SI throughout: volts, seconds, amperes. Negative gate pulses potentiate (raise
+    I_ds), positive pulses depress it; 0 V in an amplitude matrix means "no pulse here".
+    """
+
+    #: URL scheme the backend registers under (`sim`, `serial`, `usb`, `visa`, ...).
+    scheme: str = ""
+
+    def __init__(self, url: str, board: Board) -> None:
+        self.url = url
+        self.board = board
+        self.limits = board.limits
+        self.shape: tuple[int, int] = (board.rows, board.cols)
+        self._closed = False
+
+    # ----- construction -------------------------------------------------------------------
+    @classmethod
+    @abc.abstractmethod
+    def from_url(cls, url: str) -> Chip:
+        """Open the backend described by `url` (the registry calls this)."""
+
+    # ----- public API ---------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def info(self) -> ChipInfo:
+        self._check_open()
+        return self._info()
+
+    def apply_pulses(self, amplitudes_v: ArrayLike, width_s: ArrayLike) -> None:
+        """Apply one gate pulse per cell, all in parallel. `width_s` is a scalar or per cell."""
+        self._check_open()
+        amps, widths = self._check_pulses(amplitudes_v, width_s)
+        self._apply_pulses(amps, widths)
+
+    def read_currents(self, vds_v: float = 1.0, vgs_v: float = 0.0) -> NDArray[np.float64]:
+        """Read every cell's drain current (A) at the given drain and gate read bias."""
+        self._check_open()
+        self._check_read_bias(vds_v, vgs_v)
+        return self._read_currents(float(vds_v), float(vgs_v))
+
+    def pulse_and_read(
+        self,
+        amplitudes_v: ArrayLike,
+        width_s: ArrayLike,
+        vds_v: float = 1.0,
+        vgs_v: float = 0.0,
+    ) -> NDArray[np.float64]:
+        """One frame step: the pulses, then a read of the whole array, in one round trip."""
+        self._check_open()
+        amps, widths = self._check_pulses(amplitudes_v, width_s)
+        self._check_read_bias(vds_v, vgs_v)
+        return self._pulse_and_read(amps, widths, float(vds_v), float(vgs_v))
+
+    def sweep_transfer(
+        self,
+        cell: tuple[int, int],
+        vgs_v: ArrayLike,
+        vds_v: float = 1.0,
+        dwell_s: float = 5e-3,
+    ) -> NDArray[np.float64]:
+        """Step one cell's gate through `vgs_v` (holding each point `dwell_s`) reading I_ds.
+
+        The sweep itself programs the device (that is the hysteresis); other cells are idle.
+        """
+        self._check_open()
+        i, j = self._check_cell(cell)
+        v = np.asarray(vgs_v, dtype=np.float64).ravel()
+        if v.size == 0:
+            raise LimitError("sweep needs at least one gate voltage")
+        if not np.all(np.isfinite(v)):
+            raise LimitError("sweep gate voltages must be finite numbers")
+        vmax = float(np.abs(v).max())
+        if vmax > self.limits.vgs_max_abs_v:
+            raise LimitError(
+                f"sweep reaches |V_gs| = {vmax:g} V, above the board limit "
+                f"{self.limits.vgs_max_abs_v:g} V"
+            )
+        self._check_vds(vds_v)
+        self._check_width(np.asarray(dwell_s, dtype=np.float64), "dwell")
+        return self._sweep_transfer((i, j), v, float(vds_v), float(dwell_s))
+
+    def wait(self, seconds: float) -> None:
+        """Let time pass with all gates at 0 V (retention). Simulated backends skip ahead."""
+        self._check_open()
+        if not np.isfinite(seconds) or seconds < 0:
+            raise LimitError(f"wait time must be a finite, non-negative number, got {seconds!r}")
+        self._wait(float(seconds))
+
+    def safe(self) -> None:
+        """Return every gate to 0 V and stop any pulse in progress."""
+        self._check_open()
+        self._safe()
+
+    def close(self) -> None:
+        """Leave the chip in the safe state and release the transport. Idempotent."""
+        if self._closed:
+            return
+        try:
+            self._safe()
+        finally:
+            self._closed = True
+            self._close()
+
+    def __enter__(self) -> Chip:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"<{type(self).__name__} {self.url} {self.shape[0]}x{self.shape[1]} {state}>"
+
+    # ----- validation ---------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ChipClosedError(f"chip {self.url} is closed")
+
+    def _check_cell(self, cell: tuple[int, int]) -> tuple[int, int]:
+        try:
+            i, j = (int(c) for c in cell)
+        except (TypeError, ValueError):
+            raise LimitError(f"cell must be a pair of integers (row, col), got {cell!r}") from None
+        if not (0 <= i < self.shape[0] and 0 <= j < self.shape[1]):
+            raise LimitError(f"cell {cell!r} is outside the {self.shape[0]}x{self.shape[1]} array")
+        return i, j
+
+    def _check_width(self, widths: NDArray[np.float64], what: str = "pulse width") -> None:
+        lim = self.limits
+        if not np.all(np.isfinite(widths)):
+            raise LimitError(f"{what} must be finite")
+        wmin, wmax = float(widths.min()), float(widths.max())
+        if wmin < lim.pulse_width_min_s or wmax > lim.pulse_width_max_s:
+            raise LimitError(
+                f"{what} {wmin:g}..{wmax:g} s is outside the board range "
+                f"{lim.pulse_width_min_s:g}..{lim.pulse_width_max_s:g} s"
+            )
+
+    def _check_pulses(
+        self, amplitudes_v: ArrayLike, width_s: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        amps = np.asarray(amplitudes_v, dtype=np.float64)
+        if amps.shape != self.shape:
+            raise LimitError(f"amplitude matrix has shape {amps.shape}, the array is {self.shape}")
+        widths = np.asarray(width_s, dtype=np.float64)
+        if widths.ndim and widths.shape != self.shape:
+            raise LimitError(f"width matrix has shape {widths.shape}, the array is {self.shape}")
+        lim = self.limits
+        peak = float(np.abs(amps).max()) if amps.size else 0.0
+        if not np.isfinite(peak):
+            raise LimitError("pulse amplitudes must be finite numbers")
+        if peak > lim.vgs_max_abs_v:
+            raise LimitError(
+                f"pulse amplitude |V_gs| = {peak:g} V exceeds the board limit "
+                f"{lim.vgs_max_abs_v:g} V"
+            )
+        active = widths if widths.ndim == 0 else widths[amps != 0]
+        if active.size:
+            self._check_width(active)
+        return amps, np.broadcast_to(widths, self.shape)
+
+    def _check_vds(self, vds_v: float) -> None:
+        lim = self.limits
+        if not np.isfinite(vds_v) or not lim.vds_min_v <= vds_v <= lim.vds_max_v:
+            raise LimitError(
+                f"V_ds = {vds_v!r} V is outside the board range {lim.vds_min_v:g}..{lim.vds_max_v:g} V"
+            )
+
+    def _check_read_bias(self, vds_v: float, vgs_v: float) -> None:
+        self._check_vds(vds_v)
+        lim = self.limits
+        if not np.isfinite(vgs_v) or abs(vgs_v) > lim.read_vgs_max_abs_v:
+            raise LimitError(
+                f"read gate bias {vgs_v!r} V exceeds the board read limit "
+                f"{lim.read_vgs_max_abs_v:g} V"
+            )
+
+    # ----- backend hooks ------------------------------------------------------------------
+    @abc.abstractmethod
+    def _info(self) -> ChipInfo: ...
+
+    @abc.abstractmethod
+    def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None: ...
+
+    @abc.abstractmethod
+    def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]: ...
+
+    def _pulse_and_read(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> NDArray[np.float64]:
+        """Backends with a combined command override this to save a round trip."""
+        self._apply_pulses(amps, widths)
+        return self._read_currents(vds_v, vgs_v)
+
+    @abc.abstractmethod
+    def _sweep_transfer(
+        self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float
+    ) -> NDArray[np.float64]: ...
+
+    @abc.abstractmethod
+    def _wait(self, seconds: float) -> None: ...
+
+    @abc.abstractmethod
+    def _safe(self) -> None: ...
+
+    def _close(self) -> None:  # noqa: B027 - optional hook
+        """Release the transport; the default has nothing to release."""

@@ -1,0 +1,1 @@
+"""Physical model of the floating-gate synaptic transistor array and its calibration."""
