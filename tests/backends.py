@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator
-from typing import ContextManager
+from contextlib import AbstractContextManager
 
 
 @contextlib.contextmanager
@@ -17,6 +17,6 @@ def sim_provider() -> Iterator[str]:
     yield "sim://?seed=7"
 
 
-PROVIDERS: dict[str, Callable[[], ContextManager[str]]] = {
+PROVIDERS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "sim": sim_provider,
 }

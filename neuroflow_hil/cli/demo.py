@@ -22,4 +22,5 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int) -> None:
             amps = np.zeros(chip.shape)
             amps[n % rows, n % cols] = -7.5
             cur = chip.pulse_and_read(amps, 1e-4)
-            click.echo(f"frame {n:3d}: max I_ds {cur.max():.3e} A at {np.unravel_index(cur.argmax(), cur.shape)}")
+            where = np.unravel_index(cur.argmax(), cur.shape)
+            click.echo(f"frame {n:3d}: max I_ds {cur.max():.3e} A at {where}")

@@ -1,0 +1,1 @@
+"""Bench characterisation: the Fig. 2 measurement sequences, run store, plots and fitting."""
