@@ -16,6 +16,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from neuroflow_hil.driver.board_hw import Hardware, has_hardware, parse_hardware
 from neuroflow_hil.driver.errors import ConfigError
 
 DEFAULT_BOARD = "sim"
@@ -50,6 +51,8 @@ class Board:
     limits: Limits
     path: Path | None = None
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    #: MCU, channel map, DAC/ADC/TIA tables of boards with analog hardware (None for `sim`)
+    hardware: Hardware | None = field(default=None, repr=False, compare=False)
 
 
 _LIMIT_FIELDS: dict[str, tuple[float, float]] = {
@@ -123,6 +126,7 @@ def parse_board(data: dict[str, Any], path: Path | None = None) -> Board:
         raise ConfigError(f"{where}: 'limits.pulse_width_min_s' exceeds 'limits.pulse_width_max_s'")
     if limits.vds_min_v > limits.vds_max_v:
         raise ConfigError(f"{where}: 'limits.vds_min_v' exceeds 'limits.vds_max_v'")
+    hardware = parse_hardware(data, where, shape[0], shape[1], limits) if has_hardware(data) else None
     return Board(
         name=name,
         description=str(board_t.get("description", "")),
@@ -131,6 +135,7 @@ def parse_board(data: dict[str, Any], path: Path | None = None) -> Board:
         limits=limits,
         path=path,
         raw=data,
+        hardware=hardware,
     )
 
 
