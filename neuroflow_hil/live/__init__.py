@@ -1,0 +1,1 @@
+"""Live loop: streaming frames through the chip and the ROI pipeline, with recording."""

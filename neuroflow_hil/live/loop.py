@@ -1,0 +1,307 @@
+"""The streaming loop: capture thread → chip step, cues, ROI flow, task → overlay → recording.
+
+Every frame gets per-stage times and its end-to-end latency (capture → task result); the run
+ends cleanly on every stop it can see — end of source, frame limit, a failing source, a lost
+chip connection, SIGINT or SIGTERM — with the chip sent to its safe state and the recording,
+the log and `summary.json` valid on disk.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from neuroflow_hil.driver.chip import Chip
+from neuroflow_hil.driver.errors import ChipConnectionError, ChipError
+from neuroflow_hil.live.accounting import STAGES, Accounting, RateMeter
+from neuroflow_hil.live.capture import CapturedFrame, CaptureThread, DropOldestQueue, QueueClosedError
+from neuroflow_hil.live.display import Display
+from neuroflow_hil.live.overlay import FlowColoriser, OverlayInputs, Rect, draw_overlay
+from neuroflow_hil.live.recorder import Recorder
+
+# How often the loop wakes while waiting for a frame, to notice a stop request.
+_POLL_S = 0.05
+
+
+@dataclass
+class StepView:
+    """What the loop needs from one pipeline step."""
+
+    rois: Sequence[Rect]
+    roi_fraction: float
+    timings_ms: dict[str, float]  # grid, pulses, read, cues, flow, task (any subset)
+    array_state: NDArray[np.generic] | None = None
+    flow: NDArray[np.float32] | None = None
+    mask: NDArray[np.bool_] | None = None
+    boxes: Sequence[Rect] = ()
+    extra: dict[str, Any] = field(default_factory=dict)  # task scores etc., logged as is
+
+
+Step = Callable[[Any], StepView]
+
+
+@dataclass
+class LiveOptions:
+    realtime: bool = False  # pace the source at `fps` (a camera paces itself)
+    fps: float = 25.0  # source rate: the pacing in real time and the video's frame rate
+    max_frames: int | None = None
+    live_source: bool = False  # a camera: frames keep coming whether or not we keep up
+    queue_size: int = 2
+    show: bool = False
+    progress: bool = True
+    total_hint: int | None = None  # frames the source has, for the progress bar
+
+
+@dataclass
+class LiveReport:
+    summary: dict[str, Any]
+    reason: str  # end-of-source | frame-limit | interrupted | terminated | source-failed | chip-failed
+    message: str  # one line for the user
+
+    @property
+    def failed(self) -> bool:
+        return self.reason in ("source-failed", "chip-failed")
+
+
+class _StopFlag:
+    """Set from signal handlers; the loop checks it between frames, never mid-chip-call."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.signal_name: str | None = None
+
+    def handler(self, signum: int, _frame: object) -> None:
+        self.signal_name = signal.Signals(signum).name
+        self.reason = "interrupted" if signum == signal.SIGINT else "terminated"
+
+
+class _Signals:
+    """Route SIGINT/SIGTERM to a stop flag for the duration of the loop (main thread only)."""
+
+    def __init__(self, flag: _StopFlag) -> None:
+        self.flag = flag
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self.flag.handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _link_ms(chip: Chip, timings: dict[str, float]) -> float | None:
+    """Time the chip step spent on the link of a hardware backend; the simulator has none."""
+    if chip.scheme == "sim":
+        return None
+    parts = [timings[k] for k in ("pulses", "read", "chip") if k in timings]
+    return float(sum(parts)) if parts else None
+
+
+def run_live(
+    frames: Iterable[Any],
+    step: Step,
+    chip: Chip,
+    out_dir: str | Path,
+    options: LiveOptions | None = None,
+    coloriser: FlowColoriser | None = None,
+    say: Callable[[str], None] = print,
+) -> LiveReport:
+    """Stream `frames` through `step` and record the result in `out_dir`.
+
+    The chip is not closed here (its owner does that) but always left in its safe state.
+    """
+    opts = options or LiveOptions()
+    queue: DropOldestQueue[CapturedFrame] = DropOldestQueue(
+        opts.queue_size, drop_oldest=opts.realtime or opts.live_source
+    )
+    pace = opts.fps if opts.realtime and not opts.live_source else None
+    capture = CaptureThread(frames, queue, fps=pace, max_frames=opts.max_frames)
+    recorder = Recorder(out_dir, opts.fps)
+    display = Display(opts.show, say) if opts.show else None
+    acc = Accounting()
+    rate = RateMeter()
+    flag = _StopFlag()
+    reason, detail = "end-of-source", ""
+    total = opts.max_frames if opts.max_frames is not None else opts.total_hint
+    bar = tqdm(total=total, unit="frame", disable=None if opts.progress else True, leave=False)
+    t_start = time.perf_counter_ns()
+    try:
+        with _Signals(flag):
+            capture.start()
+            while True:
+                if flag.reason:
+                    reason = flag.reason
+                    break
+                try:
+                    item = queue.get(timeout=_POLL_S)
+                except TimeoutError:
+                    continue
+                except QueueClosedError:
+                    reason, detail = _why_capture_ended(capture, opts)
+                    break
+                try:
+                    _process(item, step, chip, recorder, display, acc, rate, queue, opts, coloriser)
+                except ChipConnectionError as exc:
+                    reason, detail = "chip-failed", f"chip connection lost: {exc}"
+                    break
+                bar.update(1)
+    except BaseException as exc:
+        # Anything unexpected still ends with a safe chip and valid files; then it propagates.
+        reason, detail = "error", f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        capture.stop()
+        capture.join(timeout=2.0)
+        bar.close()
+        if display is not None:
+            display.close()
+        chip_state = _make_safe(chip)
+        summary = acc.summary(queue.drops)
+        summary.update(
+            {
+                "stop_reason": reason,
+                "stop_detail": detail,
+                "signal": flag.signal_name,
+                "chip_url": chip.url,
+                "chip_backend": chip.scheme,
+                "chip_state": chip_state,
+                "realtime": opts.realtime,
+                "source_fps": opts.fps,
+                "captured": capture.captured,
+                "video_frames": recorder.frames_written,
+                "wall_s": (time.perf_counter_ns() - t_start) / 1e9,
+                "stages": list(STAGES),
+            }
+        )
+        recorder.close(summary)
+    message = _message(reason, detail, flag, summary, recorder.out_dir)
+    return LiveReport(summary, reason, message)
+
+
+def _why_capture_ended(capture: CaptureThread, opts: LiveOptions) -> tuple[str, str]:
+    if capture.error is not None:
+        exc = capture.error
+        return "source-failed", f"frame source failed: {exc}" if str(exc) else type(exc).__name__
+    if opts.max_frames is not None and capture.captured >= opts.max_frames:
+        return "frame-limit", ""
+    if opts.live_source:
+        return "source-failed", "camera stopped delivering frames (disconnected?)"
+    return "end-of-source", ""
+
+
+def _process(
+    item: CapturedFrame,
+    step: Step,
+    chip: Chip,
+    recorder: Recorder,
+    display: Display | None,
+    acc: Accounting,
+    rate: RateMeter,
+    queue: DropOldestQueue[CapturedFrame],
+    opts: LiveOptions,
+    coloriser: FlowColoriser | None,
+) -> None:
+    t_begin = time.perf_counter_ns()
+    view = step(item.frame)
+    t_result = time.perf_counter_ns()
+    latency_ms = (t_result - item.t_capture_ns) / 1e6
+    fps_now = rate.tick(t_result)
+    drops = queue.drops
+    lines = [
+        f"frame {acc.frames}  {fps_now:5.1f} fps" if fps_now else f"frame {acc.frames}",
+        f"latency {latency_ms:5.1f} ms  drops {drops}",
+        f"ROI {100 * view.roi_fraction:4.1f}%  chip {chip.scheme}://",
+    ]
+    annotated = draw_overlay(
+        OverlayInputs(
+            frame=_picture(item.frame),
+            rois=view.rois,
+            array_state=view.array_state,
+            flow=view.flow,
+            mask=view.mask,
+            boxes=view.boxes,
+            lines=lines,
+        ),
+        coloriser,
+    )
+    t_drawn = time.perf_counter_ns()
+    stages = {"capture": item.capture_ms, **view.timings_ms, "draw": (t_drawn - t_result) / 1e6}
+    link = _link_ms(chip, view.timings_ms)
+    record = {
+        "frame": acc.frames,
+        "source_index": item.index,
+        "t_capture_s": item.t_capture_ns / 1e9,
+        "queue_ms": (t_begin - item.t_capture_ns) / 1e6,
+        "stages_ms": stages,
+        "latency_ms": latency_ms,
+        "rois": [list(map(int, r)) for r in view.rois],
+        "roi_fraction": view.roi_fraction,
+        "boxes": [list(map(int, b)) for b in view.boxes],
+        "drops": drops,
+        "fps": fps_now,
+        **({"link_ms": link} if link is not None else {}),
+        **view.extra,
+    }
+    recorder.write(annotated, record)
+    if display is not None:
+        display.show(annotated)
+    t_done = time.perf_counter_ns()
+    acc.add(
+        stages,
+        latency_ms,
+        (t_done - item.t_capture_ns) / 1e6,
+        view.roi_fraction,
+        t_done,
+        item.t_capture_ns,
+        link,
+    )
+
+
+def _picture(frame: Any) -> NDArray[np.uint8]:
+    """The image to draw on: a source `Frame`'s colour picture if it has one, else the array."""
+    bgr = getattr(frame, "bgr", None)
+    return bgr() if callable(bgr) else np.asarray(frame)
+
+
+def _make_safe(chip: Chip) -> str:
+    """Gates to 0 V, whatever happened before; say whether the chip confirmed it."""
+    if chip.closed:
+        return "closed"
+    try:
+        chip.safe()
+    except ChipError as exc:
+        return f"unreachable ({exc})"
+    return "safe"
+
+
+def _message(
+    reason: str, detail: str, flag: _StopFlag, summary: dict[str, Any], out_dir: Path
+) -> str:
+    what = {
+        "end-of-source": "source finished",
+        "frame-limit": "frame limit reached",
+        "interrupted": f"interrupted by {flag.signal_name}",
+        "terminated": f"terminated by {flag.signal_name}",
+    }.get(reason, detail)
+    fps = summary.get("fps")
+    p99 = summary.get("latency_ms_p99")
+    stats = f"{summary['frames']} frames"
+    if fps:
+        stats += f", {fps:.1f} fps"
+    if p99 is not None:
+        stats += f", latency p99 {p99:.1f} ms"
+    stats += f", {summary['drops']} dropped"
+    return f"{what}: {stats}; chip {summary['chip_state']}; recording in {out_dir}"
