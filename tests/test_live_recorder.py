@@ -1,0 +1,82 @@
+"""The recorder writes an MP4 that OpenCV reads back, a per-line-flushed log and a summary."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.live.recorder import Recorder
+
+
+def count_video_frames(path: Path) -> int:
+    cap = cv2.VideoCapture(str(path))
+    assert cap.isOpened(), f"{path} does not open"
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    return n
+
+
+def _frame(i: int, shape: tuple[int, int] = (120, 160)) -> np.ndarray:
+    img = np.zeros((*shape, 3), np.uint8)
+    img[:, (i * 7) % shape[1]] = 255
+    return img
+
+
+def test_video_log_and_summary_round_trip(tmp_path: Path) -> None:
+    with Recorder(tmp_path, fps=25) as rec:
+        for i in range(17):
+            rec.write(_frame(i), {"frame": i, "latency_ms": float(i), "bad": math.nan})
+        rec.close({"frames": 17, "fps": math.inf, "arr": np.arange(3)})
+    assert count_video_frames(tmp_path / "live.mp4") == 17
+    lines = (tmp_path / "frames.jsonl").read_text().splitlines()
+    assert [json.loads(x)["frame"] for x in lines] == list(range(17))
+    assert json.loads(lines[0])["bad"] is None
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == {"frames": 17, "fps": None, "arr": [0, 1, 2]}
+
+
+def test_grey_frames_and_a_size_change_still_make_one_video(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path, fps=10)
+    rec.write(np.zeros((64, 80), np.uint8), {"frame": 0})
+    rec.write(_frame(1, (128, 160)), {"frame": 1})
+    rec.close()
+    cap = cv2.VideoCapture(str(tmp_path / "live.mp4"))
+    ok, img = cap.read()
+    assert ok and img.shape == (64, 80, 3)
+    assert count_video_frames(tmp_path / "live.mp4") == 2
+
+
+def test_log_lines_are_on_disk_before_close(tmp_path: Path) -> None:
+    # A child process writes three frames and dies without closing anything.
+    code = textwrap.dedent(
+        f"""
+        import os, numpy as np
+        from neuroflow_hil.live.recorder import Recorder
+        rec = Recorder({str(tmp_path)!r}, fps=25)
+        for i in range(3):
+            rec.write(np.zeros((32, 32, 3), np.uint8), {{"frame": i}})
+        os._exit(9)
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", code], timeout=60)
+    assert proc.returncode == 9
+    lines = (tmp_path / "frames.jsonl").read_text().splitlines()
+    assert [json.loads(x)["frame"] for x in lines] == [0, 1, 2]
+
+
+def test_unwritable_output_folder_is_a_config_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ConfigError, match="cannot create output folder"):
+        Recorder(blocker / "out", fps=25)
