@@ -1,0 +1,178 @@
+"""The streaming loop on a real simulated chip: outputs per frame, stop reasons, faults."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from live_remote_chip import RemoteChip, start_server
+from test_live_recorder import count_video_frames
+
+from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.driver.errors import ChipConnectionError
+from neuroflow_hil.live.loop import LiveOptions, StepView, run_live
+
+SUMMARY_KEYS = {"frames", "fps", "latency_ms_median", "latency_ms_p99", "drops", "roi_fraction"}
+
+
+def moving_square(n: int, size: int = 96):
+    for i in range(n):
+        img = np.full((size, size), 60, np.uint8)
+        x = 4 + 5 * i
+        img[30:60, x : x + 20] = 220
+        yield img
+
+
+class CellStep:
+    """Stand-in for the pipeline: 4x4 block means, a -7.5 V pulse on changed cells, chip step,
+    changed cells as ROIs. Enough to drive the loop through a real chip."""
+
+    def __init__(self, chip, sleep_s: float = 0.0) -> None:
+        self.chip = chip
+        self.prev: np.ndarray | None = None
+        self.sleep_s = sleep_s
+
+    def __call__(self, frame: np.ndarray) -> StepView:
+        t0 = time.perf_counter()
+        h, w = frame.shape
+        cells = frame.reshape(4, h // 4, 4, w // 4).mean(axis=(1, 3))
+        t1 = time.perf_counter()
+        changed = np.zeros((4, 4), bool) if self.prev is None else np.abs(cells - self.prev) > 2
+        self.prev = cells
+        cur = self.chip.pulse_and_read(np.where(changed, -7.5, 0.0), 1e-4)
+        t2 = time.perf_counter()
+        ch, cw = h // 4, w // 4
+        rois = [(j * cw, i * ch, cw, ch) for i, j in zip(*np.nonzero(changed), strict=True)]
+        if self.sleep_s:
+            time.sleep(self.sleep_s)
+        return StepView(
+            rois=rois,
+            roi_fraction=float(changed.mean()),
+            timings_ms={"grid": (t1 - t0) * 1e3, "pulses": (t2 - t1) * 1e3, "read": 0.0},
+            array_state=np.clip(np.log10(cur) * 40 + 440, 0, 255),
+        )
+
+
+def _log(out: Path) -> list[dict]:
+    return [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_run_to_the_end_records_every_frame(tmp_path: Path) -> None:
+    with SimChip(seed=1) as chip:
+        report = run_live(moving_square(12), CellStep(chip), chip, tmp_path, say=lambda s: None)
+    assert report.reason == "end-of-source" and not report.failed
+    assert count_video_frames(tmp_path / "live.mp4") == 12
+    log = _log(tmp_path)
+    assert [r["frame"] for r in log] == list(range(12))
+    assert set(log[3]["stages_ms"]) >= {"capture", "grid", "pulses", "read", "draw"}
+    assert all(r["latency_ms"] > 0 for r in log)
+    assert log[0]["rois"] == [] and log[3]["rois"]
+    s = _summary(tmp_path)
+    assert set(s) >= SUMMARY_KEYS
+    assert s["frames"] == 12 and s["drops"] == 0 and s["chip_state"] == "safe"
+    assert s["latency_ms_p99"] >= s["latency_ms_median"] > 0
+    assert s["link_ms_median"] is None  # the simulator has no link
+    assert "source finished: 12 frames" in report.message
+
+
+def test_frame_limit_stops_early(tmp_path: Path) -> None:
+    with SimChip() as chip:
+        report = run_live(moving_square(50), CellStep(chip), chip, tmp_path,
+                          LiveOptions(max_frames=7), say=lambda s: None)
+    assert report.reason == "frame-limit"
+    assert count_video_frames(tmp_path / "live.mp4") == 7 == len(_log(tmp_path))
+
+
+def test_failing_source_mid_run_leaves_valid_files(tmp_path: Path) -> None:
+    def dying_camera():
+        yield from moving_square(5)
+        raise OSError("VIDIOC_DQBUF: No such device")
+
+    with SimChip() as chip:
+        report = run_live(dying_camera(), CellStep(chip), chip, tmp_path, say=lambda s: None)
+    assert report.failed and report.reason == "source-failed"
+    assert "No such device" in report.message
+    assert count_video_frames(tmp_path / "live.mp4") == 5 == len(_log(tmp_path))
+    assert _summary(tmp_path)["stop_reason"] == "source-failed"
+
+
+def test_live_source_that_stops_delivering_is_reported_as_lost(tmp_path: Path) -> None:
+    with SimChip() as chip:
+        report = run_live(moving_square(4), CellStep(chip), chip, tmp_path,
+                          LiveOptions(live_source=True), say=lambda s: None)
+    assert report.reason == "source-failed" and "camera stopped" in report.message
+    s = _summary(tmp_path)
+    # a live source never waits for the loop, so some of its frames may have been dropped
+    assert s["frames"] + s["drops"] == 4
+    assert count_video_frames(tmp_path / "live.mp4") == s["frames"] == len(_log(tmp_path))
+
+
+def test_chip_process_dying_mid_run_stops_cleanly(tmp_path: Path) -> None:
+    proc, port, calls = start_server(tmp_path, die_after=6)
+    try:
+        chip = RemoteChip(port)
+        report = run_live(moving_square(30), CellStep(chip), chip, tmp_path / "out",
+                          say=lambda s: None)
+        with pytest.raises(ChipConnectionError):
+            chip.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 17  # it exited by itself, as an unplugged board
+    assert report.reason == "chip-failed" and "chip connection lost" in report.message
+    out = tmp_path / "out"
+    assert count_video_frames(out / "live.mp4") == 6 == len(_log(out))
+    s = _summary(out)
+    assert s["frames"] == 6 and s["chip_state"].startswith("unreachable")
+    assert s["link_ms_median"] > 0  # a remote chip reports its link time
+
+
+def test_source_failure_with_a_remote_chip_sends_it_to_safe(tmp_path: Path) -> None:
+    def short():
+        yield from moving_square(3)
+        raise OSError("gone")
+
+    proc, port, calls = start_server(tmp_path)
+    try:
+        chip = RemoteChip(port)
+        report = run_live(short(), CellStep(chip), chip, tmp_path / "out", say=lambda s: None)
+        chip.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    assert report.reason == "source-failed"
+    served = calls.read_text().split()
+    assert served[:3] == ["pulse_and_read"] * 3
+    assert served[3] == "safe"  # the loop's safe-state command reached the chip
+
+
+def test_realtime_source_faster_than_processing_drops_oldest(tmp_path: Path) -> None:
+    with SimChip() as chip:
+        report = run_live(moving_square(20), CellStep(chip, sleep_s=0.03), chip, tmp_path,
+                          LiveOptions(realtime=True, fps=1000.0, queue_size=1),
+                          say=lambda s: None)
+    s = _summary(tmp_path)
+    assert s["drops"] > 0
+    assert s["frames"] + s["drops"] == 20
+    assert count_video_frames(tmp_path / "live.mp4") == s["frames"] == len(_log(tmp_path))
+    assert report.reason == "end-of-source"
+
+
+@pytest.mark.parametrize("fps", [25.0])
+def test_show_without_a_display_falls_back_with_a_message(tmp_path: Path, fps: float,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    said: list[str] = []
+    with SimChip() as chip:
+        run_live(moving_square(2), CellStep(chip), chip, tmp_path,
+                 LiveOptions(show=True, fps=fps), say=said.append)
+    assert len(said) == 1 and "running headless" in said[0]
+    assert count_video_frames(tmp_path / "live.mp4") == 2
