@@ -142,6 +142,16 @@ class AnalogBoard:
             self._t_offset_s = self.model.clock_s - t_ns * 1e-9
             self._last_t_ns = t_ns
 
+    def skip(self, duration_ns: int, t_ns: int) -> None:
+        """Virtual time: the chip ages by `duration_ns` with its gates at 0 V, instantly."""
+        with self.lock:
+            self._sync(t_ns)
+            self._set_switches(0, t_ns)
+            self._flush(t_ns, reopen=False)
+            self._t_offset_s += duration_ns * 1e-9
+            self.model.advance(duration_ns * 1e-9)
+            self._currents = None
+
     def _t_s(self, t_ns: int) -> float:
         return self._t_offset_s + t_ns * 1e-9
 

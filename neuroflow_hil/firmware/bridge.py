@@ -14,6 +14,7 @@ chip's state.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import struct
@@ -31,7 +32,7 @@ from neuroflow_hil.physics.fgt import FloatingGateArray
 
 log = logging.getLogger(__name__)
 
-OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET = range(5)
+OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP = range(6)
 REPLY = 0x80
 MAGIC = b"NFAB"
 VERSION = 1
@@ -82,10 +83,8 @@ class BridgeServer:
         self._stop.set()
         for s in (self._conn, self._listener):
             if s is not None:
-                try:
+                with contextlib.suppress(OSError):
                     s.shutdown(socket.SHUT_RDWR)
-                except OSError:
-                    pass
                 s.close()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5)
@@ -139,6 +138,10 @@ class BridgeServer:
                 board.gpio_set(dev, payload[0], t_ns)
             elif op == OP_GPIO_GET:
                 self._reply(conn, op, dev, bytes([board.gpio_get(dev, t_ns)]))
+            elif op == OP_SKIP:
+                if n != 8:
+                    raise BridgeProtocolError("SKIP payload must be 8 bytes")
+                board.skip(struct.unpack("<Q", payload)[0], t_ns)
             elif op == OP_HELLO:
                 if payload[:4] != MAGIC:
                     raise BridgeProtocolError(f"HELLO without magic: {payload!r}")
@@ -170,10 +173,8 @@ def main(board_name: str, seed: int, calibration: str | None, port: int) -> None
     with server:
         click.echo(f"bridge listening on {server.host}:{server.port}", err=False)
         sys.stdout.flush()
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             threading.Event().wait()
-        except KeyboardInterrupt:
-            pass
 
 
 if __name__ == "__main__":
