@@ -13,7 +13,8 @@ from test_live_recorder import count_video_frames
 
 from neuroflow_hil.backends.sim import SimChip
 from neuroflow_hil.driver.errors import ChipConnectionError
-from neuroflow_hil.live.loop import LiveOptions, StepView, run_live
+from neuroflow_hil.live.loop import LiveOptions, run_live
+from neuroflow_hil.live.step import StepView
 
 SUMMARY_KEYS = {"frames", "fps", "latency_ms_median", "latency_ms_p99", "drops", "roi_fraction"}
 

@@ -11,42 +11,25 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
 from tqdm import tqdm
 
 from neuroflow_hil.driver.chip import Chip
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError
-from neuroflow_hil.live.accounting import STAGES, Accounting, RateMeter
+from neuroflow_hil.live.accounting import STAGES
 from neuroflow_hil.live.capture import CapturedFrame, CaptureThread, DropOldestQueue, QueueClosedError
 from neuroflow_hil.live.display import Display
-from neuroflow_hil.live.overlay import FlowColoriser, OverlayInputs, Rect, draw_overlay
+from neuroflow_hil.live.output import Output, Processed
+from neuroflow_hil.live.overlay import FlowColoriser
 from neuroflow_hil.live.recorder import Recorder
+from neuroflow_hil.live.step import Step
 
 # How often the loop wakes while waiting for a frame, to notice a stop request.
 _POLL_S = 0.05
-
-
-@dataclass
-class StepView:
-    """What the loop needs from one pipeline step."""
-
-    rois: Sequence[Rect]
-    roi_fraction: float
-    timings_ms: dict[str, float]  # grid, pulses, read, cues, flow, task (any subset)
-    array_state: NDArray[np.generic] | None = None
-    flow: NDArray[np.float32] | None = None
-    mask: NDArray[np.bool_] | None = None
-    boxes: Sequence[Rect] = ()
-    extra: dict[str, Any] = field(default_factory=dict)  # task scores etc., logged as is
-
-
-Step = Callable[[Any], StepView]
 
 
 @dataclass
@@ -131,12 +114,14 @@ def run_live(
     capture = CaptureThread(frames, queue, fps=pace, max_frames=opts.max_frames)
     recorder = Recorder(out_dir, opts.fps)
     display = Display(opts.show, say) if opts.show else None
-    acc = Accounting()
-    rate = RateMeter()
+    shown = display is not None and display.enabled
+    output = Output(recorder, display if shown else None, coloriser, threaded=not shown)
     flag = _StopFlag()
     reason, detail = "end-of-source", ""
     total = opts.max_frames if opts.max_frames is not None else opts.total_hint
     bar = tqdm(total=total, unit="frame", disable=None if opts.progress else True, leave=False)
+    chip_label = f"{chip.scheme}://"
+    processed = 0
     t_start = time.perf_counter_ns()
     try:
         with _Signals(flag):
@@ -145,6 +130,10 @@ def run_live(
                 if flag.reason:
                     reason = flag.reason
                     break
+                if output.error is not None:
+                    reason = "error"
+                    detail = f"recording failed: {output.error}"
+                    break
                 try:
                     item = queue.get(timeout=_POLL_S)
                 except TimeoutError:
@@ -152,11 +141,18 @@ def run_live(
                 except QueueClosedError:
                     reason, detail = _why_capture_ended(capture, opts)
                     break
+                t_begin = time.perf_counter_ns()
                 try:
-                    _process(item, step, chip, recorder, display, acc, rate, queue, opts, coloriser)
+                    view = step(item.frame)
                 except ChipConnectionError as exc:
                     reason, detail = "chip-failed", f"chip connection lost: {exc}"
                     break
+                t_result = time.perf_counter_ns()
+                output.submit(
+                    Processed(item, view, processed, t_begin, t_result, queue.drops,
+                              _link_ms(chip, view.timings_ms), chip_label)
+                )
+                processed += 1
                 bar.update(1)
     except BaseException as exc:
         # Anything unexpected still ends with a safe chip and valid files; then it propagates.
@@ -164,12 +160,13 @@ def run_live(
         raise
     finally:
         capture.stop()
+        chip_state = _make_safe(chip)
+        output.finish()
         capture.join(timeout=2.0)
         bar.close()
         if display is not None:
             display.close()
-        chip_state = _make_safe(chip)
-        summary = acc.summary(queue.drops)
+        summary = output.acc.summary(queue.drops)
         summary.update(
             {
                 "stop_reason": reason,
@@ -186,6 +183,8 @@ def run_live(
                 "stages": list(STAGES),
             }
         )
+        if output.error is not None:
+            summary["output_error"] = str(output.error)
         recorder.close(summary)
     message = _message(reason, detail, flag, summary, recorder.out_dir)
     return LiveReport(summary, reason, message)
@@ -194,86 +193,12 @@ def run_live(
 def _why_capture_ended(capture: CaptureThread, opts: LiveOptions) -> tuple[str, str]:
     if capture.error is not None:
         exc = capture.error
-        return "source-failed", f"frame source failed: {exc}" if str(exc) else type(exc).__name__
+        return "source-failed", f"frame source failed: {exc or type(exc).__name__}"
     if opts.max_frames is not None and capture.captured >= opts.max_frames:
         return "frame-limit", ""
     if opts.live_source:
         return "source-failed", "camera stopped delivering frames (disconnected?)"
     return "end-of-source", ""
-
-
-def _process(
-    item: CapturedFrame,
-    step: Step,
-    chip: Chip,
-    recorder: Recorder,
-    display: Display | None,
-    acc: Accounting,
-    rate: RateMeter,
-    queue: DropOldestQueue[CapturedFrame],
-    opts: LiveOptions,
-    coloriser: FlowColoriser | None,
-) -> None:
-    t_begin = time.perf_counter_ns()
-    view = step(item.frame)
-    t_result = time.perf_counter_ns()
-    latency_ms = (t_result - item.t_capture_ns) / 1e6
-    fps_now = rate.tick(t_result)
-    drops = queue.drops
-    lines = [
-        f"frame {acc.frames}  {fps_now:5.1f} fps" if fps_now else f"frame {acc.frames}",
-        f"latency {latency_ms:5.1f} ms  drops {drops}",
-        f"ROI {100 * view.roi_fraction:4.1f}%  chip {chip.scheme}://",
-    ]
-    annotated = draw_overlay(
-        OverlayInputs(
-            frame=_picture(item.frame),
-            rois=view.rois,
-            array_state=view.array_state,
-            flow=view.flow,
-            mask=view.mask,
-            boxes=view.boxes,
-            lines=lines,
-        ),
-        coloriser,
-    )
-    t_drawn = time.perf_counter_ns()
-    stages = {"capture": item.capture_ms, **view.timings_ms, "draw": (t_drawn - t_result) / 1e6}
-    link = _link_ms(chip, view.timings_ms)
-    record = {
-        "frame": acc.frames,
-        "source_index": item.index,
-        "t_capture_s": item.t_capture_ns / 1e9,
-        "queue_ms": (t_begin - item.t_capture_ns) / 1e6,
-        "stages_ms": stages,
-        "latency_ms": latency_ms,
-        "rois": [list(map(int, r)) for r in view.rois],
-        "roi_fraction": view.roi_fraction,
-        "boxes": [list(map(int, b)) for b in view.boxes],
-        "drops": drops,
-        "fps": fps_now,
-        **({"link_ms": link} if link is not None else {}),
-        **view.extra,
-    }
-    recorder.write(annotated, record)
-    if display is not None:
-        display.show(annotated)
-    t_done = time.perf_counter_ns()
-    acc.add(
-        stages,
-        latency_ms,
-        (t_done - item.t_capture_ns) / 1e6,
-        view.roi_fraction,
-        t_done,
-        item.t_capture_ns,
-        link,
-    )
-
-
-def _picture(frame: Any) -> NDArray[np.uint8]:
-    """The image to draw on: a source `Frame`'s colour picture if it has one, else the array."""
-    bgr = getattr(frame, "bgr", None)
-    return bgr() if callable(bgr) else np.asarray(frame)
 
 
 def _make_safe(chip: Chip) -> str:
