@@ -1,0 +1,104 @@
+#include "analog_board.h"
+
+#include "ad7606.h"
+#include "adg1414.h"
+#include "ltc2688.h"
+#include "spi_bus.h"
+
+static const uint8_t channel_of_cell[NF_BOARD_ROWS * NF_BOARD_COLS] = NF_CHANNEL_OF_CELL;
+static const float tia_gain[NF_TIA_GAIN_COUNT] = NF_TIA_GAINS_V_PER_A;
+static uint32_t switch_mask;
+
+#define ADC_PER NF_ADC_CHANNELS_PER_DEVICE
+#define ADC_BUSY_POLLS 1000u
+
+void nf_analog_set_switches(uint32_t mask)
+{
+    switch_mask = mask & ((NF_BOARD_CHANNELS >= 32) ? 0xFFFFFFFFu : ((1u << NF_BOARD_CHANNELS) - 1u));
+    nf_adg1414_set(NF_DEV_SWITCH, switch_mask, NF_SWITCH_DEVICES);
+}
+
+uint32_t nf_analog_switches(void)
+{
+    return switch_mask;
+}
+
+int nf_analog_set_gate_mv(uint8_t channel, int32_t mv)
+{
+    if (channel >= NF_BOARD_CHANNELS || mv > NF_LIMIT_VGS_MAX_ABS_MV || mv < -NF_LIMIT_VGS_MAX_ABS_MV) {
+        return -1;
+    }
+    nf_ltc2688_write(NF_DEV_GATE_DAC, channel, nf_ltc2688_code(mv, NF_DAC_SPAN_MIN_MV, NF_DAC_SPAN_MAX_MV), 1);
+    return 0;
+}
+
+int nf_analog_set_vds_mv(int32_t mv)
+{
+    if (mv < NF_LIMIT_VDS_MIN_MV || mv > NF_LIMIT_VDS_MAX_MV) {
+        return -1;
+    }
+    nf_ltc2688_write(NF_DEV_BIAS_DAC, NF_BIAS_DAC_CHANNEL,
+                     nf_ltc2688_code(mv, NF_BIAS_DAC_SPAN_MIN_MV, NF_BIAS_DAC_SPAN_MAX_MV), 1);
+    return 0;
+}
+
+void nf_analog_safe(void)
+{
+    /* Switches first: the gates go to 0 V at once, whatever the DACs still hold. */
+    nf_analog_set_switches(0);
+    for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
+        nf_analog_set_gate_mv(ch, 0);
+    }
+    nf_analog_set_vds_mv(NF_LIMIT_VDS_MIN_MV > 0 ? NF_LIMIT_VDS_MIN_MV : 0);
+}
+
+void nf_analog_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS])
+{
+    uint32_t word = 0;
+    for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS && ch < 16; ch++) {
+        uint32_t g = gain_index[ch] < NF_TIA_GAIN_COUNT ? gain_index[ch] : NF_TIA_GAIN_COUNT - 1;
+        word |= g << (2 * ch);
+    }
+    uint8_t tx[4] = {(uint8_t)(word >> 24), (uint8_t)(word >> 16), (uint8_t)(word >> 8), (uint8_t)word};
+    nf_spi_write(NF_DEV_GAIN, tx, sizeof tx);
+}
+
+int nf_analog_convert(int16_t codes[NF_BOARD_CHANNELS])
+{
+    if (nf_ad7606_convert(ADC_BUSY_POLLS) != 0) {
+        return -1;
+    }
+    for (uint8_t d = 0; d < NF_ADC_DEVICES && d * ADC_PER < NF_BOARD_CHANNELS; d++) {
+        int16_t out[8];
+        nf_ad7606_read((uint8_t)(NF_DEV_ADC0 + d), out);
+        for (uint8_t i = 0; i < ADC_PER && d * ADC_PER + i < NF_BOARD_CHANNELS; i++) {
+            codes[d * ADC_PER + i] = out[i];
+        }
+    }
+    return 0;
+}
+
+float nf_analog_code_to_amps(int16_t code, uint8_t g)
+{
+    if (g >= NF_TIA_GAIN_COUNT) {
+        g = NF_TIA_GAIN_COUNT - 1;
+    }
+    float volts = (float)code * (float)NF_ADC_RANGE_V / (float)(1 << (NF_ADC_BITS - 1));
+    return volts / tia_gain[g];
+}
+
+uint8_t nf_analog_channel_of_cell(uint8_t row, uint8_t col)
+{
+    return channel_of_cell[row * NF_BOARD_COLS + col];
+}
+
+void nf_analog_init(void)
+{
+    for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
+        nf_ltc2688_set_span(NF_DEV_GATE_DAC, ch, NF_DAC_SPAN_CODE);
+    }
+    nf_ltc2688_set_span(NF_DEV_BIAS_DAC, NF_BIAS_DAC_CHANNEL, NF_BIAS_DAC_SPAN_CODE);
+    uint8_t g[NF_BOARD_CHANNELS] = {0};
+    nf_analog_set_gains(g);
+    nf_analog_safe();
+}
