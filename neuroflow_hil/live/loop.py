@@ -63,6 +63,10 @@ class _StopFlag:
         self.signal_name: str | None = None
 
     def handler(self, signum: int, _frame: object) -> None:
+        if self.reason is not None and signum == signal.SIGINT:
+            # A second Ctrl-C: the loop is stuck in a call; break out of it (the cleanup
+            # still runs).
+            raise KeyboardInterrupt
         self.signal_name = signal.Signals(signum).name
         self.reason = "interrupted" if signum == signal.SIGINT else "terminated"
 
@@ -156,7 +160,10 @@ def run_live(
                 bar.update(1)
     except BaseException as exc:
         # Anything unexpected still ends with a safe chip and valid files; then it propagates.
-        reason, detail = "error", f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, KeyboardInterrupt):
+            reason, detail = "interrupted", "interrupted twice: the current frame was abandoned"
+        else:
+            reason, detail = "error", f"{type(exc).__name__}: {exc}"
         raise
     finally:
         capture.stop()
