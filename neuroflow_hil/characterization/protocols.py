@@ -172,7 +172,7 @@ def _delta_g(
 
 def amplitude_dependence(
     chip: Chip,
-    amplitudes_v: Sequence[float] = (-3.0, -4.5, -6.0, -7.5, -9.0, -10.5, -12.0),
+    amplitudes_v: Sequence[float] = (-6.0, -7.0, -8.0, -9.0, -10.0, -11.0, -12.0),
     width_s: float = 1e-3,
     cell: tuple[int, int] = (0, 0),
     vds_v: float = 1.0,
@@ -190,7 +190,7 @@ def amplitude_dependence(
 
 def width_dependence(
     chip: Chip,
-    widths_s: Sequence[float] = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2),
+    widths_s: Sequence[float] = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1),
     amplitude_v: float = -7.5,
     cell: tuple[int, int] = (0, 0),
     vds_v: float = 1.0,

@@ -56,6 +56,8 @@ class Chip(abc.ABC):
         self.limits = board.limits
         self.shape: tuple[int, int] = (board.rows, board.cols)
         self._closed = False
+        self._last_width = float("nan")
+        self._last_widths: NDArray[np.float64] = np.zeros(self.shape)
 
     # ----- construction -------------------------------------------------------------------
     @classmethod
@@ -186,25 +188,34 @@ class Chip(abc.ABC):
     def _check_pulses(
         self, amplitudes_v: ArrayLike, width_s: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # This runs once per frame in the live loop: keep it to a few cheap reductions.
         amps = np.asarray(amplitudes_v, dtype=np.float64)
         if amps.shape != self.shape:
             raise LimitError(f"amplitude matrix has shape {amps.shape}, the array is {self.shape}")
-        widths = np.asarray(width_s, dtype=np.float64)
-        if widths.ndim and widths.shape != self.shape:
-            raise LimitError(f"width matrix has shape {widths.shape}, the array is {self.shape}")
         lim = self.limits
-        peak = float(np.abs(amps).max()) if amps.size else 0.0
-        if not np.isfinite(peak):
-            raise LimitError("pulse amplitudes must be finite numbers")
-        if peak > lim.vgs_max_abs_v:
+        peak = max(-float(amps.min()), float(amps.max()))
+        if not peak <= lim.vgs_max_abs_v:  # also catches NaN
+            if not np.isfinite(peak):
+                raise LimitError("pulse amplitudes must be finite numbers")
             raise LimitError(
                 f"pulse amplitude |V_gs| = {peak:g} V exceeds the board limit "
                 f"{lim.vgs_max_abs_v:g} V"
             )
-        active = widths if widths.ndim == 0 else widths[amps != 0]
+        if np.ndim(width_s) == 0:
+            w = float(width_s)  # type: ignore[arg-type]
+            if not lim.pulse_width_min_s <= w <= lim.pulse_width_max_s and peak > 0:
+                self._check_width(np.asarray(w, dtype=np.float64))
+            if w != self._last_width:
+                self._last_width = w
+                self._last_widths = np.broadcast_to(np.float64(w), self.shape)
+            return amps, self._last_widths
+        widths = np.asarray(width_s, dtype=np.float64)
+        if widths.shape != self.shape:
+            raise LimitError(f"width matrix has shape {widths.shape}, the array is {self.shape}")
+        active = widths[amps != 0]
         if active.size:
             self._check_width(active)
-        return amps, np.broadcast_to(widths, self.shape)
+        return amps, widths
 
     def _check_vds(self, vds_v: float) -> None:
         lim = self.limits

@@ -3,17 +3,23 @@
 State per device is the threshold shift `x` (V) caused by the charge on the floating gate:
 negative gate pulses let holes tunnel in (x falls, I_ds rises), positive pulses electrons
 (x rises, I_ds falls). A pulse of amplitude V and width w moves x exponentially towards the
-shift the gate can reach at that amplitude, at a Fowler-Nordheim rate that grows steeply with
-|V|; charge only ever moves in the direction the pulse drives it (self-limiting, no overshoot).
+shift the gate can reach at that amplitude (window * tanh(|V| / window_sat), so the window
+fills and saturates) at a Fowler-Nordheim rate ~ V^2 exp(-fn_field / |V|) that grows steeply
+with |V|; charge only ever moves the way the pulse drives it (self-limiting, no overshoot).
 The read current follows V_gs - V_t through a softplus transfer curve (exponential below
 threshold, power law above it) in series with the contact resistance. Stored charge leaks
 logarithmically in time after each programming event (retention), moved charge wears the
 window (endurance), every device draws its own parameters once (device-to-device variation),
 and each pulse and read draws fresh noise (cycle-to-cycle and read noise). Time is a simulated
 clock, so a 1e4 s retention run costs nothing.
+
+Arrays are float32 internally (the model's own spread dwarfs float32 rounding) so that a
+256 x 256 array steps in about a millisecond; the API returns float64.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +27,33 @@ from numpy.typing import NDArray
 from neuroflow_hil.physics.calibration import Calibration
 
 F64 = NDArray[np.float64]
-LN10 = float(np.log(10.0))
+F32 = NDArray[np.float32]
+_INV_LN10 = np.float32(1.0 / np.log(10.0))
+#: Wear changes over thousands of cycles; refreshing it every few pulses is exact enough.
+_WEAR_REFRESH_PULSES = 32
+
+
+class _NoisePool:
+    """Standard normal deviates for per-operation noise, drawn once from the seed.
+
+    Each operation takes a window at a fresh random offset; drawing a new array per
+    operation would cost more than the whole physics step of a large array.
+    """
+
+    def __init__(self, rng: np.random.Generator, cells: int) -> None:
+        size = int(min(max(1 << 14, 32 * cells), 1 << 23))
+        self._n = max(size, 2 * cells + 1)
+        self._pool = rng.standard_normal(self._n + 2 * cells, dtype=np.float32)
+        self._offsets = rng.integers(0, self._n, 4096).tolist()
+        self._next = 0
+
+    def draw(self, shape: tuple[int, ...]) -> F32:
+        n = 1
+        for d in shape:
+            n *= d
+        off = self._offsets[self._next]
+        self._next = (self._next + 1) & 4095
+        return self._pool[off : off + n].reshape(shape)
 
 
 class FloatingGateArray:
@@ -32,96 +64,186 @@ class FloatingGateArray:
         self.shape = (int(rows), int(cols))
         ss = np.random.SeedSequence(int(seed))
         device_ss, op_ss = ss.spawn(2)
-        self._rng = np.random.default_rng(op_ss)
+        op_rng = np.random.default_rng(op_ss)
+        self._noise = _NoisePool(op_rng, self.shape[0] * self.shape[1])
         self._draw_devices(np.random.default_rng(device_ss))
+        self._constants()
         self.reset_state()
 
     # ----- construction -------------------------------------------------------------------
     def _draw_devices(self, rng: np.random.Generator) -> None:
-        c = self.cal
-        v = c.variation
-        n = self.shape
-        self.vt0 = c.transfer.vt_neutral_v + v.vt_sigma_v * rng.standard_normal(n)
-        self.rate_ref = c.programming.rate_ref_per_s * np.exp(v.rate_sigma_log * rng.standard_normal(n))
-        self.window = c.programming.window_max_v * (1.0 + v.window_sigma_rel * rng.standard_normal(n))
-        self.k = c.transfer.k_a_per_v * np.exp(v.k_sigma_log * rng.standard_normal(n))
+        c, v, n = self.cal, self.cal.variation, self.shape
+        f32 = np.float32
+        self.vt0 = (c.transfer.vt_neutral_v + v.vt_sigma_v * rng.standard_normal(n)).astype(f32)
+        self.rate_ref = (
+            c.programming.rate_ref_per_s * np.exp(v.rate_sigma_log * rng.standard_normal(n))
+        ).astype(f32)
+        self.window = (
+            c.programming.window_max_v * (1.0 + v.window_sigma_rel * rng.standard_normal(n))
+        ).astype(f32)
+        self.k = (c.transfer.k_a_per_v * np.exp(v.k_sigma_log * rng.standard_normal(n))).astype(f32)
+
+    def _constants(self) -> None:
+        p, t, nz = self.cal.programming, self.cal.transfer, self.cal.noise
+        f32 = np.float32
+        self._inv_sat = f32(1.0 / p.window_sat_v)
+        self._fn = f32(p.fn_field_v)
+        self._log_rate_ref = (
+            np.log(self.rate_ref) + p.fn_field_v / p.rate_ref_v - 2.0 * np.log(p.rate_ref_v)
+        ).astype(f32)
+        self._vt0_minus = -self.vt0
+        self._log_pos_scale = f32(np.log(p.rate_pos_scale))
+        self._ss = f32(t.ss_v)
+        self._inv_ss = f32(1.0 / t.ss_v)
+        self._alpha = f32(t.alpha)
+        self._k_ss_alpha = (self.k * self._ss**self._alpha).astype(f32)
+        self._rs = f32(t.series_resistance_ohm)
+        self._floor = f32(t.floor_a_per_v)
+        self._rate_sigma = f32(nz.rate_sigma_log)
+        self._target_sigma = f32(nz.target_sigma_v)
+        self._read_sigma = f32(nz.read_sigma_rel)
+        self._read_floor = f32(nz.read_floor_a)
+        r = self.cal.retention
+        self._ret_loss = f32(r.loss_per_decade * _INV_LN10)
+        self._inv_t0 = 1.0 / r.t0_s
 
     def reset_state(self, shift_v: float = 0.0) -> None:
         """Put every device at a given threshold shift with no wear (a fresh chip)."""
         self.clock_s = 0.0
-        self._x_prog = np.full(self.shape, float(shift_v))  # shift at the last programming
-        self._t_prog = np.zeros(self.shape)  # clock time of the last programming
-        self.moved_v = np.zeros(self.shape)  # cumulative |shift| moved (endurance wear)
+        self._x_prog = np.full(self.shape, shift_v, dtype=np.float32)  # shift when last programmed
+        self._t_prog = np.zeros(self.shape)  # clock time of the last programming (float64)
+        self._t_uniform: float | None = 0.0  # set while every cell shares one programming time
+        self.moved_v = np.zeros(self.shape, dtype=np.float32)  # cumulative |shift| moved
+        self._wear = np.ones(self.shape, dtype=np.float32)
+        self._window_eff = self.window * self._wear
+        self._pulses_since_wear = 0
 
     # ----- state --------------------------------------------------------------------------
+    def _shift32(self) -> F32:
+        if self._ret_loss == 0.0:
+            return self._x_prog
+        if self._t_uniform is not None:  # every cell was programmed at the same time
+            age_s = (self.clock_s - self._t_uniform) * self._inv_t0
+            keep_s = max(1.0 - float(self._ret_loss) * math.log1p(age_s), 0.0)
+            return self._x_prog * np.float32(keep_s)
+        age = ((self.clock_s - self._t_prog) * self._inv_t0).astype(np.float32)
+        keep = np.log1p(age, out=age)
+        keep *= -self._ret_loss
+        keep += 1.0
+        np.maximum(keep, 0.0, out=keep)
+        return keep * self._x_prog
+
     def shift(self) -> F64:
         """Threshold shift of every device now, after retention loss since it was programmed."""
-        r = self.cal.retention
-        age = self.clock_s - self._t_prog
-        keep = 1.0 - r.loss_per_decade * np.log10(1.0 + age / r.t0_s)
-        return self._x_prog * np.maximum(keep, 0.0)
+        return self._shift32().astype(np.float64)
 
     def threshold(self) -> F64:
-        return self.vt0 + self.shift()
+        return (self.vt0 + self._shift32()).astype(np.float64)
 
     def advance(self, seconds: float) -> None:
         self.clock_s += float(seconds)
 
-    # ----- programming --------------------------------------------------------------------
-    def _rate(self, mag: F64) -> F64:
-        p = self.cal.programming
-        safe = np.maximum(mag, 1e-3)
-        return (safe / p.rate_ref_v) ** 2 * np.exp(-p.fn_field_v * (1.0 / safe - 1.0 / p.rate_ref_v))
+    def _refresh_wear(self) -> None:
+        e = self.cal.endurance
+        self._wear = np.maximum(
+            1.0 - e.wear_per_decade * np.log10(1.0 + self.moved_v / e.q0_v), 0.0
+        ).astype(np.float32)
+        self._window_eff = self.window * self._wear
+        self._pulses_since_wear = 0
 
-    def pulse(self, amps: F64, widths: F64, noisy: bool = True) -> None:
+    # ----- programming --------------------------------------------------------------------
+    def pulse(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
         """Apply one pulse per cell (0 V = none), all at once, then advance the clock."""
-        active = amps != 0.0
-        if not active.any():
-            self.advance(float(np.max(widths)) if np.ndim(widths) else float(widths))
+        a = np.asarray(amps, dtype=np.float32)
+        w = np.asarray(widths, dtype=np.float32)
+        width_max = float(w.max())
+        active = a != 0.0
+        all_active = bool(active.all())
+        if not all_active and not active.any():
+            self.advance(width_max)
             return
-        p, e, nz = self.cal.programming, self.cal.endurance, self.cal.noise
-        x = self.shift()
-        mag = np.abs(amps)
-        sign = np.sign(amps)
-        wear = 1.0 - e.wear_per_decade * np.log10(1.0 + self.moved_v / e.q0_v)
-        reach = self.window * np.maximum(wear, 0.0) * np.tanh(mag / p.window_sat_v)
-        rate = self.rate_ref * self._rate(mag)
-        rate = np.where(sign > 0, rate * p.rate_pos_scale, rate)
+        if self._pulses_since_wear >= _WEAR_REFRESH_PULSES:
+            self._refresh_wear()
+        self._pulses_since_wear += 1
+        x = self._shift32()
+        # +1 for positive pulses, -1 for negative ones (and +1 for "no pulse", whose rate is 0)
+        drive = np.copysign(np.float32(1.0), a)
+        mag = np.abs(a)
+        np.maximum(mag, np.float32(1e-3), out=mag)
+        # reachable shift along the driven direction: window * wear * tanh(|V| / sat)
+        reach = np.tanh(mag * self._inv_sat)
+        reach *= self._window_eff
+        # log rate = log(rate_ref) + 2 log|V| - fn/|V| + const (+ electron/hole asymmetry)
+        lograte = np.log(mag)
+        lograte *= 2.0
+        lograte -= self._fn / mag
+        lograte += self._log_rate_ref
+        if self._log_pos_scale != 0.0:
+            lograte += (a > 0.0) * self._log_pos_scale
+        lograte += np.log(np.maximum(w, np.float32(1e-12)) if w.ndim else w)
         if noisy:
-            n = self._rng.standard_normal((2, *self.shape))
-            rate = rate * np.exp(nz.rate_sigma_log * n[0])
-            reach = reach + nz.target_sigma_v * n[1]
-        target = sign * reach
-        x_new = target + (x - target) * np.exp(-rate * widths)
-        # Tunnelling only moves charge the way the pulse drives it.
-        x_new = np.where(sign > 0, np.maximum(x, x_new), np.minimum(x, x_new))
-        x_new = np.where(active, x_new, x)
-        self.moved_v += np.abs(x_new - x)
-        # Pulsed cells restart their retention clock from the new state; the others keep theirs.
-        self._x_prog = np.where(active, x_new, self._x_prog)
-        self._t_prog = np.where(active, self.clock_s, self._t_prog)
-        self.advance(float(np.max(widths)))
+            n = self._noise.draw((2, *self.shape))
+            lograte += self._rate_sigma * n[0]
+            reach += self._target_sigma * n[1]
+        decay = np.exp(lograte, out=lograte)
+        np.negative(decay, out=decay)
+        np.exp(decay, out=decay)  # exp(-rate * width)
+        # y = shift measured along the driven direction; it only ever grows (no overshoot back)
+        y = x * drive
+        y_new = y - reach
+        y_new *= decay
+        y_new += reach
+        np.maximum(y_new, y, out=y_new)
+        x_new = y_new * drive
+        if all_active:
+            self.moved_v += np.abs(y_new - y)
+            self._x_prog = x_new
+            self._t_uniform = self.clock_s
+        else:
+            if self._t_uniform is not None:
+                self._t_prog = np.full(self.shape, self._t_uniform)
+                self._t_uniform = None
+            x_new = np.where(active, x_new, x)
+            self.moved_v += np.abs(x_new - x)
+            # Pulsed cells restart their retention clock; the others keep theirs.
+            self._x_prog = np.where(active, x_new, self._x_prog)
+            self._t_prog = np.where(active, self.clock_s, self._t_prog)
+        self.advance(width_max)
 
     # ----- readout ------------------------------------------------------------------------
-    def current(self, vgs: float | F64, vds: float, noisy: bool = True) -> F64:
+    def current(self, vgs: float, vds: float, noisy: bool = True) -> F64:
         """Drain current of every device at gate bias `vgs` and drain bias `vds` (amperes)."""
-        t = self.cal.transfer
-        over = (vgs - self.threshold()) / t.ss_v
-        ich = vds * self.k * (t.ss_v * np.logaddexp(0.0, over)) ** t.alpha
-        if vds > 0:
-            ich = ich / (1.0 + ich * t.series_resistance_ohm / vds)
-        i = ich + t.floor_a_per_v * vds
+        over = self._vt0_minus - self._shift32()
+        over += np.float32(vgs)
+        over *= self._inv_ss  # (V_gs - V_t) / ss
+        # (ss * softplus(over))^alpha * k, in logs
+        if over.size <= 4096:
+            sp = np.logaddexp(np.float32(0.0), over)
+        else:  # logaddexp is slow on large arrays; same function, cheaper ufuncs
+            sp = np.abs(over)
+            np.negative(sp, out=sp)
+            np.exp(sp, out=sp)
+            np.log1p(sp, out=sp)
+            sp += np.maximum(over, np.float32(0.0))
+        np.power(sp, self._alpha, out=sp)
+        vds32 = np.float32(vds)
+        sp *= self._k_ss_alpha
+        i = sp
+        i *= vds32
+        if vds > 0 and self._rs > 0:
+            i /= i * (self._rs / vds32) + np.float32(1.0)
+        i += self._floor * vds32
         if noisy:
-            nz = self.cal.noise
-            n = self._rng.standard_normal((2, *self.shape))
-            i = i * (1.0 + nz.read_sigma_rel * n[0]) + nz.read_floor_a * n[1]
-        return i
+            n = self._noise.draw((2, *self.shape))
+            i *= self._read_sigma * n[0] + np.float32(1.0)
+            i += self._read_floor * n[1]
+        return i.astype(np.float64)
 
     def read(self, vds: float, vgs: float = 0.0, noisy: bool = True) -> F64:
         """A read holds `vgs` for the read time: large read biases disturb the state a little."""
         t = self.cal.transfer
         if vgs != 0.0:
-            self.pulse(np.full(self.shape, vgs), np.full(self.shape, t.read_time_s), noisy=False)
+            self.pulse(np.full(self.shape, vgs), t.read_time_s, noisy=False)
         else:
             self.advance(t.read_time_s)
         return self.current(vgs, vds, noisy=noisy)
