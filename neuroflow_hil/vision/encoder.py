@@ -1,0 +1,140 @@
+"""Eq. 1-3: frames to one gate pulse per array cell.
+
+Block averaging maps an H x W frame onto the R x C array (m x n pixels per cell). The change a
+cell sees is, by default, the block mean of the per-pixel |I(t) - I(t-1)| (`change="mean-abs"`):
+at 4 x 4 a pedestrian moving inside a 200 x 200 block barely changes the block's *mean* (it
+only swaps which background it hides), while the mean absolute change counts every pixel it
+touched. `change="block-mean"` is the paper's literal |mean_t - mean_(t-1)|.
+
+Global brightness drift and sensor noise raise every cell alike, so a common-mode level (a low
+quantile over the cells) is subtracted before Eq. 1; a moving object that covers fewer than
+three quarters of the cells stays above it.
+
+    Eq. 1  V  = a * (change - common mode)
+    Eq. 2  V^ = |V|
+    Eq. 3  V~ = plus1 * (V^ - bia1)   if V^ > Vth   (strong change: negative pulse, potentiate)
+           V~ = plus2 * (V^ - bia2)   otherwise     (mild change: positive pulse, depress)
+
+The defaults make the mild branch a strong positive pulse, so every frame a quiet cell is
+depressed again and the array forgets old motion: the ROI follows the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from neuroflow_hil.driver.errors import ConfigError
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    a: float = 1.0  # V per grey level of change
+    vth: float = 2.0  # V: above it a change is "strong"
+    plus1: float = -1.0
+    bia1: float = -10.0  # strong branch: V~ = -(V^ + 10) V, i.e. -12 V at threshold
+    plus2: float = -0.5
+    bia2: float = 30.0  # mild branch: V~ = 15 - V^/2 V, a full depress
+    width_s: float = 1e-4  # pulse width
+    change: str = "mean-abs"  # or "block-mean" (the paper's literal Eq. 1 on block means)
+    common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
+
+    def with_(self, **changes: float | str | None) -> EncoderParams:
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+class BlockGrid:
+    """Sums m x n pixel blocks of a frame onto an R x C grid (exact, via one cv2.reduce)."""
+
+    def __init__(self, frame_shape: tuple[int, int], grid_shape: tuple[int, int]) -> None:
+        H, W = frame_shape
+        R, C = grid_shape
+        if H < R or W < C:
+            raise ConfigError(f"frame {W}x{H} is smaller than the {R}x{C} array")
+        self.frame_shape = (H, W)
+        self.grid_shape = (R, C)
+        self.m, self.n = H // R, W // C
+        # Pixel edges of each cell; the last row/column of cells also takes the remainder.
+        self.y_edges = [i * self.m for i in range(R)] + [H]
+        self.x_edges = [j * self.n for j in range(C)] + [W]
+        self._area = float(self.m * self.n)
+
+    def mean(self, img: NDArray) -> NDArray[np.float32]:
+        """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
+        R, C = self.grid_shape
+        m, n = self.m, self.n
+        core = img[: R * m, : C * n]
+        if not core.flags.c_contiguous:
+            core = np.ascontiguousarray(core)
+        # Each image row split into C runs of n pixels; summing a run is one reduce.
+        runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
+        return runs.reshape(R, m, C).sum(axis=1) / self._area
+
+    def cell_rect(self, r0: int, c0: int, r1: int, c1: int) -> tuple[int, int, int, int]:
+        """Pixel rectangle (x0, y0, x1, y1), exclusive ends, of cells r0..r1 x c0..c1."""
+        return self.x_edges[c0], self.y_edges[r0], self.x_edges[c1 + 1], self.y_edges[r1 + 1]
+
+
+@dataclass
+class Encoded:
+    """One frame through Eq. 1-3."""
+
+    change: NDArray[np.float32]  # per cell, grey levels (before common-mode rejection)
+    common_mode: float  # grey levels
+    v: F64  # Eq. 1 (V)
+    v_abs: F64  # Eq. 2 (V)
+    pulses: F64  # Eq. 3, clipped to the board limit (V)
+    absdiff: NDArray[np.uint8] | None  # per-pixel |I(t) - I(t-1)| (for tightening ROIs)
+
+
+class Encoder:
+    """Turns consecutive frames into the per-cell gate pulses of Eq. 1-3."""
+
+    def __init__(
+        self,
+        frame_shape: tuple[int, int],
+        grid_shape: tuple[int, int],
+        params: EncoderParams | None = None,
+        vmax_abs: float = 15.0,
+    ) -> None:
+        self.params = params or EncoderParams()
+        if self.params.change not in ("mean-abs", "block-mean"):
+            raise ConfigError(f"encoder change must be 'mean-abs' or 'block-mean', "
+                              f"got {self.params.change!r}")
+        self.grid = BlockGrid(frame_shape, grid_shape)
+        self.vmax_abs = float(vmax_abs)
+        self._prev_mean: NDArray[np.float32] | None = None
+        n_cells = grid_shape[0] * grid_shape[1]
+        q = self.params.common_mode_quantile
+        self._cm_rank = None if q is None else min(int(q * (n_cells - 1)), n_cells - 1)
+
+    def pulses_for(self, v_abs: F64) -> F64:
+        """Eq. 3 for given Eq. 2 values, clipped to the board's |V_gs| limit."""
+        p = self.params
+        strong = v_abs > p.vth
+        out = np.where(strong, p.plus1 * (v_abs - p.bia1), p.plus2 * (v_abs - p.bia2))
+        return np.clip(out, -self.vmax_abs, self.vmax_abs)
+
+    def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
+        p = self.params
+        if p.change == "mean-abs":
+            absdiff = cv2.absdiff(cur, prev)
+            change = self.grid.mean(absdiff)
+        else:
+            absdiff = None
+            m = self.grid.mean(cur)
+            prev_m = self._prev_mean if self._prev_mean is not None else self.grid.mean(prev)
+            change = np.abs(m - prev_m)
+            self._prev_mean = m
+        if self._cm_rank is None:
+            cm = 0.0
+        else:
+            cm = float(np.partition(change.ravel(), self._cm_rank)[self._cm_rank])
+        v = p.a * (change.astype(np.float64) - cm)
+        v_abs = np.abs(v)
+        return Encoded(change, cm, v, v_abs, self.pulses_for(v_abs), absdiff)

@@ -1,0 +1,199 @@
+"""Optical-flow engines behind one interface, full frame or restricted to ROIs.
+
+`FlowEngine.calc(prev, cur)` is the plain full-frame call (the conventional mode, no handicap);
+`FlowEngine.calc_rois(prev, cur, rois)` runs the same engine with the same settings on each ROI
+crop and assembles the full field (zero outside the ROIs). Engines by name (`make_engine`):
+farneback, dis-ultrafast, dis-fast, dis-medium, and tvl1 / deepflow where opencv-contrib's
+`cv2.optflow` is importable. `RaftEngine` runs a user-supplied TorchScript RAFT-style model.
+"""
+
+from __future__ import annotations
+
+import abc
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.vision.cues import Roi
+
+Flow = NDArray[np.float32]
+Grey = NDArray[np.uint8]
+
+
+class FlowEngine(abc.ABC):
+    """An optical-flow method. Subclasses implement `_flow` on one contiguous grey pair."""
+
+    name: str = ""
+    #: ROI padding (px) the engine needs for border accuracy.
+    min_pad_px: int = 16
+
+    def __init__(self, workers: int = 1) -> None:
+        # `workers` > 1 computes several ROIs concurrently (OpenCV releases the GIL).
+        self.workers = max(int(workers), 1)
+        self._pool: ThreadPoolExecutor | None = None
+
+    @abc.abstractmethod
+    def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
+
+    def calc(self, prev: Grey, cur: Grey) -> Flow:
+        """Dense flow from `prev` to `cur` over the whole frame (H x W x 2, px)."""
+        return self._flow(prev, cur, True)
+
+    def _crop(self, prev: Grey, cur: Grey, r: Roi) -> Flow:
+        ys, xs = r.slices()
+        return self._flow(np.ascontiguousarray(prev[ys, xs]), np.ascontiguousarray(cur[ys, xs]),
+                          False)
+
+    def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
+        """The flow inside each ROI (non-overlapping), zero elsewhere."""
+        out = np.zeros((*prev.shape[:2], 2), np.float32)
+        if not rois:
+            return out
+        if self.workers > 1 and len(rois) > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.workers)
+            flows = list(self._pool.map(lambda r: self._crop(prev, cur, r), rois))
+        else:
+            flows = [self._crop(prev, cur, r) for r in rois]
+        for r, f in zip(rois, flows, strict=True):
+            ys, xs = r.slices()
+            out[ys, xs] = f
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+class FarnebackEngine(FlowEngine):
+    name = "farneback"
+    min_pad_px = 16
+
+    def __init__(self, workers: int = 1, pyr_scale: float = 0.5, levels: int = 3,
+                 winsize: int = 15, iterations: int = 3, poly_n: int = 5,
+                 poly_sigma: float = 1.2) -> None:
+        super().__init__(workers)
+        self.args = (pyr_scale, levels, winsize, iterations, poly_n, poly_sigma, 0)
+
+    def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
+        return cv2.calcOpticalFlowFarneback(prev, cur, None, *self.args)
+
+
+DIS_PRESETS = {
+    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+
+
+class DisEngine(FlowEngine):
+    """DIS. A DIS instance that has seen a small input keeps a lowered finest scale (then full
+    frames run ~10x slower), so the full-frame call keeps its own instance and each crop gets a
+    fresh one (creating one costs ~15 us)."""
+
+    min_pad_px = 32
+
+    def __init__(self, preset: str = "fast", workers: int = 1) -> None:
+        super().__init__(workers)
+        if preset not in DIS_PRESETS:
+            raise ConfigError(f"unknown DIS preset {preset!r}; known: {', '.join(DIS_PRESETS)}")
+        self.preset = preset
+        self.name = f"dis-{preset}"
+        self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
+
+    def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
+        dis = self._full if full_frame else cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])
+        return dis.calc(prev, cur, None)
+
+
+def contrib_available() -> bool:
+    return hasattr(cv2, "optflow")
+
+
+class ContribEngine(FlowEngine):
+    """TV-L1 or DeepFlow from opencv-contrib's `cv2.optflow` (slow: seconds per 800x800)."""
+
+    min_pad_px = 32
+
+    def __init__(self, method: str, workers: int = 1) -> None:
+        super().__init__(workers)
+        if not contrib_available():
+            raise ConfigError(f"flow engine {method!r} needs opencv-contrib-python "
+                              "(cv2.optflow is not importable)")
+        self.name = method
+        self._make = {
+            "tvl1": cv2.optflow.DualTVL1OpticalFlow_create,  # type: ignore[attr-defined]
+            "deepflow": cv2.optflow.createOptFlow_DeepFlow,  # type: ignore[attr-defined]
+        }[method]
+
+    def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
+        return self._make().calc(prev, cur, None)
+
+
+class RaftEngine(FlowEngine):
+    """A RAFT-style network saved as TorchScript by the user (torch is optional).
+
+    The model takes two float tensors (1, 3, H, W) in 0..255 and returns the flow (1, 2, H, W)
+    or a list/tuple of refinements whose last item is the flow, as RAFT does.
+    """
+
+    name = "raft"
+    min_pad_px = 32
+
+    def __init__(self, weights: str | Path, workers: int = 1, device: str = "cpu") -> None:
+        super().__init__(workers)
+        try:
+            import torch
+        except ImportError:
+            raise ConfigError("the raft engine needs PyTorch (pip install torch)") from None
+        path = Path(weights).expanduser()
+        if not path.is_file():
+            raise ConfigError(f"RAFT weights file not found: {path}")
+        try:
+            self.model = torch.jit.load(str(path), map_location=device).eval()
+        except (RuntimeError, ValueError) as exc:
+            raise ConfigError(f"cannot load {path} as a TorchScript model: {exc}") from None
+        self._torch = torch
+        self.device = device
+
+    def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
+        torch = self._torch
+
+        def tensor(img: Grey):  # noqa: ANN202 - torch type is optional
+            rgb = np.repeat(img[None, :, :], 3, axis=0).astype(np.float32)
+            return torch.from_numpy(rgb)[None].to(self.device)
+
+        with torch.no_grad():
+            out = self.model(tensor(prev), tensor(cur))
+        if isinstance(out, (list, tuple)):
+            out = out[-1]
+        flow = out[0].permute(1, 2, 0).cpu().numpy().astype(np.float32)
+        if flow.shape[:2] != prev.shape[:2] or flow.shape[2] != 2:
+            raise ConfigError(f"the RAFT model returned shape {tuple(out.shape)}, expected "
+                              f"(1, 2, {prev.shape[0]}, {prev.shape[1]})")
+        return flow
+
+
+ENGINES = ("farneback", "dis-ultrafast", "dis-fast", "dis-medium", "tvl1", "deepflow")
+
+
+def available_engines() -> list[str]:
+    return [e for e in ENGINES if contrib_available() or e not in ("tvl1", "deepflow")]
+
+
+def make_engine(name: str, workers: int = 1) -> FlowEngine:
+    """An engine by name; `raft:WEIGHTS.pt` loads a TorchScript RAFT model."""
+    if name == "farneback":
+        return FarnebackEngine(workers)
+    if name.startswith("dis-"):
+        return DisEngine(name[4:], workers)
+    if name in ("tvl1", "deepflow"):
+        return ContribEngine(name, workers)
+    if name.startswith("raft:"):
+        return RaftEngine(name[5:], workers)
+    raise ConfigError(f"unknown flow engine {name!r}; known: {', '.join(ENGINES)}, raft:FILE")

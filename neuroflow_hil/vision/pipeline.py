@@ -1,0 +1,202 @@
+"""One frame step of the vision loop, with per-stage timings.
+
+    frame -> grid -> Eq. 1-3 -> chip step (any `Chip`) -> Eq. 4 -> ROIs -> flow -> tasks
+
+    from neuroflow_hil.driver.registry import open_chip
+    from neuroflow_hil.vision.flow import make_engine
+    from neuroflow_hil.vision.pipeline import Pipeline
+    from neuroflow_hil.vision.sources import open_source
+
+    with open_chip("sim://") as chip, open_source("synthetic:vehicle") as src:
+        pipe = Pipeline(make_engine("farneback"), chip=chip)
+        for frame in src:
+            res = pipe.step(frame)      # FrameResult
+            res.rois, res.flow, res.mask, res.boxes, res.timings_ms, res.scores
+
+`mode="conventional"` (no chip needed) is the plain whole-frame loop: same engine and tasks,
+no cues. The first frame only primes the loop (no flow, `res.flow is None`).
+
+Timings (ms): `grid_encode`, `chip`, `cues` (sum: `cue_ms`), `inference`, one entry per task
+(`tasks_ms`), and `processing_ms` = cues + inference + tasks. Scores (not timed) use the ground
+truth of the previous frame for flow, mask and boxes (the flow lives on its grid) and the
+current frame for the prediction's SSIM; a score without ground truth is None.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from time import perf_counter
+
+import numpy as np
+from numpy.typing import NDArray
+
+from neuroflow_hil.driver.chip import Chip
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.vision import metrics
+from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, roi_fraction
+from neuroflow_hil.vision.encoder import Encoder, EncoderParams
+from neuroflow_hil.vision.flow import FlowEngine
+from neuroflow_hil.vision.frames import Box, Frame
+from neuroflow_hil.vision.readout import ChipStep, TemporalArray
+from neuroflow_hil.vision.tasks import TASKS, TaskParams, Tasks
+
+MODES = ("neuromorphic", "conventional")
+CUE_STAGES = ("grid_encode", "chip", "cues")
+
+
+@dataclass
+class FrameResult:
+    index: int
+    mode: str
+    rois: list[Roi] = field(default_factory=list)
+    roi_fraction: float = 0.0
+    chip: ChipStep | None = None  # currents, Eq. 4 temporal image, active cells
+    pulses: NDArray[np.float64] | None = None
+    flow: NDArray[np.float32] | None = None
+    prediction: NDArray[np.uint8] | None = None
+    mask: NDArray[np.bool_] | None = None
+    boxes: list[Box] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    scores: dict[str, float | None] = field(default_factory=dict)
+
+    @property
+    def primed(self) -> bool:
+        """False for the first frame, which only primes the loop."""
+        return self.flow is not None
+
+    @property
+    def cue_ms(self) -> float:
+        return sum(self.timings_ms.get(k, 0.0) for k in CUE_STAGES)
+
+    @property
+    def inference_ms(self) -> float:
+        return self.timings_ms.get("inference", 0.0)
+
+    @property
+    def tasks_ms(self) -> float:
+        return sum(self.timings_ms.get(k, 0.0) for k in TASKS)
+
+    @property
+    def processing_ms(self) -> float:
+        return self.cue_ms + self.inference_ms + self.tasks_ms
+
+
+class Pipeline:
+    """The per-frame loop. Keeps the previous frame; `step` is called once per frame."""
+
+    def __init__(
+        self,
+        engine: FlowEngine,
+        chip: Chip | None = None,
+        mode: str = "neuromorphic",
+        tasks: Sequence[str] = TASKS,
+        encoder_params: EncoderParams | None = None,
+        cue_params: CueParams | None = None,
+        task_params: TaskParams | None = None,
+        score: bool = True,
+    ) -> None:
+        if mode not in MODES:
+            raise ConfigError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        unknown = set(tasks) - set(TASKS)
+        if unknown:
+            raise ConfigError(f"unknown task(s) {', '.join(sorted(unknown))}; "
+                              f"known: {', '.join(TASKS)}")
+        if mode == "neuromorphic" and chip is None:
+            raise ConfigError("the neuromorphic mode needs a chip (e.g. sim://)")
+        self.engine = engine
+        self.chip = chip
+        self.mode = mode
+        self.tasks = tuple(t for t in TASKS if t in tasks)
+        self.encoder_params = encoder_params or EncoderParams()
+        cp = cue_params or CueParams(pad_px=engine.min_pad_px)
+        self.cue_params = cp
+        self.runner = Tasks(task_params)
+        self.score = score
+        self._prev: Frame | None = None
+        self._encoder: Encoder | None = None
+        self._array: TemporalArray | None = None
+        self._cues: CueDetector | None = None
+
+    def _setup(self, shape: tuple[int, int]) -> None:
+        if self.mode != "neuromorphic":
+            return
+        assert self.chip is not None
+        self._encoder = Encoder(shape, self.chip.shape, self.encoder_params,
+                                vmax_abs=self.chip.limits.vgs_max_abs_v)
+        self._array = TemporalArray(self.chip, self._encoder)
+        self._array.calibrate()
+        self._cues = CueDetector(self._encoder.grid, self.cue_params)
+
+    def reset(self) -> None:
+        """Forget the previous frame (a new scene starts priming again)."""
+        self._prev = None
+
+    def step(self, frame: Frame) -> FrameResult:
+        prev = self._prev
+        res = FrameResult(index=frame.index, mode=self.mode)
+        if prev is not None and prev.shape != frame.shape:
+            raise ConfigError(f"frame {frame.index} is {frame.shape[1]}x{frame.shape[0]}, "
+                              f"earlier frames were {prev.shape[1]}x{prev.shape[0]}")
+        if self._encoder is None and self.mode == "neuromorphic":
+            self._setup(frame.shape)
+        self._prev = frame
+        if prev is None:
+            return res
+        t = res.timings_ms
+        a, b = prev.image, frame.image
+        rois: list[Roi] | None = None
+        if self.mode == "neuromorphic":
+            assert self._encoder and self._array and self._cues
+            t0 = perf_counter()
+            enc = self._encoder.encode(a, b)
+            t1 = perf_counter()
+            step = self._array.step(enc.pulses)
+            t2 = perf_counter()
+            rois = self._cues.detect(step.active, enc.absdiff, enc.common_mode)
+            t3 = perf_counter()
+            t["grid_encode"], t["chip"], t["cues"] = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
+            res.chip, res.pulses, res.rois = step, enc.pulses, rois
+            res.roi_fraction = roi_fraction(rois, frame.shape)
+            t0 = perf_counter()
+            flow = self.engine.calc_rois(a, b, rois)
+        else:
+            res.roi_fraction = 1.0
+            t0 = perf_counter()
+            flow = self.engine.calc(a, b)
+        t["inference"] = (perf_counter() - t0) * 1e3
+        res.flow = flow
+        for task in self.tasks:
+            t0 = perf_counter()
+            if task == "prediction":
+                res.prediction = self.runner.predict(a, flow, rois)
+            elif task == "segmentation":
+                res.mask = self.runner.segment(flow, rois)
+            else:
+                res.boxes = self.runner.track(flow, rois)
+            t[task] = (perf_counter() - t0) * 1e3
+        if self.score:
+            res.scores = self._scores(prev, frame, res)
+        return res
+
+    def _scores(self, prev: Frame, cur: Frame, res: FrameResult) -> dict[str, float | None]:
+        s: dict[str, float | None] = {"epe_moving": None, "epe_all": None, "ssim": None,
+                                      "pa": None, "iou": None, "recall": None}
+        assert res.flow is not None
+        gt = prev.gt
+        if gt is not None and gt.flow is not None:
+            moving = gt.moving_flow_mask()
+            s["epe_moving"] = metrics.epe(res.flow, gt.flow, moving)
+            s["epe_all"] = metrics.epe(res.flow, gt.flow, gt.flow_valid)
+        if res.prediction is not None:
+            s["ssim"] = metrics.ssim(res.prediction, cur.image)
+        if gt is not None and gt.mask is not None:
+            if res.mask is not None:
+                s["pa"] = metrics.pixel_accuracy(res.mask, gt.mask)
+            if "tracking" in self.tasks:
+                s["iou"] = metrics.boxes_iou(res.boxes, gt.boxes)
+            if self.mode == "neuromorphic":
+                truth = gt.mask | cur.gt.mask if cur.gt is not None and cur.gt.mask is not None \
+                    else gt.mask
+                s["recall"] = metrics.roi_recall(truth, res.rois)
+        return s

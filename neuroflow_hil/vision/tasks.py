@@ -1,0 +1,115 @@
+"""The paper's downstream tasks on a flow field, over the whole frame or over ROIs only.
+
+- motion prediction: the frame at t is predicted from the frame at t-1 and the flow by a Lanczos
+  warp (cv2.INTER_LANCZOS4); scored by SSIM against the real frame t;
+- segmentation: flow -> polar (magnitude, angle) -> HSV (hue = direction, value = speed) ->
+  threshold -> erosion -> dilation -> mask; scored by pixel accuracy;
+- tracking: polar -> threshold -> morphological opening -> contours -> boxes -> non-maximum
+  suppression; scored by IoU against the true boxes.
+
+`rois=None` is the conventional mode (the whole frame); a list restricts the work to the ROIs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from neuroflow_hil.vision.cues import Roi
+from neuroflow_hil.vision.frames import Box
+
+TASKS = ("prediction", "segmentation", "tracking")
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    min_speed_px: float = 1.0  # segmentation / tracking: slower pixels are background
+    vmax_px: float = 16.0  # speed that maps to HSV value 255
+    kernel: int = 3  # erosion / dilation kernel (segmentation)
+    open_kernel: int = 5  # opening kernel (tracking)
+    min_box_area: int = 40  # px: smaller contours are noise
+    nms_iou: float = 0.3
+
+
+def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
+    if rois is None:
+        return [(slice(0, shape[0]), slice(0, shape[1]))]
+    return [r.slices() for r in rois]
+
+
+def flow_hsv(flow: NDArray[np.float32], vmax_px: float) -> NDArray[np.uint8]:
+    """Polar coordinates of the flow as an HSV image: hue = direction, value = speed."""
+    mag, ang = cv2.cartToPolar(flow[..., 0], flow[..., 1], angleInDegrees=True)
+    hsv = np.empty((*flow.shape[:2], 3), np.uint8)
+    hsv[..., 0] = (ang * 0.5).astype(np.uint8)
+    hsv[..., 1] = 255
+    hsv[..., 2] = np.clip(mag * (255.0 / vmax_px), 0, 255).astype(np.uint8)
+    return hsv
+
+
+def _speed_mask(flow: NDArray[np.float32], p: TaskParams) -> NDArray[np.uint8]:
+    hsv = flow_hsv(flow, p.vmax_px)
+    v_lo = int(np.ceil(p.min_speed_px * 255.0 / p.vmax_px))
+    return cv2.inRange(hsv, (0, 0, v_lo), (180, 255, 255))
+
+
+class Tasks:
+    def __init__(self, params: TaskParams | None = None) -> None:
+        self.p = params or TaskParams()
+        self._k_seg = np.ones((self.p.kernel, self.p.kernel), np.uint8)
+        self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.open_kernel,) * 2)
+
+    def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> NDArray[np.bool_]:
+        mask = np.zeros(flow.shape[:2], np.uint8)
+        for ys, xs in _regions(flow.shape[:2], rois):
+            m = _speed_mask(flow[ys, xs], self.p)
+            m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
+            mask[ys, xs] = m
+        return mask > 0
+
+    def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> list[Box]:
+        boxes: list[list[int]] = []
+        for ys, xs in _regions(flow.shape[:2], rois):
+            m = cv2.morphologyEx(_speed_mask(flow[ys, xs], self.p), cv2.MORPH_OPEN, self._k_open)
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            for c in contours:
+                x, y, w, h = cv2.boundingRect(c)
+                if w * h >= self.p.min_box_area:
+                    boxes.append([x + xs.start, y + ys.start, w, h])
+        if len(boxes) < 2:
+            return [tuple(b) for b in boxes]  # type: ignore[misc]
+        scores = [float(b[2] * b[3]) for b in boxes]
+        keep = cv2.dnn.NMSBoxes(boxes, scores, 0.0, self.p.nms_iou)
+        return [tuple(boxes[int(i)]) for i in np.asarray(keep).ravel()]  # type: ignore[misc]
+
+    def predict(
+        self, prev: NDArray[np.uint8], flow: NDArray[np.float32], rois: Sequence[Roi] | None
+    ) -> NDArray[np.uint8]:
+        """Frame t predicted from frame t-1 and the flow t-1 -> t.
+
+        The flow lives on frame t-1's grid; a backward warp needs it on frame t's grid, so the
+        moving pixels' flow is first splatted to where they land (nearest pixel), then frame
+        t-1 is sampled with Lanczos interpolation at x - flow.
+        """
+        out = prev.copy()
+        H, W = prev.shape[:2]
+        for ys, xs in _regions((H, W), rois):
+            f = flow[ys, xs]
+            h, w = f.shape[:2]
+            back = f.copy()
+            mag2 = f[..., 0] ** 2 + f[..., 1] ** 2
+            yy, xx = np.nonzero(mag2 >= 0.25)
+            if yy.size:
+                fu, fv = f[yy, xx, 0], f[yy, xx, 1]
+                tx = np.clip(np.rint(xx + fu).astype(np.int64), 0, w - 1)
+                ty = np.clip(np.rint(yy + fv).astype(np.int64), 0, h - 1)
+                back[ty, tx, 0], back[ty, tx, 1] = fu, fv
+            gx, gy = np.meshgrid(np.arange(w, dtype=np.float32) + xs.start,
+                                 np.arange(h, dtype=np.float32) + ys.start)
+            out[ys, xs] = cv2.remap(prev, gx - back[..., 0], gy - back[..., 1],
+                                    cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
+        return out
