@@ -19,6 +19,9 @@ from neuroflow_hil.characterization.store import PointArrays, RunRecord
 
 F64 = NDArray[np.float64]
 
+#: |ΔG| below this is read noise on a low state (1 % of ~1e-9 A plus the floor, at 1 V).
+DELTA_G_NOISE_S = 1e-10
+
 
 def _cell(rec: RunRecord) -> tuple[int, int]:
     c = rec.params.get("cell", [0, 0])
@@ -163,7 +166,10 @@ def _delta_g(rec: RunRecord, pts: PointArrays, key: str) -> dict[str, Any]:
     return {
         f"{key}s": xs.tolist(),
         "delta_g_s": dg.tolist(),
-        "delta_g_grows": bool(np.all(np.diff(dg[order]) > 0)),
+        # Grows: never falls by more than the read noise of a low state, and spans > 100x.
+        "delta_g_grows": bool(
+            np.all(np.diff(dg[order]) > -DELTA_G_NOISE_S) and dg.max() > 100 * max(dg.min(), DELTA_G_NOISE_S)
+        ),
         "delta_g_span": float(dg.max() / max(dg.min(), 1e-30)),
         "vds_v": vds,
     }

@@ -207,6 +207,12 @@ TRANSFER = Procedure(
 # ----- pulse train -------------------------------------------------------------------------
 def _train_plan(p: dict[str, Any], cell: tuple[int, int]) -> list[Block]:
     def run(chip: Chip, cb: Callable, first: int) -> None:
+        # Start from a depressed state of this device only, as the variation train does
+        # for the whole array, so the train does not depend on what ran before.
+        reset = np.zeros(chip.shape)
+        reset[cell] = abs(p["reset_v"])
+        for _ in range(p["n_pulses"]):
+            chip.apply_pulses(reset, p["width_s"])
         proto.pulse_train(
             chip, p["n_pulses"], p["amplitude_v"], p["width_s"], p["vds_v"], [cell], on_point=cb
         )
@@ -227,13 +233,14 @@ PULSE_TRAIN = Procedure(
         Param("amplitude_v", 7.5, "pulse amplitude (applied as -V then +V)", "V"),
         Param("width_s", 1e-3, "pulse width", "s"),
         Param("vds_v", 1.0, "read drain bias", "V"),
+        Param("reset_v", 7.5, "|V| of the depressing start pulses (as many as the train has)", "V"),
     ),
     x_name="pulse",
     x_unit="",
     single_cell=True,
     plan=_train_plan,
     budget=lambda p: {
-        "gate_v": [abs(p["amplitude_v"])],
+        "gate_v": [abs(p["amplitude_v"]), abs(p["reset_v"])],
         "width_s": [p["width_s"]],
         "vds_v": [p["vds_v"]],
     },
@@ -698,10 +705,11 @@ def run_procedure(
                 block.run(tap, on_point, start)
             before += block.size
             advance_to(before)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         bar.close()
         _make_safe(chip)
         store.finish(run_id, "aborted", "interrupted by the user")
+        exc.run_id = run_id  # type: ignore[attr-defined]  # for the caller's message
         raise
     except BaseException as exc:
         bar.close()
