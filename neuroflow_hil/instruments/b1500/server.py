@@ -1,0 +1,100 @@
+"""Serve a `SimulatedB1500` on a local TCP socket, reachable as a VISA SOCKET resource.
+
+Commands end with LF (CR/LF accepted); replies end with CR/LF like the instrument's GPIB/LAN
+output, so pyvisa clients set `read_termination="\\r\\n"`. Every connection talks to the same
+instrument state, one command line at a time.
+"""
+
+from __future__ import annotations
+
+import socket
+import socketserver
+import threading
+from types import TracebackType
+
+from neuroflow_hil.instruments.b1500.simulator import SimulatedB1500
+
+
+def resource_string(host: str, port: int) -> str:
+    return f"TCPIP0::{host}::{port}::SOCKET"
+
+
+def _quick_ack(sock: socket.socket) -> None:
+    """ACK at once: a client that writes a command and then a query (FLEX's "command, then
+    ERRX?") with Nagle on would otherwise wait for the delayed ACK, ~40 ms per command."""
+    if hasattr(socket, "TCP_QUICKACK"):
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
+
+
+class _Handler(socketserver.BaseRequestHandler):
+    server: _Server
+
+    def handle(self) -> None:
+        sock: socket.socket = self.request
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        instrument = self.server.instrument
+        pending = b""
+        while True:
+            _quick_ack(sock)
+            try:
+                chunk = sock.recv(65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            pending += chunk
+            while b"\n" in pending:
+                raw, pending = pending.split(b"\n", 1)
+                line = raw.decode("ascii", errors="replace").strip()
+                if not line:
+                    continue
+                reply = instrument.handle(line)
+                if reply is not None:
+                    sock.sendall(reply.encode("ascii") + b"\r\n")
+
+
+class _Server(socketserver.ThreadingTCPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self, addr: tuple[str, int], instrument: SimulatedB1500) -> None:
+        self.instrument = instrument
+        super().__init__(addr, _Handler)
+
+
+class B1500Server:
+    """A running simulated instrument: `with B1500Server(sim) as srv: open(srv.resource)`."""
+
+    def __init__(self, instrument: SimulatedB1500, host: str = "127.0.0.1", port: int = 0):
+        self.instrument = instrument
+        self._server = _Server((host, port), instrument)
+        self.host, self.port = self._server.server_address[:2]
+        self._thread: threading.Thread | None = None
+
+    @property
+    def resource(self) -> str:
+        return resource_string(str(self.host), int(self.port))
+
+    def start(self) -> B1500Server:
+        self._thread = threading.Thread(
+            target=self._server.serve_forever, name="b1500-sim", daemon=True
+        )
+        self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        self._server.serve_forever()
+
+    def stop(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def __enter__(self) -> B1500Server:
+        return self.start()
+
+    def __exit__(
+        self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop()
