@@ -6,6 +6,7 @@
 #ifndef NF_ANALOG_BOARD_H
 #define NF_ANALOG_BOARD_H
 
+#include <stdbool.h>
 #include <stdint.h>
 
 #include "board.h"
@@ -29,5 +30,7 @@ int nf_analog_convert(int16_t codes[NF_BOARD_CHANNELS]);
 float nf_analog_code_to_amps(int16_t code, uint8_t g);
 /* Channel of cell (row, col), from the board's channel map. */
 uint8_t nf_analog_channel_of_cell(uint8_t row, uint8_t col);
+/* True once hal_analog.c refused a gate or bias value (it then held that output at 0 V). */
+bool nf_hal_analog_fault(void);
 
 #endif

@@ -1,0 +1,61 @@
+/* The analog part of hal.h (gate DACs, pulse switches, drain bias, TIA gains, ADCs) for every
+ * port whose board is a neuroflow board: the real one (SPI registers under spi_bus.h) and the
+ * emulated ones (the analog bridge under spi_bus.h). */
+#include <stdbool.h>
+
+#include "analog_board.h"
+#include "hal.h"
+
+static bool gate_fault;
+
+void hal_gate_set_mv(uint16_t channel, int32_t mv)
+{
+    /* the core checked the limit; a refusal here means a core bug, so keep the gate at 0 V */
+    if (channel >= NF_BOARD_CHANNELS || nf_analog_set_gate_mv((uint8_t)channel, mv) != 0) {
+        gate_fault = true;
+        if (channel < NF_BOARD_CHANNELS) {
+            nf_analog_set_gate_mv((uint8_t)channel, 0);
+        }
+    }
+}
+
+void hal_switch_set(const uint8_t *closed)
+{
+    uint32_t mask = 0;
+    for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS && ch < 32; ch++) {
+        if (closed[ch / 8] >> (ch % 8) & 1u) {
+            mask |= 1u << ch;
+        }
+    }
+    nf_analog_set_switches(mask);
+}
+
+void hal_bias_set_mv(int32_t mv)
+{
+    if (nf_analog_set_vds_mv(mv) != 0) {
+        gate_fault = true;
+        nf_analog_set_vds_mv(0);
+    }
+}
+
+void hal_tia_set_gains(const uint8_t *gain_index)
+{
+    nf_analog_set_gains(gain_index);
+}
+
+bool hal_adc_convert(int32_t *codes)
+{
+    int16_t raw[NF_BOARD_CHANNELS];
+    if (nf_analog_convert(raw) != 0) {
+        return false;
+    }
+    for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
+        codes[ch] = raw[ch];
+    }
+    return true;
+}
+
+bool nf_hal_analog_fault(void)
+{
+    return gate_fault;
+}
