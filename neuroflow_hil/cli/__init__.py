@@ -18,6 +18,7 @@ from neuroflow_hil.driver.errors import ChipError
 _COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "neuroflow_hil.cli.info": ("info",),
     "neuroflow_hil.cli.demo": ("demo",),
+    "neuroflow_hil.cli.bench": ("bench",),
     "neuroflow_hil.cli.characterize": ("characterize",),
     "neuroflow_hil.cli.runs": ("runs",),
 }

@@ -1,0 +1,37 @@
+"""`neuroflow-hil bench`: conventional vs neuromorphic optical flow on the same frames."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from neuroflow_hil.cli.info import CHIP_OPTION_HELP
+from neuroflow_hil.vision.bench import format_table, run_bench
+
+
+@click.command()
+@click.option("--source", required=True,
+              help="Frames: synthetic:vehicle|uav|pingpong|grasp, a video, an image folder, camera:N.")
+@click.option("--gt", default=None, help="Ground truth: a folder of PNG masks or a .flo file.")
+@click.option("--chip", "chip_url", default="sim://", show_default=True, help=CHIP_OPTION_HELP)
+@click.option("--flow", "flow", default="farneback,dis-fast", show_default=True,
+              help="Comma-separated engines: farneback, dis-ultrafast, dis-fast, dis-medium, "
+                   "tvl1, deepflow (opencv-contrib), raft:WEIGHTS.pt.")
+@click.option("--frames", default=30, show_default=True, type=click.IntRange(2, None),
+              help="Frames to read from the source.")
+@click.option("--threads", default=1, show_default=True, type=click.IntRange(1, None),
+              help="OpenCV threads (both modes).")
+@click.option("--roi-workers", default=1, show_default=True, type=click.IntRange(1, None),
+              help="ROIs computed concurrently in the neuromorphic mode.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
+          roi_workers: int, as_json: bool) -> None:
+    """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
+    engines = [e.strip() for e in flow.split(",") if e.strip()]
+    result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
+                       threads=threads, roi_workers=roi_workers, progress=not as_json)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        click.echo(format_table(result))
