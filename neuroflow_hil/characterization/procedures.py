@@ -673,7 +673,9 @@ def run_procedure(
         store.mark_resumed(run_id, chip.url, meta["chip_info"])
 
     tap = _Tap(chip)
-    bar = tqdm(total=total, desc=f"run {run_id} {name}", unit="step", disable=not progress, leave=False)
+    bar = tqdm(
+        total=total, desc=f"run {run_id} {name}", unit="step", disable=None if progress else True, leave=False
+    )
 
     def advance_to(steps_done: int) -> None:
         bar.update(max(steps_done - bar.n, 0))
@@ -729,3 +731,24 @@ def _make_safe(chip: Chip) -> None:
 
 def _jsonable(params: dict[str, Any]) -> dict[str, Any]:
     return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in params.items()}
+
+
+def collect_points(
+    chip: Chip, name: str, given: dict[str, Any] | None = None, cell: tuple[int, int] = (0, 0)
+) -> list[Point]:
+    """Run a procedure and return its points without storing them (model replays, tests)."""
+    proc = get_procedure(name)
+    params = proc.resolve(given or {})
+    check_cell(cell, chip.shape)
+    check_budget(proc, params, chip.limits)
+    tap = _Tap(chip)
+    out: list[Point] = []
+    for block in proc.plan(params, cell):
+
+        def on_point(index: int, record: dict[str, float], block: Block = block) -> None:
+            reads, tap.reads = tap.reads, []
+            out.extend(proc.to_points(params, cell, block.offset + index, record, reads))
+
+        tap.reads = []
+        block.run(tap, on_point, 0)
+    return out

@@ -160,7 +160,7 @@ def _make_command(proc: Procedure) -> click.Command:
         )
         for p in proc.params
     ]
-    cmd = click.Command(proc.name, callback=_common(callback), help=proc.summary, short_help=proc.summary)
+    cmd = click.command(proc.name, help=proc.summary, short_help=proc.summary)(_common(callback))
     cmd.params.extend(params)
     return cmd
 
