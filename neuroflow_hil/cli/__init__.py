@@ -21,6 +21,7 @@ _COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "neuroflow_hil.cli.bench": ("bench",),
     "neuroflow_hil.cli.characterize": ("characterize",),
     "neuroflow_hil.cli.runs": ("runs",),
+    "neuroflow_hil.cli.calibrate": ("calibrate",),
 }
 
 
