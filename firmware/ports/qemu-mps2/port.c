@@ -1,0 +1,178 @@
+/* The qemu-mps2 port: hal.h on the mps2-an385/an386 CMSDK peripherals. UART0 carries the host
+ * protocol, UART1 the analog bridge to the simulated chip (firmware/BRIDGE.md), TIMER1 is a
+ * free-running 25 MHz clock extended to 64 bits, SysTick wakes the main loop every 1 ms for
+ * the watchdog, and the pulse timer is TIMER0 (NF_QEMU_REALTIME_TIMER) or virtual time.
+ *
+ * Virtual time (default): the analog side is simulated, so a pulse's width and a TIA's
+ * settling need not pass in real time. The port keeps an offset added to the hardware clock
+ * and jumps it to each timer deadline, which makes pulse widths exact and runs fast. */
+#include <stdbool.h>
+
+#include "analog_bridge.h"
+#include "board.h"
+#include "cmsdk.h"
+#include "hal.h"
+#include "nf_core.h"
+#include "uart.h"
+
+#define TIMER1_BASE 0x40001000u
+#define NS_PER_TICK (1000000000u / NF_SYSCLK_HZ) /* 40 ns at 25 MHz */
+
+static uint64_t hw_ticks_hi;
+static uint32_t hw_last_raw;
+static uint64_t virt_ns;
+static volatile bool timer_due;
+static uint64_t timer_deadline;
+
+/* ----- time ------------------------------------------------------------------------------ */
+static uint64_t hw_ns(void)
+{
+    /* TIMER1 counts down from 0xFFFFFFFF; called at least every 1 ms, far below its 171 s wrap. */
+    uint32_t raw = 0xFFFFFFFFu - NF_TIMER_VALUE(TIMER1_BASE);
+    if (raw < hw_last_raw) {
+        hw_ticks_hi += 1ull << 32;
+    }
+    hw_last_raw = raw;
+    return (hw_ticks_hi + raw) * NS_PER_TICK;
+}
+
+uint64_t hal_time_ns(void)
+{
+    return hw_ns() + virt_ns;
+}
+
+void hal_delay_ns(uint64_t ns)
+{
+    virt_ns += ns; /* simulated TIAs settle in simulated time */
+}
+
+void hal_idle_ns(uint64_t ns)
+{
+    nf_bridge_skip_ns(ns);
+}
+
+uint8_t hal_capabilities(void)
+{
+    return NF_CAP_VIRTUAL_TIME;
+}
+
+void nf_systick_handler(void)
+{
+    /* only wakes the main loop from WFI */
+}
+
+/* ----- pulse timer ----------------------------------------------------------------------- */
+#ifdef NF_QEMU_REALTIME_TIMER
+void nf_timer0_handler(void)
+{
+    NF_TIMER_INT(NF_TIMER0_BASE) = 1u;
+    NF_TIMER_CTRL(NF_TIMER0_BASE) = 0;
+    timer_due = true;
+}
+
+void hal_timer_start_ns(uint64_t ns)
+{
+    uint64_t ticks = ns / NS_PER_TICK;
+    NF_TIMER_CTRL(NF_TIMER0_BASE) = 0;
+    NF_TIMER_INT(NF_TIMER0_BASE) = 1u;
+    timer_due = false;
+    NF_TIMER_VALUE(NF_TIMER0_BASE) = ticks > 0xFFFFFFFFull ? 0xFFFFFFFFu : (ticks ? (uint32_t)ticks : 1u);
+    NF_TIMER_RELOAD(NF_TIMER0_BASE) = 0xFFFFFFFFu;
+    NF_TIMER_CTRL(NF_TIMER0_BASE) = NF_TIMER_CTRL_EN | NF_TIMER_CTRL_IRQEN;
+}
+
+void hal_timer_cancel(void)
+{
+    NF_TIMER_CTRL(NF_TIMER0_BASE) = 0;
+    timer_due = false;
+}
+#else
+void hal_timer_start_ns(uint64_t ns)
+{
+    timer_deadline = hal_time_ns() + ns;
+    timer_due = true;
+}
+
+void hal_timer_cancel(void)
+{
+    timer_due = false;
+}
+#endif
+
+/* ----- host link, watchdog --------------------------------------------------------------- */
+void hal_uart_write(const uint8_t *buf, size_t n)
+{
+    nf_uart_write(NF_UART0_BASE, buf, n);
+}
+
+void hal_wdt_kick(void)
+{
+    /* QEMU's image has no independent watchdog worth arming: a hung emulator is killed by
+     * the launcher, and the core's host watchdog still returns the gates to 0 V. */
+}
+
+/* ----- analog bridge transport ----------------------------------------------------------- */
+void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
+{
+    nf_uart_write(NF_UART1_BASE, buf, n);
+}
+
+void nf_bridge_port_read(uint8_t *buf, uint16_t n)
+{
+    nf_uart_read_blocking(NF_UART1_BASE, buf, n);
+}
+
+uint64_t nf_bridge_port_time_ns(void)
+{
+    return hal_time_ns();
+}
+
+/* ----- main loop ------------------------------------------------------------------------- */
+static void clocks_init(void)
+{
+    NF_TIMER_CTRL(TIMER1_BASE) = 0;
+    NF_TIMER_RELOAD(TIMER1_BASE) = 0xFFFFFFFFu;
+    NF_TIMER_VALUE(TIMER1_BASE) = 0xFFFFFFFFu;
+    NF_TIMER_CTRL(TIMER1_BASE) = NF_TIMER_CTRL_EN;
+    NF_SYST_RVR = NF_SYSCLK_HZ / 1000u - 1u;
+    NF_SYST_CVR = 0;
+    NF_SYST_CSR = 0x7u; /* processor clock, interrupt, enable */
+#ifdef NF_QEMU_REALTIME_TIMER
+    NF_NVIC_ISER0 = 1u << NF_IRQ_TIMER0;
+#endif
+}
+
+int main(void)
+{
+    nf_uart_init(NF_UART1_BASE, -1);
+    clocks_init();
+    uint8_t channels = 0;
+    while (nf_bridge_hello(&channels) != 0) {
+        /* a mismatched answer: ask again; the bridge logs what it saw */
+    }
+    nf_core_init();
+    nf_uart_init(NF_UART0_BASE, NF_IRQ_UART0_RX);
+    uint8_t chunk[256];
+    for (;;) {
+        size_t n = nf_uart0_take(chunk, sizeof chunk);
+        if (n) {
+            nf_core_rx(chunk, n);
+        }
+        if (timer_due) {
+#ifndef NF_QEMU_REALTIME_TIMER
+            uint64_t now = hal_time_ns();
+            if (timer_deadline > now) {
+                virt_ns += timer_deadline - now;
+            }
+#endif
+            timer_due = false;
+            nf_core_timer_expired();
+        }
+        nf_core_poll();
+        nf_irq_disable();
+        if (!nf_uart0_pending() && !timer_due) {
+            nf_wfi(); /* SysTick or a received byte wakes us */
+        }
+        nf_irq_enable();
+    }
+}

@@ -1,0 +1,66 @@
+#include "uart.h"
+
+#include "cmsdk.h"
+
+/* QEMU's CMSDK UART holds one received byte and back-pressures the socket until it is read,
+ * so a ring this size only has to absorb one host frame while the core is busy. */
+#define RING_SIZE 4096u
+static volatile uint8_t ring[RING_SIZE];
+static volatile uint32_t ring_head, ring_tail;
+
+void nf_uart_init(uint32_t base, int rx_irq)
+{
+    NF_UART_BAUDDIV(base) = 16u; /* the smallest divider the CMSDK UART accepts */
+    NF_UART_CTRL(base) = NF_UART_CTRL_TXEN | NF_UART_CTRL_RXEN | (rx_irq >= 0 ? NF_UART_CTRL_RXIRQ : 0u);
+    if (rx_irq >= 0) {
+        NF_NVIC_ISER0 = 1u << rx_irq;
+    }
+}
+
+void nf_uart_write(uint32_t base, const uint8_t *buf, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        while (NF_UART_STATE(base) & NF_UART_STATE_TXFULL) {
+        }
+        NF_UART_DATA(base) = buf[i];
+    }
+}
+
+void nf_uart_read_blocking(uint32_t base, uint8_t *buf, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        while (!(NF_UART_STATE(base) & NF_UART_STATE_RXFULL)) {
+        }
+        buf[i] = (uint8_t)NF_UART_DATA(base);
+    }
+}
+
+void nf_uart0_rx_handler(void)
+{
+    /* Clear first: a byte that lands while we drain raises the interrupt again instead of
+     * being stranded until the next one. */
+    NF_UART_INT(NF_UART0_BASE) = NF_UART_INT_RX;
+    while (NF_UART_STATE(NF_UART0_BASE) & NF_UART_STATE_RXFULL) {
+        uint8_t b = (uint8_t)NF_UART_DATA(NF_UART0_BASE);
+        uint32_t next = (ring_head + 1u) % RING_SIZE;
+        if (next != ring_tail) {
+            ring[ring_head] = b;
+            ring_head = next;
+        } /* else dropped: the protocol's CRC and retries recover */
+    }
+}
+
+size_t nf_uart0_take(uint8_t *buf, size_t max)
+{
+    size_t n = 0;
+    while (n < max && ring_tail != ring_head) {
+        buf[n++] = ring[ring_tail];
+        ring_tail = (ring_tail + 1u) % RING_SIZE;
+    }
+    return n;
+}
+
+int nf_uart0_pending(void)
+{
+    return ring_tail != ring_head;
+}
