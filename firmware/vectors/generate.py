@@ -44,7 +44,7 @@ MAX_PAYLOAD = 1024
 def cobs_encode(data: bytes) -> bytes:
     out = bytearray()
     block = bytearray()
-    for b in data:
+    for i, b in enumerate(data):
         if b == 0:
             out.append(len(block) + 1)
             out += block
@@ -55,6 +55,9 @@ def cobs_encode(data: bytes) -> bytes:
                 out.append(255)
                 out += block
                 block.clear()
+                if i == len(data) - 1:
+                    # canonical COBS: no empty group after a full block that ends the input
+                    return bytes(out)
     out.append(len(block) + 1)
     out += block
     return bytes(out)
