@@ -12,18 +12,18 @@ static uint32_t switch_mask;
 #define ADC_PER NF_ADC_CHANNELS_PER_DEVICE
 #define ADC_BUSY_POLLS 1000u
 
-void nf_analog_set_switches(uint32_t mask)
+void nf_board_set_switches(uint32_t mask)
 {
     switch_mask = mask & ((NF_BOARD_CHANNELS >= 32) ? 0xFFFFFFFFu : ((1u << NF_BOARD_CHANNELS) - 1u));
     nf_adg1414_set(NF_DEV_SWITCH, switch_mask, NF_SWITCH_DEVICES);
 }
 
-uint32_t nf_analog_switches(void)
+uint32_t nf_board_switches(void)
 {
     return switch_mask;
 }
 
-int nf_analog_set_gate_mv(uint8_t channel, int32_t mv)
+int nf_board_set_gate_mv(uint8_t channel, int32_t mv)
 {
     if (channel >= NF_BOARD_CHANNELS || mv > NF_LIMIT_VGS_MAX_ABS_MV || mv < -NF_LIMIT_VGS_MAX_ABS_MV) {
         return -1;
@@ -32,7 +32,7 @@ int nf_analog_set_gate_mv(uint8_t channel, int32_t mv)
     return 0;
 }
 
-int nf_analog_set_vds_mv(int32_t mv)
+int nf_board_set_vds_mv(int32_t mv)
 {
     if (mv < NF_LIMIT_VDS_MIN_MV || mv > NF_LIMIT_VDS_MAX_MV) {
         return -1;
@@ -42,17 +42,17 @@ int nf_analog_set_vds_mv(int32_t mv)
     return 0;
 }
 
-void nf_analog_safe(void)
+void nf_board_safe(void)
 {
     /* Switches first: the gates go to 0 V at once, whatever the DACs still hold. */
-    nf_analog_set_switches(0);
+    nf_board_set_switches(0);
     for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
-        nf_analog_set_gate_mv(ch, 0);
+        nf_board_set_gate_mv(ch, 0);
     }
-    nf_analog_set_vds_mv(NF_LIMIT_VDS_MIN_MV > 0 ? NF_LIMIT_VDS_MIN_MV : 0);
+    nf_board_set_vds_mv(NF_LIMIT_VDS_MIN_MV > 0 ? NF_LIMIT_VDS_MIN_MV : 0);
 }
 
-void nf_analog_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS])
+void nf_board_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS])
 {
     uint32_t word = 0;
     for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS && ch < 16; ch++) {
@@ -63,7 +63,7 @@ void nf_analog_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS])
     nf_spi_write(NF_DEV_GAIN, tx, sizeof tx);
 }
 
-int nf_analog_convert(int16_t codes[NF_BOARD_CHANNELS])
+int nf_board_convert(int16_t codes[NF_BOARD_CHANNELS])
 {
     if (nf_ad7606_convert(ADC_BUSY_POLLS) != 0) {
         return -1;
@@ -78,7 +78,7 @@ int nf_analog_convert(int16_t codes[NF_BOARD_CHANNELS])
     return 0;
 }
 
-float nf_analog_code_to_amps(int16_t code, uint8_t g)
+float nf_board_code_to_amps(int16_t code, uint8_t g)
 {
     if (g >= NF_TIA_GAIN_COUNT) {
         g = NF_TIA_GAIN_COUNT - 1;
@@ -87,18 +87,18 @@ float nf_analog_code_to_amps(int16_t code, uint8_t g)
     return volts / tia_gain[g];
 }
 
-uint8_t nf_analog_channel_of_cell(uint8_t row, uint8_t col)
+uint8_t nf_board_channel_of_cell(uint8_t row, uint8_t col)
 {
     return channel_of_cell[row * NF_BOARD_COLS + col];
 }
 
-void nf_analog_init(void)
+void nf_board_init(void)
 {
     for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         nf_ltc2688_set_span(NF_DEV_GATE_DAC, ch, NF_DAC_SPAN_CODE);
     }
     nf_ltc2688_set_span(NF_DEV_BIAS_DAC, NF_BIAS_DAC_CHANNEL, NF_BIAS_DAC_SPAN_CODE);
     uint8_t g[NF_BOARD_CHANNELS] = {0};
-    nf_analog_set_gains(g);
-    nf_analog_safe();
+    nf_board_set_gains(g);
+    nf_board_safe();
 }

@@ -12,25 +12,25 @@
 #include "board.h"
 
 /* Spans, all gates and the drain bias to 0 V, all switches open, lowest TIA gain. */
-void nf_analog_init(void);
+void nf_board_init(void);
 /* Every switch open, every gate DAC and the drain bias at 0 V. */
-void nf_analog_safe(void);
+void nf_board_safe(void);
 /* Stages a gate voltage (DAC output updated, switch untouched). -1 if beyond the limit. */
-int nf_analog_set_gate_mv(uint8_t channel, int32_t mv);
+int nf_board_set_gate_mv(uint8_t channel, int32_t mv);
 /* Closes the switches of the channels in `mask`, opens the others. */
-void nf_analog_set_switches(uint32_t mask);
-uint32_t nf_analog_switches(void);
+void nf_board_set_switches(uint32_t mask);
+uint32_t nf_board_switches(void);
 /* Drain bias; -1 if outside NF_LIMIT_VDS_MIN_MV..NF_LIMIT_VDS_MAX_MV. */
-int nf_analog_set_vds_mv(int32_t mv);
+int nf_board_set_vds_mv(int32_t mv);
 /* TIA gain index per channel (0 = lowest gain = largest currents). */
-void nf_analog_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS]);
+void nf_board_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS]);
 /* One simultaneous conversion of every channel. -1 on an ADC fault. */
-int nf_analog_convert(int16_t codes[NF_BOARD_CHANNELS]);
+int nf_board_convert(int16_t codes[NF_BOARD_CHANNELS]);
 /* Current in amperes from an ADC code taken at TIA gain index g. */
-float nf_analog_code_to_amps(int16_t code, uint8_t g);
+float nf_board_code_to_amps(int16_t code, uint8_t g);
 /* Channel of cell (row, col), from the board's channel map. */
-uint8_t nf_analog_channel_of_cell(uint8_t row, uint8_t col);
+uint8_t nf_board_channel_of_cell(uint8_t row, uint8_t col);
 /* True once hal_analog.c refused a gate or bias value (it then held that output at 0 V). */
-bool nf_hal_analog_fault(void);
+bool nf_board_fault(void);
 
 #endif

@@ -11,10 +11,10 @@ static bool gate_fault;
 void hal_gate_set_mv(uint16_t channel, int32_t mv)
 {
     /* the core checked the limit; a refusal here means a core bug, so keep the gate at 0 V */
-    if (channel >= NF_BOARD_CHANNELS || nf_analog_set_gate_mv((uint8_t)channel, mv) != 0) {
+    if (channel >= NF_BOARD_CHANNELS || nf_board_set_gate_mv((uint8_t)channel, mv) != 0) {
         gate_fault = true;
         if (channel < NF_BOARD_CHANNELS) {
-            nf_analog_set_gate_mv((uint8_t)channel, 0);
+            nf_board_set_gate_mv((uint8_t)channel, 0);
         }
     }
 }
@@ -27,26 +27,26 @@ void hal_switch_set(const uint8_t *closed)
             mask |= 1u << ch;
         }
     }
-    nf_analog_set_switches(mask);
+    nf_board_set_switches(mask);
 }
 
 void hal_bias_set_mv(int32_t mv)
 {
-    if (nf_analog_set_vds_mv(mv) != 0) {
+    if (nf_board_set_vds_mv(mv) != 0) {
         gate_fault = true;
-        nf_analog_set_vds_mv(0);
+        nf_board_set_vds_mv(0);
     }
 }
 
 void hal_tia_set_gains(const uint8_t *gain_index)
 {
-    nf_analog_set_gains(gain_index);
+    nf_board_set_gains(gain_index);
 }
 
 bool hal_adc_convert(int32_t *codes)
 {
     int16_t raw[NF_BOARD_CHANNELS];
-    if (nf_analog_convert(raw) != 0) {
+    if (nf_board_convert(raw) != 0) {
         return false;
     }
     for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
@@ -55,7 +55,7 @@ bool hal_adc_convert(int32_t *codes)
     return true;
 }
 
-bool nf_hal_analog_fault(void)
+bool nf_board_fault(void)
 {
     return gate_fault;
 }
