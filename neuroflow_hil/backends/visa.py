@@ -31,6 +31,9 @@ from neuroflow_hil.driver.registry import query_params
 from neuroflow_hil.instruments.b1500.driver import B1500, Guard
 from neuroflow_hil.instruments.b1500.limits import check_pulse_width
 
+MAX_STEPS = 10001  # points per WV sweep
+STEP_TOL_V = 1e-6  # the instrument re-computes the steps from start/stop
+
 _OPTIONS = {
     "gate": int, "drain": int, "spgu": int, "board": str, "compliance": float, "timeout": float,
 }
@@ -198,16 +201,27 @@ class VisaChip(Chip):
 
 def _segments(v: NDArray[np.float64]) -> list[tuple[float, float, int, bool]]:
     """Split a gate sequence into linear staircase sweeps the instrument runs on its own
-    timing: (start, stop, steps, double). A whole up-down sweep is one double sweep."""
+    timing: (start, stop, steps, double). An exact up-down sweep is one double sweep; anything
+    else becomes maximal evenly stepped runs (a lone point is a one-step sweep)."""
     n = v.size
-    if n >= 2 and np.allclose(v, np.linspace(v[0], v[-1], n), atol=1e-9):
-        return [(float(v[0]), float(v[-1]), n, False)]
     half = n // 2
-    if n % 2 == 0 and half >= 2:
+    if n % 2 == 0 and 2 <= half <= MAX_STEPS:
         fwd = v[:half]
-        if np.allclose(v[half:], fwd[::-1], atol=1e-9) and np.allclose(
-            fwd, np.linspace(fwd[0], fwd[-1], half), atol=1e-9
-        ):
+        if np.allclose(v[half:], fwd[::-1], atol=STEP_TOL_V) and _is_linear(fwd):
             return [(float(fwd[0]), float(fwd[-1]), half, True)]
-    # Anything else runs point by point, each a one-step sweep with the same dwell.
-    return [(float(x), float(x), 1, False) for x in v]
+    segs = []
+    i = 0
+    while i < n:
+        j = i
+        if i + 1 < n:
+            step = v[i + 1] - v[i]
+            j = i + 1
+            while j + 1 < n and j - i + 1 < MAX_STEPS and abs(v[j + 1] - v[j] - step) <= STEP_TOL_V:
+                j += 1
+        segs.append((float(v[i]), float(v[j]), j - i + 1, False))
+        i = j + 1
+    return segs
+
+
+def _is_linear(v: NDArray[np.float64]) -> bool:
+    return bool(np.allclose(v, np.linspace(v[0], v[-1], v.size), atol=STEP_TOL_V))

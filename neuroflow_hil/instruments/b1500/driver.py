@@ -284,7 +284,9 @@ class B1500:
         wv = cmd.sweep_voltage(source, mode, start_v, stop_v, steps, compliance_a)
         wt = cmd.sweep_timing(hold_s, delay_s)
         self.write(wt)
-        self.write(cmd.sweep_control(abort_at_compliance, 1))
+        # The output stays where the sweep ended (start for a double sweep), so back-to-back
+        # sweeps do not jump the gate.
+        self.write(cmd.sweep_control(abort_at_compliance, 1 if double else 2))
         self.write(wv)
         self.write(cmd.measure_mode(cmd.MeasureMode.STAIRCASE_SWEEP, chans))
         points = steps * (2 if double else 1)

@@ -85,6 +85,10 @@ class B1500Server:
     def serve_forever(self) -> None:
         self._server.serve_forever()
 
+    def stop_listening(self) -> None:
+        """Close the listening socket (after `serve_forever` returned)."""
+        self._server.server_close()
+
     def stop(self) -> None:
         self._server.shutdown()
         self._server.server_close()

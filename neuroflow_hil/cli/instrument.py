@@ -1,0 +1,76 @@
+"""`neuroflow-hil instrument serve b1500 [--port P] [--chip URL] [--cell I,J]`.
+
+Starts the simulated Keysight B1500A on a local TCP socket, wired to one device of a simulated
+chip, prints its VISA resource string (and the matching `visa://` chip URL) and serves until
+stopped with Ctrl-C or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from types import FrameType
+
+import click
+
+from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.driver.registry import open_chip
+
+KINDS = ("b1500",)
+
+
+def _parse_cell(raw: str) -> tuple[int, int]:
+    try:
+        i, j = (int(s) for s in raw.split(","))
+    except ValueError:
+        raise ConfigError(f"--cell must be ROW,COL (e.g. 0,0), got {raw!r}") from None
+    return i, j
+
+
+@click.group()
+def instrument() -> None:
+    """Simulated bench instruments for CI and development."""
+
+
+@instrument.command()
+@click.argument("kind", type=click.Choice(KINDS))
+@click.option("--port", type=click.IntRange(0, 65535), default=5025, show_default=True,
+              help="TCP port (0 = any free port).")
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to listen on.")
+@click.option("--chip", "chip_url", default="sim://?rows=1&cols=1", show_default=True,
+              help="Simulated chip (sim:// URL) whose device the SMUs are wired to.")
+@click.option("--cell", default="0,0", show_default=True, help="Wired device ROW,COL.")
+@click.option("--no-spgu", is_flag=True, help="Leave the B1525A SPGU out of the mainframe.")
+def serve(kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bool) -> None:
+    """Serve a simulated instrument until stopped."""
+    from neuroflow_hil.instruments.b1500.server import B1500Server
+    from neuroflow_hil.instruments.b1500.simulator import DEFAULT_MODULES, SimulatedB1500
+
+    chip = open_chip(chip_url)
+    if not isinstance(chip, SimChip):
+        chip.close()
+        raise ConfigError(f"--chip must be a simulated chip (sim://...), got {chip_url!r}")
+    wired = _parse_cell(cell)
+    if not (0 <= wired[0] < chip.shape[0] and 0 <= wired[1] < chip.shape[1]):
+        raise ConfigError(f"--cell {cell} is outside the {chip.shape[0]}x{chip.shape[1]} chip")
+    modules = tuple(m for m in DEFAULT_MODULES if not (no_spgu and m == "B1525A"))
+    sim = SimulatedB1500(chip, wired, modules, spgu=None if no_spgu else 501)
+    try:
+        server = B1500Server(sim, host, port)
+    except OSError as exc:
+        raise ConfigError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _stop)
+    click.echo(server.resource)
+    click.echo(f"chip URL: visa://{server.resource}", err=True)
+    sys.stdout.flush()
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        click.echo("stopped", err=True)
+    finally:
+        server.stop_listening()
