@@ -68,9 +68,9 @@ def _write_csv(runs: Sequence[tuple[RunRecord, PointArrays]], path: Path) -> Non
 
 
 def _chars(values: Sequence[str], width: int) -> np.ndarray:
-    return np.array([list(v.encode().ljust(width, b"\0")[:width]) for v in values], dtype="S1").reshape(
-        len(values), width
-    )
+    """Fixed-width byte strings as the (n, width) char array classic NetCDF stores text in."""
+    fixed = np.array([v.encode()[:width] for v in values], dtype=f"S{width}")
+    return fixed.view("S1").reshape(len(values), width)
 
 
 def _write_netcdf(runs: Sequence[tuple[RunRecord, PointArrays]], path: Path) -> None:

@@ -1,0 +1,222 @@
+"""The run store: WAL mode, atomic steps, crash safety with real killed subprocesses, resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from neuroflow_hil.characterization.procedures import run_procedure
+from neuroflow_hil.characterization.store import Point, RunStore, default_db_path, iter_runs_arg
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.driver.registry import open_chip
+
+REPO = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-c", "from neuroflow_hil.cli import main; main()"]
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO, **kw
+    )
+
+
+def _committed(db: Path, run_id: int) -> set[tuple[int, int, str, int, int, float]]:
+    """Points another process can see: exactly the committed ones (WAL readers see commits)."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    try:
+        rows = con.execute(
+            "SELECT seq, step, series, row, col, y FROM points WHERE run_id = ? AND NOT superseded",
+            (run_id,),
+        ).fetchall()
+    except sqlite3.OperationalError:
+        rows = []  # schema not created yet
+    finally:
+        con.close()
+    return set(rows)
+
+
+def _wait_for_steps(db: Path, run_id: int, proc: subprocess.Popen, steps: int) -> None:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if db.exists() and len({r[1] for r in _committed(db, run_id)}) >= steps:
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"procedure ended before it could be interrupted: {proc.stderr.read()}")
+        time.sleep(0.005)
+    pytest.fail("procedure stored no points")
+
+
+def test_store_is_wal_and_records_metadata(tmp_path: Path) -> None:
+    db = tmp_path / "runs.db"
+    with RunStore(db) as store:
+        run = store.create_run(
+            "transfer",
+            {"procedure": {"v_max": [10.0]}, "cell": [0, 0]},
+            "sim://",
+            {"rows": 4},
+            3,
+            instrument="sim SIM-0",
+            firmware_version="fw-1",
+            calibration="default",
+        )
+        assert store.add_step(run, [Point(0, "sweep", 0, 0, -10.0, 1e-9)]) == 1
+        assert store.add_step(run, [Point(1, "sweep", 0, 0, -9.9, 2e-9), Point(1, "x", 1, 1, 0, 3e-9)]) == 2
+        store.finish(run, "completed")
+        rec = store.get_run(run)
+        assert (rec.status, rec.n_points, rec.steps_done, rec.total_steps) == ("completed", 3, 2, 3)
+        assert (rec.instrument, rec.firmware_version, rec.calibration) == ("sim SIM-0", "fw-1", "default")
+        assert rec.ended_at is not None and rec.started_at <= rec.ended_at
+        assert [e[1] for e in store.events(run)] == ["started", "completed"]
+        pts = store.points(run)
+        assert pts.seq.tolist() == [0, 1, 2] and pts.x.tolist() == [-10.0, -9.9, 0.0]
+        assert store.integrity_check() == "ok"
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    con.close()
+
+
+def test_a_step_is_all_or_nothing(tmp_path: Path) -> None:
+    with RunStore(tmp_path / "r.db") as store:
+        run = store.create_run("transfer", {}, "sim://", {}, 2)
+        store.add_step(run, [Point(0, "sweep", 0, 0, 0.0, 1.0)])
+        with pytest.raises(sqlite3.IntegrityError):
+            # NOT NULL violation in the second point rolls the whole step back.
+            store.add_step(run, [Point(1, "sweep", 0, 0, 1.0, 1.0), Point(1, None, 0, 0, 2.0, 1.0)])  # type: ignore[arg-type]
+        assert store.get_run(run).n_points == 1
+
+
+def test_run_references_and_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    with RunStore(tmp_path / "r.db") as store:
+        g = store.new_group_id()
+        ids = [store.create_run("width", {}, "sim://", {}, 1, group_id=g) for _ in range(3)]
+        assert [r.id for r in iter_runs_arg(store, "1,3")] == [1, 3]
+        assert [r.id for r in iter_runs_arg(store, "1-3")] == ids
+        assert [r.id for r in iter_runs_arg(store, f"g{g}")] == ids
+        with pytest.raises(ConfigError, match="no run 9"):
+            list(iter_runs_arg(store, "9"))
+        with pytest.raises(ConfigError, match="bad run reference"):
+            list(iter_runs_arg(store, "abc"))
+    monkeypatch.setenv("NEUROFLOW_DB", str(tmp_path / "env.db"))
+    assert default_db_path() == tmp_path / "env.db"
+    monkeypatch.delenv("NEUROFLOW_DB")
+    monkeypatch.chdir(tmp_path)
+    assert default_db_path() == tmp_path / "neuroflow-runs.db"
+    (tmp_path / "junk.db").write_bytes(b"not a database at all" * 100)
+    with pytest.raises(ConfigError, match="not a usable run database"):
+        RunStore(tmp_path / "junk.db")
+
+
+def test_sigkill_keeps_every_committed_point_and_resume_completes(tmp_path: Path) -> None:
+    db = tmp_path / "runs.db"
+    cycles, every = 20000, 100
+    proc = _cli(
+        "characterize",
+        "endurance",
+        "--chip",
+        "sim://?seed=3",
+        "--db",
+        str(db),
+        "--cycles",
+        str(cycles),
+        "--read-every",
+        str(every),
+        "--no-progress",
+    )
+    _wait_for_steps(db, 1, proc, 5)
+    seen = _committed(db, 1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    after = _committed(db, 1)
+    assert seen <= after, "a point committed before the kill is gone"
+    with RunStore(db) as store:
+        assert store.integrity_check() == "ok"
+        rec = store.get_run(1)
+        assert rec.status == "running" and rec.display_status == "interrupted" and rec.resumable
+        stopped_at = store.last_step(1)
+    assert 0 < stopped_at < cycles
+
+    done = subprocess.run(
+        [*CLI, "characterize", "endurance", "--resume", "1", "--db", str(db), "--no-progress", "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    final = _committed(db, 1)
+    assert after <= final, "resume lost stored points"
+    with RunStore(db) as store:
+        assert store.integrity_check() == "ok"
+        rec = store.get_run(1)
+        assert rec.status == "completed"
+        assert [e[1] for e in store.events(1)] == ["started", "resumed", "completed"]
+        pts = store.points(1)
+    keys = list(zip(pts.step.tolist(), pts.series.tolist(), pts.row.tolist(), pts.col.tolist(), strict=True))
+    assert len(keys) == len(set(keys)), "a step was stored twice"
+    read_cycles = set(pts.step.tolist())
+    assert set(range(every, cycles + 1, every)) <= read_cycles  # every k-th cycle read, none missing
+    assert 1 in read_cycles and stopped_at + 1 in read_cycles  # first cycle; first after resume
+    assert max(read_cycles) == cycles
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupt_marks_run_aborted_and_keeps_points(tmp_path: Path, sig: int) -> None:
+    db = tmp_path / "runs.db"
+    proc = _cli(
+        "characterize",
+        "endurance",
+        "--chip",
+        "sim://?seed=4",
+        "--db",
+        str(db),
+        "--cycles",
+        "50000",
+        "--read-every",
+        "50",
+        "--no-progress",
+    )
+    _wait_for_steps(db, 1, proc, 3)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "aborted: chip left safe; run 1 keeps" in err and "--resume 1" in err
+    assert "Traceback" not in err
+    with RunStore(db) as store:
+        rec = store.get_run(1)
+        assert rec.status == "aborted" and rec.error == "interrupted by the user"
+        assert rec.n_points >= 3 * 2 * 16 and rec.resumable
+        assert store.integrity_check() == "ok"
+
+
+def test_resume_of_cut_block_supersedes_partial_points(tmp_path: Path) -> None:
+    """A block cut short is re-measured from its start; its first points stay in the file."""
+    db = tmp_path / "r.db"
+    with RunStore(db) as store, open_chip("sim://?seed=2") as chip:
+        first = run_procedure(chip, store, "pulse-train", {"n_pulses": 4}, progress=False)
+        # Simulate a crash after 3 of 8 steps: a copy of the run with only its first steps.
+        run = store.create_run("pulse-train", store.get_run(first.run_id).params, chip.url, {}, 8)
+        pts = store.points(first.run_id)
+        for k in range(3):
+            store.add_step(run, [Point(k, str(pts.series[k]), 0, 0, float(pts.x[k]), float(pts.y[k]))])
+        store.finish(run, "failed", "cable pulled")
+        resumed = run_procedure(chip, store, "pulse-train", resume=run, progress=False)
+        assert resumed.status == "completed"
+        rec = store.get_run(run)
+        assert rec.n_points == 8 and rec.steps_done == 8
+        total = (
+            sqlite3.connect(db).execute("SELECT COUNT(*) FROM points WHERE run_id = ?", (run,)).fetchone()[0]
+        )
+        assert total == 11  # 3 superseded + 8 valid: nothing deleted
+        with pytest.raises(ConfigError, match="already completed"):
+            run_procedure(chip, store, "pulse-train", resume=run, progress=False)
+        with pytest.raises(ConfigError, match="is a pulse-train run"):
+            run_procedure(chip, store, "width", resume=run, progress=False)
