@@ -1,0 +1,292 @@
+"""Run the board firmware without a board: under QEMU or as the host port, with the analog bridge.
+
+    from neuroflow_hil.firmware.emulate import emulated_board
+
+    with emulated_board(kind="qemu", seed=1) as url:      # "socket://127.0.0.1:PORT"
+        with open_chip(url) as chip: ...
+    with emulated_board(kind="host", seed=1) as url:      # "/dev/pts/N" (a pty)
+        ...
+
+On entry it builds the firmware if needed (`make -C firmware/ports/<port>`), starts the analog
+bridge (the simulated chip, same seed and calibration as `sim://`), starts the firmware, waits
+until the firmware answers a protocol HELLO, and yields the URL to connect to. On exit, and
+also when the calling process is killed outright (SIGKILL), the firmware process group is
+killed: a small guard process holds a pipe from the caller and kills the group when the pipe
+breaks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tty
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from neuroflow_hil.driver.boards import load_board
+from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
+from neuroflow_hil.firmware.bridge import BridgeServer
+
+REPO = Path(__file__).resolve().parent.parent.parent
+FIRMWARE = REPO / "firmware"
+KINDS = ("qemu", "host")
+CPUS = {"cortex-m3": "mps2-an385", "cortex-m4": "mps2-an386"}
+
+# The protocol's HELLO request (seq 0) on the wire, with a leading delimiter that flushes
+# whatever the firmware's receiver holds; see firmware/vectors/frames.json "hello_request".
+HELLO_WIRE = bytes.fromhex("00" "03010101010105b65bfe4700")
+HELLO_REPLY_TYPE = 0x81
+
+# Guard process: waits for its stdin to close; unless told "done" first, kills the group.
+_GUARD = (
+    "import os,signal,sys\n"
+    "line=sys.stdin.readline()\n"
+    "if line.strip()!='done':\n"
+    "    try: os.killpg(int(sys.argv[1]),signal.SIGKILL)\n"
+    "    except OSError: pass\n"
+)
+
+
+def firmware_dir() -> Path:
+    if not (FIRMWARE / "core").is_dir():
+        raise ConfigError(f"firmware sources not found at {FIRMWARE} (run from a source checkout)")
+    return FIRMWARE
+
+
+def build(port: str = "qemu-mps2", cpu: str = "cortex-m3", quiet: bool = True) -> Path:
+    """Build a port's firmware image with make (a no-op when up to date); returns its path."""
+    fw = firmware_dir()
+    port_dir = fw / "ports" / port
+    args = ["make", "-C", str(port_dir)]
+    if port == "qemu-mps2":
+        args.append(f"CPU={cpu}")
+    out = fw / "build" / (f"qemu-mps2-{cpu}/firmware.elf" if port == "qemu-mps2" else "host/nf_host")
+    if port == "host":
+        args = ["make", "-C", str(fw), "host"]
+    res = subprocess.run(args, capture_output=quiet, text=True)
+    if res.returncode != 0:
+        tail = (res.stderr or res.stdout or "").strip().splitlines()[-5:] if quiet else []
+        raise ChipConnectionError(f"firmware build failed ({' '.join(args)}): " + " | ".join(tail))
+    if not out.is_file():
+        raise ChipConnectionError(f"firmware build did not produce {out}")
+    return out
+
+
+def free_port() -> int:
+    """A TCP port that was free a moment ago (the caller retries if it is taken by then)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _decode_cobs(data: bytes) -> bytes:
+    from cobs import cobs
+
+    return cobs.decode(data)
+
+
+def _is_hello_reply(frame: bytes) -> bool:
+    try:
+        body = _decode_cobs(frame)
+    except Exception:
+        return False
+    if len(body) < 10 or body[1] != HELLO_REPLY_TYPE:
+        return False
+    return zlib.crc32(body[:-4]) == int.from_bytes(body[-4:], "little")
+
+
+def _hello_over(read_some, write, deadline: float) -> bool:
+    """Send HELLO until a HELLO reply comes back or the deadline passes."""
+    buf = b""
+    next_send = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() >= next_send:
+            write(HELLO_WIRE)
+            next_send = time.monotonic() + 0.5
+        buf += read_some(0.05)
+        while b"\x00" in buf:
+            frame, buf = buf.split(b"\x00", 1)
+            if frame and _is_hello_reply(frame):
+                return True
+    return False
+
+
+class _Guard:
+    """Kills a process group if this process dies before `release()`."""
+
+    def __init__(self, pgid: int) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _GUARD, str(pgid)], stdin=subprocess.PIPE, text=True,
+            start_new_session=True,
+        )
+
+    def release(self) -> None:
+        if self.proc.stdin:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.write("done\n")
+                self.proc.stdin.close()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=5)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=3)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=5)
+
+
+def _start(cmd: list[str], **kw) -> tuple[subprocess.Popen, _Guard]:
+    proc = subprocess.Popen(cmd, start_new_session=True, **kw)
+    return proc, _Guard(proc.pid)
+
+
+def _stderr_tail(proc: subprocess.Popen) -> str:
+    if proc.stderr is None or proc.poll() is None:
+        return ""
+    return " | ".join(proc.stderr.read().decode(errors="replace").strip().splitlines()[-3:])
+
+
+def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]:
+    return [
+        "qemu-system-arm", "-M", machine, "-display", "none", "-monitor", "none",
+        "-kernel", str(elf),
+        "-serial", f"tcp:127.0.0.1:{port},server=on,wait=off,nodelay=on",
+        "-serial", f"tcp:127.0.0.1:{bridge_port},nodelay=on",
+    ]
+
+
+@contextlib.contextmanager
+def _qemu(bridge: BridgeServer, cpu: str, timeout_s: float) -> Iterator[tuple[str, int]]:
+    if cpu not in CPUS:
+        raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
+    elf = build("qemu-mps2", cpu)
+    for _attempt in range(5):
+        port = free_port()
+        proc, guard = _start(_qemu_cmd(elf, CPUS[cpu], port, bridge.port),
+                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE)
+        try:
+            if _wait_tcp_hello(proc, port, timeout_s):
+                yield f"socket://127.0.0.1:{port}", proc.pid
+                return
+            err = _stderr_tail(proc)
+            if "in use" not in err:
+                raise ChipConnectionError(
+                    f"firmware under QEMU did not answer HELLO within {timeout_s:g} s"
+                    + (f": {err}" if err else "")
+                )
+        finally:
+            _kill_group(proc)
+            guard.release()
+    raise ChipConnectionError("could not find a free TCP port for QEMU's UART")
+
+
+def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return False
+        try:
+            sock = socket.create_connection(("127.0.0.1", port), timeout=0.5)
+        except OSError:
+            time.sleep(0.02)
+            continue
+        with sock:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+            def read_some(t: float, sock: socket.socket = sock) -> bytes:
+                r, _, _ = select.select([sock], [], [], t)
+                return sock.recv(4096) if r else b""
+
+            ok = _hello_over(read_some, sock.sendall, deadline)
+            sock.shutdown(socket.SHUT_RDWR)
+            return ok
+    return False
+
+
+@contextlib.contextmanager
+def _host(bridge: BridgeServer, timeout_s: float) -> Iterator[tuple[str, int]]:
+    exe = build("host")
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    proc, guard = _start([str(exe), "--bridge", str(bridge.port)], stdin=master, stdout=master,
+                         stderr=subprocess.PIPE, pass_fds=())
+    os.close(master)
+    try:
+        def read_some(t: float) -> bytes:
+            r, _, _ = select.select([slave], [], [], t)
+            return os.read(slave, 4096) if r else b""
+
+        if not _hello_over(read_some, lambda b: os.write(slave, b), time.monotonic() + timeout_s):
+            raise ChipConnectionError(
+                f"host-port firmware did not answer HELLO within {timeout_s:g} s"
+                + (f": {_stderr_tail(proc)}" if proc.poll() is not None else "")
+            )
+        # the slave stays open here so the pty never hangs up between users
+        yield path, proc.pid
+    finally:
+        _kill_group(proc)
+        guard.release()
+        os.close(slave)
+
+
+@dataclass(frozen=True)
+class Emulation:
+    """A running emulated board: the chip URL, its analog bridge and the firmware's pid."""
+
+    url: str
+    bridge: BridgeServer
+    pid: int
+    kind: str
+
+
+@contextlib.contextmanager
+def emulation(
+    kind: str = "qemu",
+    seed: int = 0,
+    calibration: str | Path | None = None,
+    board: str = "qemu-mps2",
+    cpu: str = "cortex-m3",
+    timeout_s: float = 30.0,
+) -> Iterator[Emulation]:
+    """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid)."""
+    if kind not in KINDS:
+        raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
+    with BridgeServer(load_board(board), seed=seed, calibration_path=calibration) as bridge:
+        runner = _qemu(bridge, cpu, timeout_s) if kind == "qemu" else _host(bridge, timeout_s)
+        with runner as (url, pid):
+            yield Emulation(url, bridge, pid, kind)
+
+
+@contextlib.contextmanager
+def emulated_board(
+    kind: str = "qemu",
+    seed: int = 0,
+    calibration: str | Path | None = None,
+    board: str = "qemu-mps2",
+    cpu: str = "cortex-m3",
+    timeout_s: float = 30.0,
+) -> Iterator[str]:
+    """Start the firmware (`kind` "qemu" or "host") with its analog bridge; yield its chip URL.
+
+    `seed` and `calibration` choose the simulated chip exactly as in `sim://`; `board` names the
+    board file whose analog parts the bridge emulates; `cpu` picks the QEMU machine
+    (cortex-m3 = mps2-an385, cortex-m4 = mps2-an386). Everything started is stopped on exit.
+    Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|).
+    """
+    with emulation(kind, seed, calibration, board, cpu, timeout_s) as em:
+        yield em.url
