@@ -53,9 +53,26 @@ class Roi:
     def union(self, o: Roi) -> Roi:
         return Roi(min(self.x0, o.x0), min(self.y0, o.y0), max(self.x1, o.x1), max(self.y1, o.y1))
 
+    def at_least(self, side: int, width: int, height: int) -> Roi:
+        """Grow (centred, kept inside the frame) to at least `side` px each way."""
+        x0, x1 = _grow_span(self.x0, self.x1, side, width)
+        y0, y1 = _grow_span(self.y0, self.y1, side, height)
+        return Roi(x0, y0, x1, y1)
+
     def padded(self, pad: int, width: int, height: int) -> Roi:
         return Roi(max(self.x0 - pad, 0), max(self.y0 - pad, 0),
                    min(self.x1 + pad, width), min(self.y1 + pad, height))
+
+
+def _grow_span(a: int, b: int, side: int, limit: int) -> tuple[int, int]:
+    missing = min(side, limit) - (b - a)
+    if missing <= 0:
+        return a, b
+    a = max(a - missing // 2, 0)
+    b = a + min(side, limit)
+    if b > limit:
+        a, b = limit - min(side, limit), limit
+    return a, b
 
 
 def merge_rois(rois: list[Roi]) -> list[Roi]:
@@ -85,10 +102,14 @@ class CueParams:
     connectivity: int = 8
     expand_cells: int = 0  # region expansion, in whole cells
     pad_px: int = 16
+    # Smallest ROI side: a flow pyramid on a small crop gets fewer levels than on the frame
+    # and then misses large motion (Farneback needs ~128 px for 3 levels of 0.5).
+    min_side_px: int = 0
     tighten: bool = True
     min_level: float = 8.0  # grey levels: the least per-pixel change counted when tightening
     noise_factor: float = 6.0  # ... or this times the common-mode change, if larger
-    min_count: int = 3  # changed pixels a row/column needs to count
+    min_count: int = 3  # changed pixels a row/column needs to count ...
+    min_share: float = 0.1  # ... and this share of the fullest row/column (sway on edges)
 
 
 class CueDetector:
@@ -96,7 +117,7 @@ class CueDetector:
         self.params = params or CueParams()
         if self.params.connectivity not in (4, 8):
             raise ConfigError(f"connectivity must be 4 or 8, got {self.params.connectivity}")
-        if self.params.pad_px < 0 or self.params.expand_cells < 0:
+        if min(self.params.pad_px, self.params.expand_cells, self.params.min_side_px) < 0:
             raise ConfigError("ROI padding and region expansion must be non-negative")
         self.grid = grid
         k = 2 * self.params.expand_cells + 1
@@ -115,15 +136,41 @@ class CueDetector:
         crop = absdiff[r.y0 : r.y1, r.x0 : r.x1]
         _, b = cv2.threshold(crop, level, 1, cv2.THRESH_BINARY)
         cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-        xs = np.flatnonzero(cols >= self.params.min_count)
+        p = self.params
+        xs = np.flatnonzero(cols >= max(p.min_count, p.min_share * cols.max()))
         if xs.size == 0:
             return None
         rows = cv2.reduce(b[:, xs[0] : xs[-1] + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-        ys = np.flatnonzero(rows >= self.params.min_count)
+        ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
         if ys.size == 0:
             return None
         return Roi(r.x0 + int(xs[0]), r.y0 + int(ys[0]), r.x0 + int(xs[-1]) + 1,
                    r.y0 + int(ys[-1]) + 1)
+
+    def _tighten_grow(self, roi: Roi, cells: tuple[int, int, int, int],
+                      absdiff: NDArray[np.uint8], level: float) -> Roi:
+        """Tighten inside the component's cells; where the moving pixels reach the edge of
+        those cells (an object straddling into a cell whose share stayed under the chip's
+        threshold), grow the search by one cell on that side and tighten again."""
+        R, C = self.grid.grid_shape
+        r0, c0, r1, c1 = cells
+        for _ in range(2):
+            tight = self._tighten(roi, absdiff, level)
+            if tight is None:
+                # Nothing passes the pixel test: the chip's word wins, keep the cells.
+                return roi
+            grow = (
+                tight.y0 == roi.y0 and r0 > 0,
+                tight.x0 == roi.x0 and c0 > 0,
+                tight.y1 == roi.y1 and r1 < R - 1,
+                tight.x1 == roi.x1 and c1 < C - 1,
+            )
+            if not any(grow):
+                return tight
+            r0, c0 = r0 - grow[0], c0 - grow[1]
+            r1, c1 = r1 + grow[2], c1 + grow[3]
+            roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
+        return self._tighten(roi, absdiff, level) or roi
 
     def detect(
         self,
@@ -132,17 +179,29 @@ class CueDetector:
         common_mode: float = 0.0,
     ) -> list[Roi]:
         """ROIs of one frame from the active cells (and the per-pixel change, to tighten)."""
+        return self.detect_with_cores(active, absdiff, common_mode)[0]
+
+    def detect_with_cores(
+        self,
+        active: NDArray[np.bool_],
+        absdiff: NDArray[np.uint8] | None = None,
+        common_mode: float = 0.0,
+    ) -> tuple[list[Roi], list[Roi]]:
+        """The flow ROIs and, inside them, the padded cue boxes before growing to the
+        engine's minimum side (where the tasks look for the moving objects)."""
         if not active.any():
-            return []
+            return [], []
         p = self.params
         H, W = self.grid.frame_shape
         level = max(p.min_level, p.noise_factor * common_mode)
-        rois = []
+        rois, cores = [], []
         for r0, c0, r1, c1 in self.components(active):
             roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
             if p.tighten and absdiff is not None:
-                # A cell the chip flagged keeps its whole rectangle if nothing in it passes the
-                # pixel test: the chip's word wins over the cheap refinement.
-                roi = self._tighten(roi, absdiff, level) or roi
-            rois.append(roi.padded(p.pad_px, W, H))
-        return merge_rois(rois)
+                roi = self._tighten_grow(roi, (r0, c0, r1, c1), absdiff, level)
+            roi = roi.padded(p.pad_px, W, H)
+            cores.append(roi)
+            if p.min_side_px:
+                roi = roi.at_least(p.min_side_px, W, H)
+            rois.append(roi)
+        return merge_rois(rois), merge_rois(cores)

@@ -30,6 +30,8 @@ class FlowEngine(abc.ABC):
     name: str = ""
     #: ROI padding (px) the engine needs for border accuracy.
     min_pad_px: int = 16
+    #: Smallest ROI side (px) at which the engine still builds its full pyramid.
+    min_side_px: int = 0
 
     def __init__(self, workers: int = 1) -> None:
         # `workers` > 1 computes several ROIs concurrently (OpenCV releases the GIL).
@@ -38,6 +40,10 @@ class FlowEngine(abc.ABC):
 
     @abc.abstractmethod
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
+
+    def min_side_for(self, frame_shape: tuple[int, int]) -> int:
+        """Smallest ROI side that gets the same treatment as the whole frame."""
+        return min(self.min_side_px, *frame_shape)
 
     def calc(self, prev: Grey, cur: Grey) -> Flow:
         """Dense flow from `prev` to `cur` over the whole frame (H x W x 2, px)."""
@@ -73,12 +79,31 @@ class FlowEngine(abc.ABC):
 class FarnebackEngine(FlowEngine):
     name = "farneback"
     min_pad_px = 16
+    #: OpenCV builds no pyramid level smaller than this (px per side).
+    PYRAMID_MIN_PX = 32
 
     def __init__(self, workers: int = 1, pyr_scale: float = 0.5, levels: int = 3,
                  winsize: int = 15, iterations: int = 3, poly_n: int = 5,
                  poly_sigma: float = 1.2) -> None:
         super().__init__(workers)
         self.args = (pyr_scale, levels, winsize, iterations, poly_n, poly_sigma, 0)
+        self.pyr_scale, self.levels = pyr_scale, levels
+
+    def _levels(self, side: int) -> int:
+        n, scale = 0, 1.0
+        while n < self.levels:
+            scale *= self.pyr_scale
+            if side * scale < self.PYRAMID_MIN_PX:
+                break
+            n += 1
+        return n
+
+    def min_side_for(self, frame_shape: tuple[int, int]) -> int:
+        # A crop must get as many pyramid levels as the whole frame, or large motion that the
+        # full-frame call catches is missed on the crop (the coarsest level sets the range).
+        n = self._levels(min(frame_shape))
+        side = int(np.ceil(self.PYRAMID_MIN_PX / self.pyr_scale**n))
+        return min(side, *frame_shape)
 
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
         return cv2.calcOpticalFlowFarneback(prev, cur, None, *self.args)
@@ -104,6 +129,9 @@ class DisEngine(FlowEngine):
             raise ConfigError(f"unknown DIS preset {preset!r}; known: {', '.join(DIS_PRESETS)}")
         self.preset = preset
         self.name = f"dis-{preset}"
+        # Below ~3 patches per side at the preset's finest scale DIS drops to scale 0 (full
+        # resolution, several times slower per pixel): keep crops above that.
+        self.min_side_px = 144 if preset == "medium" else 96
         self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
 
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:

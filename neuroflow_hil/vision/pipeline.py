@@ -49,7 +49,8 @@ CUE_STAGES = ("grid_encode", "chip", "cues")
 class FrameResult:
     index: int
     mode: str
-    rois: list[Roi] = field(default_factory=list)
+    rois: list[Roi] = field(default_factory=list)  # where the flow was computed
+    task_rois: list[Roi] = field(default_factory=list)  # the cue boxes the tasks look in
     roi_fraction: float = 0.0
     chip: ChipStep | None = None  # currents, Eq. 4 temporal image, active cells
     pulses: NDArray[np.float64] | None = None
@@ -109,8 +110,7 @@ class Pipeline:
         self.mode = mode
         self.tasks = tuple(t for t in TASKS if t in tasks)
         self.encoder_params = encoder_params or EncoderParams()
-        cp = cue_params or CueParams(pad_px=engine.min_pad_px)
-        self.cue_params = cp
+        self.cue_params = cue_params
         self.runner = Tasks(task_params)
         self.score = score
         self._prev: Frame | None = None
@@ -126,7 +126,9 @@ class Pipeline:
                                 vmax_abs=self.chip.limits.vgs_max_abs_v)
         self._array = TemporalArray(self.chip, self._encoder)
         self._array.calibrate()
-        self._cues = CueDetector(self._encoder.grid, self.cue_params)
+        cp = self.cue_params or CueParams(pad_px=self.engine.min_pad_px,
+                                          min_side_px=self.engine.min_side_for(shape))
+        self._cues = CueDetector(self._encoder.grid, cp)
 
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
@@ -146,6 +148,7 @@ class Pipeline:
         t = res.timings_ms
         a, b = prev.image, frame.image
         rois: list[Roi] | None = None
+        cores: list[Roi] | None = None
         if self.mode == "neuromorphic":
             assert self._encoder and self._array and self._cues
             t0 = perf_counter()
@@ -153,10 +156,10 @@ class Pipeline:
             t1 = perf_counter()
             step = self._array.step(enc.pulses)
             t2 = perf_counter()
-            rois = self._cues.detect(step.active, enc.absdiff, enc.common_mode)
+            rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.common_mode)
             t3 = perf_counter()
             t["grid_encode"], t["chip"], t["cues"] = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
-            res.chip, res.pulses, res.rois = step, enc.pulses, rois
+            res.chip, res.pulses, res.rois, res.task_rois = step, enc.pulses, rois, cores
             res.roi_fraction = roi_fraction(rois, frame.shape)
             t0 = perf_counter()
             flow = self.engine.calc_rois(a, b, rois)
@@ -169,11 +172,11 @@ class Pipeline:
         for task in self.tasks:
             t0 = perf_counter()
             if task == "prediction":
-                res.prediction = self.runner.predict(a, flow, rois)
+                res.prediction = self.runner.predict(a, flow, cores)
             elif task == "segmentation":
-                res.mask = self.runner.segment(flow, rois)
+                res.mask = self.runner.segment(flow, cores)
             else:
-                res.boxes = self.runner.track(flow, rois)
+                res.boxes = self.runner.track(flow, cores)
             t[task] = (perf_counter() - t0) * 1e3
         if self.score:
             res.scores = self._scores(prev, frame, res)

@@ -1,0 +1,170 @@
+"""The conventional-vs-neuromorphic benchmark behind `neuroflow-hil bench`.
+
+Both modes see the same frames, one after the other per frame (so load on the machine hits them
+alike), with the same engine, settings and OpenCV thread count; the conventional mode is the
+plain full-frame call. Times are medians in ms over the frames after the warm-up; the ratios
+are ratios of summed times (flow cost is linear in area, so the inference ratio should equal
+the mean ROI area fraction); accuracies are means; a metric without ground truth is None.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import cv2
+from tqdm import tqdm
+
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.frames import Frame
+from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
+from neuroflow_hil.vision.sources import open_source
+
+SCORE_KEYS = ("epe_moving", "ssim", "pa", "iou")
+#: Frames that only prime the loop (the array starts from rest, the first flow needs two).
+WARMUP = 2
+
+
+def _median(xs: Sequence[float]) -> float | None:
+    return float(statistics.median(xs)) if xs else None
+
+
+def _mean(xs: Sequence[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None]
+    return float(sum(vals) / len(vals)) if vals else None
+
+
+def _ratio(a: float, b: float) -> float | None:
+    return a / b if b > 0 else None
+
+
+def load_frames(source: str, gt: str | None, frames: int | None) -> list[Frame]:
+    with open_source(source, gt=gt, max_frames=frames) as src:
+        out = list(src)
+    if len(out) < 2:
+        raise ConfigError(f"{source!r} gave {len(out)} frame(s); the benchmark needs at least 2")
+    return out
+
+
+def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "inference_ms": _median([r.inference_ms for r in results]),
+        "processing_ms": _median([r.processing_ms for r in results]),
+    }
+    for key in SCORE_KEYS:
+        out[key] = _mean([r.scores.get(key) for r in results])
+    stages = sorted({k for r in results for k in r.timings_ms})
+    out["stages_ms"] = {k: _median([r.timings_ms.get(k, 0.0) for r in results]) for k in stages}
+    return out
+
+
+def bench_engine(
+    frames: list[Frame],
+    engine_name: str,
+    chip_url: str = "sim://",
+    roi_workers: int = 1,
+    on_frame: Callable[[], None] | None = None,
+) -> dict[str, Any]:
+    """Run both modes of one engine over `frames`; the summary for the JSON `engines` table."""
+    neuro_engine = make_engine(engine_name, workers=roi_workers)
+    conv_engine = make_engine(engine_name)
+    warm = WARMUP if len(frames) > WARMUP + 1 else 1
+    neuro_res: list[FrameResult] = []
+    conv_res: list[FrameResult] = []
+    with open_chip(chip_url) as chip:
+        neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic")
+        conv = Pipeline(conv_engine, mode="conventional")
+        for frame in frames:
+            n, c = neuro.step(frame), conv.step(frame)
+            if n.primed and frame.index >= warm:
+                neuro_res.append(n)
+                conv_res.append(c)
+            if on_frame:
+                on_frame()
+    neuro_engine.close()
+    if not neuro_res:
+        raise ConfigError("no frames left to measure after the warm-up")
+    sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
+    inf_n = sum(r.inference_ms for r in neuro_res)
+    inf_c = sum(r.inference_ms for r in conv_res)
+    proc_n = sum(r.processing_ms for r in neuro_res)
+    proc_c = sum(r.processing_ms for r in conv_res)
+    recalls = [r.scores.get("recall") for r in neuro_res]
+    known = [x for x in recalls if x is not None]
+    fractions = [r.roi_fraction for r in neuro_res]
+    epe_ratio = None
+    if sn["epe_moving"] is not None and sc["epe_moving"]:
+        epe_ratio = sn["epe_moving"] / sc["epe_moving"]
+    return {
+        "cue_ms": _median([r.cue_ms for r in neuro_res]),
+        "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
+        "roi_fraction": float(sum(fractions) / len(fractions)),
+        "recall": _mean(recalls),
+        "recall_min": min(known) if known else None,
+        "inference_ratio": _ratio(inf_n, inf_c),
+        "processing_ratio": _ratio(proc_n, proc_c),
+        "epe_ratio": epe_ratio,
+        "frames_measured": len(neuro_res),
+        "threads": cv2.getNumThreads(),
+        "roi_workers": roi_workers,
+        "conventional": sc,
+        "neuromorphic": sn,
+    }
+
+
+def run_bench(
+    source: str,
+    engines: Sequence[str],
+    gt: str | None = None,
+    chip_url: str = "sim://",
+    frames: int | None = 30,
+    threads: int | None = 1,
+    roi_workers: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
+    if not engines:
+        raise ConfigError("name at least one flow engine")
+    for name in engines:  # fail on a bad name before any long work
+        make_engine(name).close()
+    data = load_frames(source, gt, frames)
+    if threads is not None:
+        cv2.setNumThreads(int(threads))
+    out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
+                           "threads": cv2.getNumThreads(), "engines": {}}
+    with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
+              leave=False) as bar:
+        for name in engines:
+            bar.set_postfix_str(name)
+            out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update)
+    return out
+
+
+def _fmt(v: Any, spec: str = ".3f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The benchmark as a text table like the paper's STable 2/3."""
+    lines = [f"source {result['source']}  frames {result['frames']}  chip {result['chip']}  "
+             f"OpenCV threads {result['threads']}"]
+    head = (f"{'engine':<14}{'mode':<13}{'cue ms':>8}{'flow ms':>9}{'proc ms':>9}"
+            f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'IoU':>7}")
+    lines += [head, "-" * len(head)]
+    for name, e in result["engines"].items():
+        for mode in ("conventional", "neuromorphic"):
+            m = e[mode]
+            neuro = mode == "neuromorphic"
+            lines.append(
+                f"{name:<14}{mode:<13}{_fmt(e['cue_ms'] if neuro else None):>8}"
+                f"{_fmt(m['inference_ms'], '.2f'):>9}{_fmt(m['processing_ms'], '.2f'):>9}"
+                f"{_fmt(100 * e['roi_fraction'] if neuro else 100.0, '.1f'):>7}"
+                f"{_fmt(e['recall'] if neuro else None):>8}{_fmt(m['epe_moving']):>9}"
+                f"{_fmt(m['ssim']):>7}{_fmt(m['pa']):>7}{_fmt(m['iou']):>7}"
+            )
+        lines.append(f"{'':<14}ratio neuromorphic/conventional: inference "
+                     f"{_fmt(e['inference_ratio'])}, processing {_fmt(e['processing_ratio'])}")
+    return "\n".join(lines)
