@@ -1,0 +1,85 @@
+"""`neuroflow-hil firmware build|test|emulate|header` — the board firmware from the source tree."""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+from pathlib import Path
+
+import click
+
+from neuroflow_hil.driver.errors import ChipError
+from neuroflow_hil.firmware import boardgen
+from neuroflow_hil.firmware.emulate import CPUS, KINDS, build, emulation, firmware_dir
+
+PORTS = ("qemu-mps2", "stm32g4", "host")
+
+
+@click.group()
+def firmware() -> None:
+    """Build, test and emulate the board firmware."""
+
+
+@firmware.command("build")
+@click.option("--port", "ports", type=click.Choice(PORTS), multiple=True,
+              help="port to build (default: qemu-mps2 and stm32g4)")
+@click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True,
+              help="Cortex-M core of the qemu-mps2 image")
+def build_cmd(ports: tuple[str, ...], cpu: str) -> None:
+    """Build firmware images and print their sizes."""
+    for port in ports or ("qemu-mps2", "stm32g4"):
+        if port == "stm32g4":
+            _make(["make", "-C", str(firmware_dir() / "ports" / "stm32g4")])
+            click.echo(f"stm32g4: {firmware_dir() / 'build' / 'stm32g4' / 'firmware.elf'}")
+        else:
+            click.echo(f"{port}: {build(port, cpu, quiet=False)}")
+
+
+def _make(args: list[str]) -> None:
+    if subprocess.run(args).returncode != 0:
+        raise ChipError(f"'{' '.join(args)}' failed")
+
+
+@firmware.command("test")
+@click.option("--target", "targets", type=click.Choice(["host", "qemu"]), multiple=True,
+              help="where to run the core unit tests (default: both)")
+@click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True)
+def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
+    """Run the firmware core's C unit tests on the host and on the emulated Cortex-M."""
+    fw = firmware_dir()
+    for target in targets or ("host", "qemu"):
+        if target == "host":
+            _make(["make", "-C", str(fw), "test"])
+        else:
+            _make(["make", "-C", str(fw / "ports" / "qemu-mps2"), f"CPU={cpu}", "test"])
+    click.echo("firmware tests passed")
+
+
+@firmware.command("emulate")
+@click.option("--kind", type=click.Choice(KINDS), default="qemu", show_default=True,
+              help="firmware under QEMU, or the host port on a pty")
+@click.option("--seed", default=0, show_default=True, help="seed of the simulated chip")
+@click.option("--calibration", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="calibration TOML for the simulated chip")
+@click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True)
+def emulate_cmd(kind: str, seed: int, calibration: str | None, cpu: str) -> None:
+    """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
+    with emulation(kind, seed=seed, calibration=calibration, cpu=cpu) as em:
+        click.echo(em.url)
+        click.echo(f"emulated board running ({kind}, seed {seed}); try: "
+                   f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)
+        threading.Event().wait()
+
+
+@firmware.command("header")
+@click.argument("board")
+@click.option("-o", "--out", type=click.Path(dir_okay=False), default=None,
+              help="write here instead of printing")
+def header_cmd(board: str, out: str | None) -> None:
+    """Generate the firmware board header (board.h) from a board file."""
+    if out is None:
+        from neuroflow_hil.driver.boards import load_board
+
+        click.echo(boardgen.render_header(load_board(board)), nl=False)
+    else:
+        click.echo(str(boardgen.write_header(board, Path(out))))
