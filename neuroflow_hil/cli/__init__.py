@@ -23,6 +23,7 @@ _COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "neuroflow_hil.cli.runs": ("runs",),
     "neuroflow_hil.cli.calibrate": ("calibrate",),
     "neuroflow_hil.cli.instrument": ("instrument",),
+    "neuroflow_hil.cli.firmware": ("firmware",),
 }
 
 
