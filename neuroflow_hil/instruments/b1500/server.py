@@ -76,8 +76,9 @@ class B1500Server:
         return resource_string(str(self.host), int(self.port))
 
     def start(self) -> B1500Server:
+        # A short poll interval keeps stop() quick (shutdown waits for the next poll).
         self._thread = threading.Thread(
-            target=self._server.serve_forever, name="b1500-sim", daemon=True
+            target=self._server.serve_forever, args=(0.05,), name="b1500-sim", daemon=True
         )
         self._thread.start()
         return self

@@ -1,0 +1,186 @@
+"""The simulated B1500A over a real TCP socket (pyvisa-py), the driver and `visa://` on it."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import pyvisa
+
+from neuroflow_hil import LimitError, open_chip
+from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.characterization import protocols
+from neuroflow_hil.instruments.b1500.driver import B1500, InstrumentError
+from neuroflow_hil.instruments.b1500.server import B1500Server
+from neuroflow_hil.instruments.b1500.simulator import SimulatedB1500
+
+
+def _sim(seed: int = 3, **kw) -> SimulatedB1500:
+    return SimulatedB1500(SimChip("sim://?rows=1&cols=1", rows=1, cols=1, seed=seed), **kw)
+
+
+@pytest.fixture()
+def served() -> Iterator[tuple[SimulatedB1500, str]]:
+    sim = _sim()
+    with B1500Server(sim) as srv:
+        yield sim, srv.resource
+
+
+@pytest.fixture()
+def raw(served):
+    sim, resource = served
+    rm = pyvisa.ResourceManager("@py")
+    res = rm.open_resource(resource, read_termination="\r\n", write_termination="\r\n",
+                           timeout=5000)
+    yield sim, res
+    res.close()
+
+
+def test_identity_modules_and_empty_error_queue(raw):
+    _, res = raw
+    assert res.query("*IDN?").split(",")[:2] == ["Agilent Technologies", "B1500A"]
+    assert res.query("UNT? 0") == (
+        "B1517A,0;B1517A,0;B1511B,0;B1511B,0;B1525A,0;0,0;0,0;0,0;0,0;0,0"
+    )
+    assert res.query("ERRX?") == '+0,"No Error."'
+
+
+@pytest.mark.parametrize(
+    "command, code",
+    [("FOO 1", 100), ("DV 1,0,abc", 102), ("DV 1", 103), ("CN 1;DV 1,0,150", 120),
+     ("DV 7,0,1", 121), ("DV 3,0,1", 150), ("CN 2;DV 2,0,1,0.5", 120)],
+)
+def test_errors_are_queued_for_errx(raw, command, code):
+    _, res = raw
+    res.write(command)
+    assert res.query("ERRX?").startswith(f"+{code},")
+    assert res.query("ERRX?") == '+0,"No Error."'
+
+
+def test_driver_raises_on_instrument_error(served):
+    _, resource = served
+    b = B1500.open(resource)
+    with pytest.raises(InstrumentError, match="B1500 error 100 after 'FOO 1'"):
+        b.write("FOO 1")
+    b.close()
+
+
+def test_compliance_reported_in_the_data_like_the_instrument(raw):
+    sim, res = raw
+    res.write("CN 1,2")
+    res.write("PA 0.01")
+    for _ in range(6):  # program the device into its high-current state
+        res.write("DV 1,0,-12,0.001")
+        res.write("PA 0.005")
+    res.write("DV 1,0,0,0.001")
+    res.write("DV 2,0,1,1E-06")  # drain compliance 1 uA, far below the device current
+    res.write("FMT 1,0")
+    item = res.query("TI 2")
+    assert item == "CBI+001.000E-06", item
+    res.write("FMT 21,0")
+    assert res.query("TI 2") == "008BI+1.000000E-06"
+    res.write("MM 1,1,2")
+    gate, drain = res.query("XE").split(",")
+    assert gate.startswith("004AI") and drain.startswith("008BI")  # T for the other channel
+    res.write("DV 2,0,1,0.001")
+    free = float(res.query("TI 2")[5:])
+    assert free > 1e-6 and res.query("ERRX?") == '+0,"No Error."'
+
+
+def test_visa_chip_clamps_at_compliance_and_says_so(served):
+    sim, resource = served
+    with open_chip(f"visa://{resource}?compliance=1e-7&spgu=0") as chip:
+        for _ in range(4):
+            chip.apply_pulses([[-12.0]], 1e-3)
+        assert chip.read_currents()[0, 0] == pytest.approx(1e-7)
+        assert chip.info.extra["compliance_a"] == 1e-7
+
+
+def test_requests_beyond_limits_refused_before_sending(served):
+    sim, resource = served
+    with open_chip(f"visa://{resource}?spgu=0") as chip:
+        sent = len(sim.commands)
+        with pytest.raises(LimitError, match="board limit"):
+            chip.apply_pulses([[-20.0]], 1e-3)  # board: |V_gs| <= 15 V
+        with pytest.raises(LimitError, match="B1517A"):
+            chip.apply_pulses([[-10.0]], 1e-4)  # SMU pulses need >= 0.5 ms, no SPGU wired
+        with pytest.raises(LimitError):
+            chip.read_currents(vds_v=5.0)
+        with pytest.raises(LimitError):
+            chip.sweep_transfer((0, 0), [0.0, 16.0])
+        b = chip.b1500  # the driver itself checks the instrument and board limits too
+        with pytest.raises(LimitError, match="beyond the B1511B SMU range"):
+            b.force_voltage(3, 150.0)
+        with pytest.raises(LimitError, match="board limit"):
+            b.force_voltage(1, -20.0)
+        with pytest.raises(LimitError, match="board limit"):
+            b.force_voltage(2, 1.0, compliance_a=0.05)
+        with pytest.raises(LimitError, match="no module in slot 9"):
+            b.spot_current(9)
+        with pytest.raises(LimitError):
+            b.smu_pulse(1, -5.0, 3.0)
+        assert len(sim.commands) == sent
+    with pytest.raises(LimitError, match="compliance"):
+        open_chip(f"visa://{resource}?compliance=0.5")
+
+
+def test_bad_url_options_are_config_errors(served):
+    _, resource = served
+    from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
+
+    with pytest.raises(ConfigError, match="unknown option"):
+        open_chip(f"visa://{resource}?gates=1")
+    with pytest.raises(ConfigError, match="not an SMU"):
+        open_chip(f"visa://{resource}?drain=7")
+    with pytest.raises(ChipConnectionError):
+        open_chip("visa://TCPIP0::127.0.0.1::1::SOCKET?timeout=1")
+
+
+def test_spgu_pulse_switches_the_device(served):
+    """Fig. 2e through the instrument: one -15 V, 100 us SPGU pulse, low -> high state."""
+    sim, resource = served
+    with open_chip(f"visa://{resource}") as chip:
+        assert chip.info.extra["wiring"]["spgu"] == 501
+        for _ in range(4):
+            chip.apply_pulses([[12.0]], 1e-3)
+        low = chip.read_currents()[0, 0]
+        chip.apply_pulses([[-15.0]], 1e-4)
+        high = chip.read_currents()[0, 0]
+        assert high > 100 * low, (low, high)
+        assert "SPT 501,1,0,0.0001,2E-08,2E-08" in sim.commands
+        assert "SPV 501,1,0,-15" in sim.commands and "SRP" in sim.commands
+
+
+def test_wait_passes_device_time_through_pa(served):
+    sim, resource = served
+    with open_chip(f"visa://{resource}") as chip:
+        t0 = sim.model.clock_s
+        chip.wait(2000.0)
+        assert sim.model.clock_s - t0 >= 2000.0
+        assert sim.commands.count("PA 655.35") == 3 and "PA 33.95" in sim.commands
+
+
+def _window(chip) -> float:
+    res = protocols.transfer(chip, (0, 0), v_max=10.0, step_v=0.1, dwell_s=5e-3)
+    return protocols.memory_window(res)
+
+
+def _train(chip) -> np.ndarray:
+    protocols.prepare(chip, 10.0)
+    return protocols.pulse_train(chip, n_pulses=16, amplitude_v=7.5, width_s=1e-3).current_a[:, 0, 0]
+
+
+def test_procedures_through_instrument_agree_with_sim():
+    """The same procedures on sim:// and through the simulated B1500A (same device, seed)."""
+    direct = SimChip("sim://?rows=1&cols=1", rows=1, cols=1, seed=5)
+    w_sim, train_sim = _window(direct), _train(direct)
+    sim = _sim(seed=5)
+    with B1500Server(sim) as srv, open_chip(f"visa://{srv.resource}") as chip:
+        w_visa, train_visa = _window(chip), _train(chip)
+    assert w_sim > 5.0
+    assert w_visa == pytest.approx(w_sim, abs=0.5)
+    ratio = train_visa / train_sim
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+    # negative pulses first raise the current, positive pulses then lower it
+    assert train_visa[15] > 3 * train_visa[0] and train_visa[-1] < train_visa[15] / 3
