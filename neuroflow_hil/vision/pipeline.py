@@ -130,6 +130,12 @@ class Pipeline:
                                           min_side_px=self.engine.min_side_for(shape))
         self._cues = CueDetector(self._encoder.grid, cp)
 
+    def prepare(self, shape: tuple[int, int]) -> None:
+        """Set up (and calibrate the chip) for frames of `shape` now, so the first frame of a
+        live stream does not carry the calibration in its latency."""
+        if self._encoder is None:
+            self._setup(shape)
+
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
         self._prev = None
