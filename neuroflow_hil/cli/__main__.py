@@ -1,0 +1,3 @@
+from neuroflow_hil.cli import main
+
+main()
