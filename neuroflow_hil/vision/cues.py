@@ -110,6 +110,7 @@ class CueParams:
     noise_factor: float = 6.0  # ... or this times the common-mode change, if larger
     min_count: int = 3  # changed pixels a row/column needs to count ...
     min_share: float = 0.1  # ... and this share of the fullest row/column (sway on edges)
+    grow_margin_px: int = 16  # changed pixels this close to an unflagged cell: look there too
 
 
 class CueDetector:
@@ -149,21 +150,23 @@ class CueDetector:
 
     def _tighten_grow(self, roi: Roi, cells: tuple[int, int, int, int],
                       absdiff: NDArray[np.uint8], level: float) -> Roi:
-        """Tighten inside the component's cells; where the moving pixels reach the edge of
-        those cells (an object straddling into a cell whose share stayed under the chip's
-        threshold), grow the search by one cell on that side and tighten again."""
+        """Tighten inside the component's cells; where the moving pixels come within
+        `grow_margin_px` of the edge of those cells (an object straddling into a cell whose
+        share stayed under the chip's threshold), grow the search by one cell on that side
+        and tighten again."""
         R, C = self.grid.grid_shape
         r0, c0, r1, c1 = cells
+        g = self.params.grow_margin_px
         for _ in range(2):
             tight = self._tighten(roi, absdiff, level)
             if tight is None:
                 # Nothing passes the pixel test: the chip's word wins, keep the cells.
                 return roi
             grow = (
-                tight.y0 == roi.y0 and r0 > 0,
-                tight.x0 == roi.x0 and c0 > 0,
-                tight.y1 == roi.y1 and r1 < R - 1,
-                tight.x1 == roi.x1 and c1 < C - 1,
+                tight.y0 - roi.y0 < g and r0 > 0,
+                tight.x0 - roi.x0 < g and c0 > 0,
+                roi.y1 - tight.y1 < g and r1 < R - 1,
+                roi.x1 - tight.x1 < g and c1 < C - 1,
             )
             if not any(grow):
                 return tight

@@ -1,0 +1,285 @@
+"""Each stage of the vision loop on inputs with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision import metrics
+from neuroflow_hil.vision.colorwheel import flow_to_color, make_colorwheel
+from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, merge_rois
+from neuroflow_hil.vision.decoder import decode
+from neuroflow_hil.vision.encoder import BlockGrid, Encoder, EncoderParams
+from neuroflow_hil.vision.flow import FarnebackEngine, make_engine
+from neuroflow_hil.vision.middlebury import read_flo, write_flo
+from neuroflow_hil.vision.readout import TemporalArray
+from neuroflow_hil.vision.synthetic import SyntheticScene
+from neuroflow_hil.vision.tasks import Tasks
+
+
+def _textured(shape: tuple[int, int], seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(100 + 10 * rng.standard_normal(shape), 0, 255).astype(np.uint8)
+
+
+def _square_pair(x0: int, dx: int, size: int = 30, shape=(400, 400)):
+    """A bright square moving right by dx over a fixed textured background."""
+    bg = _textured(shape)
+    a, b = bg.copy(), bg.copy()
+    a[150 : 150 + size, x0 : x0 + size] = 220
+    b[150 : 150 + size, x0 + dx : x0 + dx + size] = 220
+    return a, b
+
+
+# ----- encoder (Eq. 1-3) -----------------------------------------------------------------
+def test_block_grid_means_are_exact():
+    img = np.arange(8 * 12, dtype=np.uint8).reshape(8, 12)
+    grid = BlockGrid((8, 12), (2, 3))
+    want = img.reshape(2, 4, 3, 4).mean(axis=(1, 3))
+    np.testing.assert_allclose(grid.mean(img), want, rtol=1e-6)
+
+
+def test_encoder_signs_strong_change_negative_quiet_positive():
+    a, b = _square_pair(x0=215, dx=12)  # the square sits in cell (1, 2) of a 4x4 grid
+    enc = Encoder(a.shape, (4, 4))
+    out = enc.encode(a, b)
+    assert out.pulses[1, 2] < 0  # strong change: potentiate
+    quiet = np.ones((4, 4), bool)
+    quiet[1, 2] = False
+    assert np.all(out.pulses[quiet] > 0)  # mild / no change: depress (forget)
+    assert np.all(np.abs(out.pulses) <= 15.0)
+
+
+def test_encoder_rejects_global_brightness_change():
+    a = _textured((400, 400))
+    b = np.clip(a.astype(int) + 6, 0, 255).astype(np.uint8)  # lights up by 6 grey levels
+    out = Encoder(a.shape, (4, 4)).encode(a, b)
+    assert np.all(out.pulses > 0)
+    # Without common-mode rejection the same brightening reads as motion everywhere.
+    raw = Encoder(a.shape, (4, 4), EncoderParams(common_mode_quantile=None)).encode(a, b)
+    assert np.all(raw.pulses < 0)
+
+
+def test_encoder_paper_literal_block_mean_mode():
+    a = np.full((400, 400), 100, np.uint8)
+    b = a.copy()
+    b[100:200, 300:400] = 200  # cell (1, 3) brightens as a whole
+    out = Encoder(a.shape, (4, 4), EncoderParams(change="block-mean")).encode(a, b)
+    assert out.pulses[1, 3] < 0 and (out.pulses > 0).sum() == 15
+    with pytest.raises(ConfigError):
+        Encoder(a.shape, (4, 4), EncoderParams(change="bogus"))
+
+
+def test_pulses_follow_eq3_piecewise():
+    p = EncoderParams(a=1.0, vth=2.0, plus1=-1.0, bia1=-10.0, plus2=-0.5, bia2=30.0)
+    enc = Encoder((4, 4), (4, 4), p)
+    got = enc.pulses_for(np.array([0.0, 2.0, 2.5, 4.0, 9.0]))
+    np.testing.assert_allclose(got, [15.0, 14.0, -12.5, -14.0, -15.0])  # last one clipped
+
+
+# ----- decoder (Eq. 4) -------------------------------------------------------------------
+def test_decoder_known_values():
+    i = np.array([1e-11, 1e-9, 1e-7, 1e-6, 1e-5, 0.0, 1e-13])
+    np.testing.assert_array_equal(decode(i), [0, 68, 175, 255, 255, 0, 0])
+
+
+# ----- chip step ---------------------------------------------------------------------------
+def test_readout_flags_strong_cells_and_forgets_them():
+    with open_chip("sim://?seed=3") as chip:
+        enc = Encoder((400, 400), chip.shape)
+        arr = TemporalArray(chip, enc)
+        cal = arr.calibrate()
+        assert cal.margin > 20
+        pulses = enc.pulses_for(np.zeros(chip.shape))
+        pulses[2, 1] = enc.pulses_for(np.array([8.0]))[0]
+        step = arr.step(pulses)
+        assert step.active[2, 1] and step.active.sum() == 1
+        assert step.currents[2, 1] > 100 * np.median(step.currents)
+        quiet = arr.step(enc.pulses_for(np.zeros(chip.shape)))
+        assert not quiet.active.any()  # the next quiet frame forgets the motion
+
+
+def test_readout_rejects_mismatched_grid():
+    with open_chip("sim://?rows=2&cols=2") as chip, pytest.raises(ConfigError):
+        TemporalArray(chip, Encoder((400, 400), (4, 4)))
+
+
+# ----- cues ------------------------------------------------------------------------------
+def test_cue_rectangle_for_a_moving_square():
+    a, b = _square_pair(x0=215, dx=12)
+    enc = Encoder(a.shape, (4, 4))
+    out = enc.encode(a, b)
+    det = CueDetector(enc.grid, CueParams(pad_px=8))
+    active = out.pulses < 0
+    (roi,) = det.detect(active, out.absdiff, out.common_mode)
+    # The square covered x 215..256, y 150..179 across both frames; 8 px padding.
+    assert (roi.x0, roi.y0, roi.x1, roi.y1) == (215 - 8, 150 - 8, 257 + 8, 180 + 8)
+    untight = CueDetector(enc.grid, CueParams(pad_px=0, tighten=False))
+    assert untight.detect(active, out.absdiff) == [Roi(200, 100, 300, 200)]
+
+
+def test_cue_grows_into_a_neighbour_cell_the_chip_missed():
+    a, b = _square_pair(x0=280, dx=12)  # crosses from cell (1, 2) into (1, 3)
+    enc = Encoder(a.shape, (4, 4))
+    out = enc.encode(a, b)
+    active = np.zeros((4, 4), bool)
+    active[1, 2] = True  # only one of the two cells flagged
+    (roi,) = CueDetector(enc.grid, CueParams(pad_px=0)).detect(active, out.absdiff)
+    assert roi.x1 == 280 + 12 + 30 and roi.x0 == 280
+
+
+def test_connectivity_and_merging():
+    grid = BlockGrid((400, 400), (4, 4))
+    diag = np.zeros((4, 4), bool)
+    diag[0, 0] = diag[1, 1] = True
+    assert len(CueDetector(grid, CueParams(connectivity=8)).components(diag)) == 1
+    assert len(CueDetector(grid, CueParams(connectivity=4)).components(diag)) == 2
+    merged = merge_rois([Roi(0, 0, 10, 10), Roi(5, 5, 20, 20), Roi(50, 50, 60, 60)])
+    assert merged == [Roi(0, 0, 20, 20), Roi(50, 50, 60, 60)]
+    assert Roi(10, 10, 20, 20).at_least(64, 100, 40) == Roi(0, 0, 64, 40)
+    with pytest.raises(ConfigError):
+        CueDetector(grid, CueParams(connectivity=6))
+
+
+# ----- flow --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def vehicle_pair():
+    scene = SyntheticScene("vehicle", seed=1, n_frames=5)
+    return scene.render(3), scene.render(4)
+
+
+def _roi_and_full(pair, name):
+    f0, f1 = pair
+    eng = make_engine(name)
+    full = eng.calc(f0.image, f1.image)
+    x, y, w, h = f0.gt.boxes[0]
+    roi = Roi(x - 40, y - 40, x + w + 60, y + h + 40).at_least(eng.min_side_for(f0.shape), 800, 800)
+    part = eng.calc_rois(f0.image, f1.image, [roi])
+    outside = np.ones(f0.shape, bool)
+    outside[roi.slices()] = False
+    assert not part[outside].any()  # zero outside the ROI
+    return f0, roi, part, full
+
+
+def test_roi_flow_equals_full_frame_flow_inside_farneback(vehicle_pair):
+    f0, roi, part, full = _roi_and_full(vehicle_pair, "farneback")
+    inner = Roi(roi.x0 + 32, roi.y0 + 32, roi.x1 - 32, roi.y1 - 32).slices()
+    diff = np.abs(part - full).max(axis=2)
+    assert float(np.median(diff[inner])) < 0.01
+    assert float(diff[f0.gt.mask].mean()) < 0.01  # on the pedestrian: the same flow
+    epe_roi = metrics.epe(part, f0.gt.flow, f0.gt.mask)
+    assert epe_roi <= 1.01 * metrics.epe(full, f0.gt.flow, f0.gt.mask)
+
+
+def test_roi_flow_dis_is_close_to_full_frame(vehicle_pair):
+    # DIS picks its coarsest scale from the input size, so a crop is not bit-identical.
+    f0, _, part, full = _roi_and_full(vehicle_pair, "dis-fast")
+    epe_roi = metrics.epe(part, f0.gt.flow, f0.gt.mask)
+    assert epe_roi <= 1.5 * metrics.epe(full, f0.gt.flow, f0.gt.mask) + 0.05
+
+
+def test_farneback_min_side_keeps_the_frame_pyramid():
+    eng = FarnebackEngine()
+    assert eng.min_side_for((800, 800)) == 256  # 3 levels of 0.5 above 32 px
+    assert eng.min_side_for((160, 160)) == 128  # the frame itself only gets 2
+    with pytest.raises(ConfigError):
+        make_engine("nope")
+
+
+def test_raft_loader_on_a_tiny_model(tmp_path):
+    torch = pytest.importorskip("torch")
+
+    class Shift(torch.nn.Module):  # a "RAFT" that answers a constant flow of (1.5, -2)
+        def forward(self, a, b):
+            flow = torch.zeros(a.shape[0], 2, a.shape[2], a.shape[3])
+            flow[:, 0] = 1.5
+            flow[:, 1] = -2.0
+            return [flow * 0.5, flow]
+
+    path = tmp_path / "tiny.pt"
+    torch.jit.script(Shift()).save(str(path))
+    eng = make_engine(f"raft:{path}")
+    f = eng.calc(np.zeros((20, 30), np.uint8), np.zeros((20, 30), np.uint8))
+    assert f.shape == (20, 30, 2) and np.allclose(f[..., 0], 1.5) and np.allclose(f[..., 1], -2)
+
+
+def test_raft_loader_errors(tmp_path):
+    with pytest.raises(ConfigError):
+        make_engine(f"raft:{tmp_path / 'missing.pt'}")
+
+
+# ----- tasks -------------------------------------------------------------------------------
+def _square_flow(shape=(200, 200), box=(60, 80, 40, 30), d=(6.0, -3.0)):
+    flow = np.zeros((*shape, 2), np.float32)
+    x, y, w, h = box
+    flow[y : y + h, x : x + w] = d
+    return flow
+
+
+def test_segmentation_and_tracking_find_the_moving_square():
+    flow = _square_flow()
+    truth = np.zeros((200, 200), bool)
+    truth[80:110, 60:100] = True
+    t = Tasks()
+    mask = t.segment(flow, None)
+    assert metrics.pixel_accuracy(mask, truth) > 0.995
+    boxes = t.track(flow, None)
+    assert boxes == [(60, 80, 40, 30)]
+    assert t.track(flow, [Roi(0, 0, 50, 50)]) == []  # nothing moves in that ROI
+    assert not t.segment(flow, [Roi(0, 0, 50, 50)]).any()
+
+
+def test_prediction_moves_the_object():
+    rng = np.random.default_rng(0)
+    prev = np.clip(100 + 5 * rng.standard_normal((200, 200)), 0, 255).astype(np.uint8)
+    cur = prev.copy()
+    prev[80:110, 60:100] = 230
+    cur[80:110, 60:100] = prev[80:110, 60:100] * 0 + 100  # uncovered background (flat)
+    cur[77:107, 66:106] = 230
+    flow = _square_flow(d=(6.0, -3.0))
+    pred = Tasks().predict(prev, flow, None)
+    assert metrics.ssim(pred[77:107, 66:106], cur[77:107, 66:106]) > 0.99
+    assert metrics.ssim(pred, cur) > metrics.ssim(prev, cur)
+
+
+# ----- metrics, formats --------------------------------------------------------------------
+def test_metrics_known_values():
+    f = np.zeros((4, 4, 2), np.float32)
+    g = f.copy()
+    g[..., 0] = 3.0
+    g[..., 1] = 4.0
+    assert metrics.epe(f, g) == pytest.approx(5.0)
+    img = np.arange(64, dtype=np.uint8).reshape(8, 8) * 3
+    assert metrics.ssim(img, img) == pytest.approx(1.0)
+    assert metrics.box_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150)
+    assert metrics.boxes_iou([(0, 0, 10, 10), (50, 50, 5, 5)], [(0, 0, 10, 10)]) == 0.5
+    assert metrics.boxes_iou([], []) is None
+    m = np.zeros((10, 10), bool)
+    m[2:4, 2:6] = True
+    assert metrics.roi_recall(m, [Roi(0, 0, 4, 10)]) == 0.5
+
+
+def test_flo_roundtrip_and_unknowns(tmp_path):
+    flow = np.random.default_rng(0).standard_normal((5, 7, 2)).astype(np.float32)
+    flow[1, 2] = 1e10
+    write_flo(tmp_path / "a.flo", flow)
+    back, valid = read_flo(tmp_path / "a.flo")
+    assert back.shape == (5, 7, 2) and not valid[1, 2] and valid.sum() == 34
+    np.testing.assert_array_equal(back[valid], flow[valid])
+    (tmp_path / "bad.flo").write_bytes(b"nope" * 4)
+    with pytest.raises(ConfigError):
+        read_flo(tmp_path / "bad.flo")
+
+
+def test_colorwheel_coding():
+    wheel = make_colorwheel()
+    assert wheel.shape == (55, 3) and wheel.max() == 255
+    flow = np.zeros((3, 3, 2), np.float32)
+    flow[0, 0] = (1.0, 0.0)
+    flow[0, 1] = (-1.0, 0.0)
+    img = flow_to_color(flow, max_flow=1.0, bgr=False)
+    assert (img[1, 1] == 255).all()  # at rest: white
+    assert tuple(img[0, 0]) == (255, 0, 0)  # rightward motion is red in Baker et al.
+    assert img[0, 1, 0] < 64 and img[0, 1, 2] == 255  # leftward: blue-cyan
