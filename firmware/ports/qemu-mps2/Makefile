@@ -38,10 +38,13 @@ $(BUILD)/firmware.elf: $(PORT_SRC) $(COMMON_SRC) $(CORE_SRC) mps2.ld $(BUILD)/bo
 	    $(PORT_SRC) $(COMMON_SRC) $(CORE_SRC) -o $@
 	$(SIZE) $@
 
-# Core tests: hosted C with a fake HAL, run under semihosting; exit code = failures.
-$(BUILD)/tests/%.elf: $(FW)/core/tests/%.c $(TEST_LIB) $(CORE_SRC) startup.c mps2.ld $(BUILD)/board.h
+# Core tests: the core with its fake HAL and its own fixed test board.h (core/tests first on
+# the include path), run under semihosting; exit code = failures.
+TEST_CFLAGS := $(ARCH) -std=c11 -O1 -g -Wall -Wextra -Werror -DNF_SEMIHOSTING \
+               -I$(FW)/core/tests -I$(FW)/core/include
+$(BUILD)/tests/%.elf: $(FW)/core/tests/%.c $(TEST_LIB) $(CORE_SRC) startup.c mps2.ld $(wildcard $(FW)/core/tests/*.h)
 	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) -DNF_SEMIHOSTING -I$(FW)/core/tests $(LDFLAGS) --specs=nano.specs --specs=rdimon.specs \
+	$(CC) $(TEST_CFLAGS) $(LDFLAGS) --specs=nano.specs --specs=rdimon.specs \
 	    startup.c $< $(TEST_LIB) $(CORE_SRC) -o $@
 
 test: $(TEST_ELFS)
