@@ -605,7 +605,7 @@ class RunResult:
 def chip_metadata(chip: Chip) -> dict[str, Any]:
     info = chip.info
     extra = info.extra or {}
-    instrument = str(extra.get("instrument") or extra.get("idn") or "")
+    instrument = str(extra.get("instrument") or extra.get("identity") or extra.get("idn") or "")
     if not instrument:
         instrument = f"{info.backend} {info.serial}".strip()
     return {

@@ -1,0 +1,89 @@
+"""The characterisation procedures run unchanged through other backends and agree with sim://.
+
+The simulated Keysight B1500A serves the FLEX command set on a local TCP socket, its SMUs and
+SPGU wired to one simulated device; the same device (same seed) measured directly through
+`sim://` must give the same curves within the read noise.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.characterization.figures import extract
+from neuroflow_hil.characterization.procedures import run_procedure
+from neuroflow_hil.characterization.store import RunStore
+from neuroflow_hil.cli import cli
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.instruments.b1500.server import B1500Server
+from neuroflow_hil.instruments.b1500.simulator import SimulatedB1500
+
+SEED = 5
+PROCEDURES = [
+    ("transfer", {}),
+    ("pulse-train", {}),
+    ("amplitude", {}),
+    ("width", {}),
+    ("switching", {}),
+    ("endurance", {"cycles": 400, "read_every": 50}),
+    ("retention", {"per_decade": 2}),
+]
+# Read noise is 1 % (0.004 decades) plus a floor; where the two paths draw it separately (the
+# analyzer's sweep reads) and on the steep part of a transfer curve, a point may differ more.
+MAX_RMS_DECADES = 0.02
+MAX_POINT_DECADES = 0.1
+
+
+def _device() -> SimChip:
+    return SimChip("sim://?rows=1&cols=1", rows=1, cols=1, seed=SEED)
+
+
+@pytest.fixture()
+def b1500_url() -> Iterator[str]:
+    with B1500Server(SimulatedB1500(_device())) as server:
+        yield f"visa://{server.resource}"
+
+
+@pytest.mark.parametrize(("name", "params"), PROCEDURES, ids=[p[0] for p in PROCEDURES])
+def test_procedure_through_simulated_b1500_agrees_with_sim(
+    tmp_path: Path, b1500_url: str, name: str, params: dict
+) -> None:
+    with RunStore(tmp_path / "r.db") as store:
+        with open_chip(b1500_url) as chip:
+            via = run_procedure(chip, store, name, params, progress=False).run_id
+        with _device() as chip:
+            direct = run_procedure(chip, store, name, params, progress=False).run_id
+        rec = store.get_run(via)
+        assert rec.status == "completed" and rec.chip_info["backend"] == "visa"
+        assert "B1500" in rec.instrument  # the analyzer's *IDN? identity is recorded
+        a, b = store.points(via), store.points(direct)
+        assert a.step.tolist() == b.step.tolist() and a.series.tolist() == b.series.tolist()
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-6, atol=1e-9)
+        diff = np.abs(np.log10(a.y) - np.log10(b.y))
+        rms = float(np.sqrt(np.mean(diff**2)))
+        assert rms < MAX_RMS_DECADES and diff.max() < MAX_POINT_DECADES, (name, rms, float(diff.max()))
+        fa, fb = extract(rec, a), extract(store.get_run(direct), b)
+    if name == "transfer":
+        assert fa["memory_window_v"] == pytest.approx(fb["memory_window_v"], abs=0.3)
+        assert fa["clockwise"] and fb["clockwise"]
+    if name == "switching":
+        assert fa["delta_ids_a"] == pytest.approx(fb["delta_ids_a"], rel=0.05)
+
+
+def test_characterize_command_through_simulated_b1500(tmp_path: Path, b1500_url: str) -> None:
+    db = tmp_path / "r.db"
+    res = CliRunner().invoke(
+        cli, ["characterize", "transfer", "--chip", b1500_url, "--db", str(db), "--no-progress", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["status"] == "completed"
+    assert abs(out["figures"]["memory_window_v"] - 11.2) < 1.0
+    res = CliRunner().invoke(cli, ["characterize", "switching", "--chip", b1500_url, "--amplitude-v", "-16"])
+    assert res.exit_code == 2 and res.output.startswith("error: switching: gate voltage -16 V exceeds")
