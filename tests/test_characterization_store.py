@@ -220,3 +220,31 @@ def test_resume_of_cut_block_supersedes_partial_points(tmp_path: Path) -> None:
             run_procedure(chip, store, "pulse-train", resume=run, progress=False)
         with pytest.raises(ConfigError, match="is a pulse-train run"):
             run_procedure(chip, store, "width", resume=run, progress=False)
+
+
+def test_all_interrupted_then_resumed_completes_the_group(tmp_path: Path) -> None:
+    db = tmp_path / "runs.db"
+    proc = _cli("characterize", "all", "--chip", "sim://?seed=6", "--db", str(db), "--no-progress")
+    _wait_for_steps(db, 7, proc, 10)  # run 7 of the group is the endurance run
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    with RunStore(db) as store:
+        runs = store.group_runs(1)
+        assert [r.status for r in runs] == ["completed"] * 6 + ["aborted"]
+        kept = store.get_run(7).n_points
+    done = subprocess.run(
+        [*CLI, "characterize", "all", "--resume", "1", "--db", str(db), "--no-progress"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "all targets met: yes" in done.stdout
+    with RunStore(db) as store:
+        runs = store.group_runs(1)
+        assert len(runs) == 9 and {r.status for r in runs} == {"completed"}
+        assert [e[1] for e in store.events(7)] == ["started", "aborted", "resumed", "completed"]
+        assert store.get_run(7).n_points > kept
+        assert store.integrity_check() == "ok"
