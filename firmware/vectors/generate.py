@@ -272,6 +272,44 @@ def error_vectors() -> list[dict]:
     return out
 
 
+C_HEADER = HERE.parent / "core" / "tests" / "nf_vectors.h"
+
+
+def _c_str(hex_text: str | None) -> str:
+    return "0" if hex_text is None else f'"{hex_text}"'
+
+
+def render_c_header() -> str:
+    """The committed JSON vectors as C tables (hex strings; the tests decode them)."""
+    load = {n: json.loads((HERE / n).read_text())["vectors"]
+            for n in ("crc32.json", "cobs.json", "frames.json", "errors.json")}
+    out = ["/* Generated from the JSON files in firmware/vectors by firmware/vectors/generate.py. Do not edit. */",
+           "#ifndef NF_VECTORS_H", "#define NF_VECTORS_H", "", "#include <stdbool.h>",
+           "#include <stdint.h>", "",
+           "struct nf_vec_crc { const char *name; const char *data_hex; uint32_t crc; };",
+           "struct nf_vec_cobs { const char *name; const char *decoded_hex; const char *encoded_hex;"
+           " bool valid; };",
+           "struct nf_vec_frame { const char *name; bool reply; uint8_t type; uint16_t seq;"
+           " const char *payload_hex; const char *frame_hex; const char *wire_hex; };",
+           "struct nf_vec_error { const char *name; const char *wire_hex;"
+           " const char *reply_wire_hex; };", ""]
+    out.append("static const struct nf_vec_crc nf_vec_crc[] = {")
+    out += [f'    {{"{v["name"]}", {_c_str(v["data_hex"])}, 0x{v["crc"]}u}},' for v in load["crc32.json"]]
+    out += ["};", "", "static const struct nf_vec_cobs nf_vec_cobs[] = {"]
+    out += [f'    {{"{v["name"]}", {_c_str(v.get("decoded_hex"))}, {_c_str(v["encoded_hex"])}, '
+            f'{"false" if v.get("valid") is False else "true"}}},' for v in load["cobs.json"]]
+    out += ["};", "", "static const struct nf_vec_frame nf_vec_frames[] = {"]
+    out += [f'    {{"{v["name"]}", {"true" if v["direction"] == "reply" else "false"}, {v["type"]}u, '
+            f'{v["seq"]}u, {_c_str(v["payload_hex"])}, {_c_str(v["frame_hex"])}, '
+            f'{_c_str(v["wire_hex"])}}},' for v in load["frames.json"]]
+    out += ["};", "", "static const struct nf_vec_error nf_vec_errors[] = {"]
+    out += [f'    {{"{v["name"]}", {_c_str(v["wire_hex"])}, {_c_str(v["reply_wire_hex"])}}},'
+            for v in load["errors.json"]]
+    out += ["};", "", "#define NF_VEC_COUNT(a) (sizeof(a) / sizeof((a)[0]))", "",
+            "#endif /* NF_VECTORS_H */", ""]
+    return "\n".join(out)
+
+
 def write_all(check: bool) -> int:
     files = {
         "crc32.json": ("CRC-32/ISO-HDLC (zlib) values, PROTOCOL.md section 2.", crc_vectors()),
@@ -293,6 +331,13 @@ def write_all(check: bool) -> int:
                 stale += 1
         else:
             path.write_text(text)
+    header = render_c_header()
+    if check:
+        if not C_HEADER.exists() or C_HEADER.read_text() != header:
+            print(f"{C_HEADER.name} is out of date", file=sys.stderr)
+            stale += 1
+    else:
+        C_HEADER.write_text(header)
     return 1 if stale else 0
 
 

@@ -7,6 +7,7 @@
 #include "hal.h"
 #include "nf_analog.h"
 #include "nf_cobs.h"
+#include "nf_duty.h"
 #include "nf_frame.h"
 #include "nf_wire.h"
 
@@ -14,7 +15,6 @@
 #define NS_PER_US 1000ull
 #define NS_PER_MS 1000000ull
 #define WATCHDOG_NS ((uint64_t)NF_LIMIT_WATCHDOG_TIMEOUT_MS * NS_PER_MS)
-#define DUTY_CAPACITY_NS ((uint64_t)NF_LIMIT_DUTY_CYCLE_MAX_PPM * NS_PER_US)
 #define PULSE_READ_HEAD 4u
 
 _Static_assert(NF_CELLS <= 0xFFFFu, "cell index must fit the u16 error index");
@@ -73,8 +73,7 @@ static struct {
     bool interlock;
     bool host_silent;
     uint64_t last_activity_ns;
-    uint64_t duty_tokens_ns;
-    uint64_t duty_refill_ns;
+    struct nf_duty duty;
     float read_a[NF_CELLS];
     uint8_t read_range[NF_CELLS];
 } core;
@@ -137,21 +136,6 @@ static void send_error(uint8_t code, uint8_t req_type, uint16_t seq, uint8_t fie
     nf_put_i32(p + 6, value);
     core.st.last_error = code;
     send_reply(NF_MSG_ERROR, seq, NF_ERROR_PAYLOAD_SIZE, cache_it, req_crc);
-}
-
-/* ----- duty-cycle budget --------------------------------------------------------------- */
-static void duty_refill(uint64_t now)
-{
-    uint64_t elapsed = now - core.duty_refill_ns;
-    core.duty_refill_ns = now;
-    if (elapsed > 1000000000ull) {
-        elapsed = 1000000000ull; /* the budget is full after one window anyway */
-    }
-    uint64_t gain = elapsed * NF_LIMIT_DUTY_CYCLE_MAX_PPM / 1000000ull;
-    core.duty_tokens_ns += gain;
-    if (core.duty_tokens_ns > DUTY_CAPACITY_NS) {
-        core.duty_tokens_ns = DUTY_CAPACITY_NS;
-    }
 }
 
 /* ----- request validation -------------------------------------------------------------- */
@@ -227,8 +211,7 @@ static bool check_pulse_frame(const uint8_t *p, struct refusal *r)
         }
     }
     core.op.longest_us = longest;
-    duty_refill(hal_time_ns());
-    if ((uint64_t)longest * NS_PER_US > core.duty_tokens_ns) {
+    if (nf_duty_available(&core.duty, hal_time_ns()) < (uint64_t)longest * NS_PER_US) {
         return refuse(r, NF_ERR_DUTY, NF_FIELD_DUTY, NF_INDEX_NONE, us_value(longest));
     }
     return true;
@@ -313,15 +296,20 @@ static void pulse_advance(void)
         }
         if (w <= core.op.done_us) {
             nf_analog_stage_switch(i, false);
-            nf_analog_set_gate(i, 0);
-            core.op.width_us[i] = 0;
             changed = true;
         } else if (next == 0 || w < next) {
             next = w;
         }
     }
     if (changed) {
-        nf_analog_latch();
+        nf_analog_latch(); /* the switch makes the falling edge; the DAC follows */
+        for (uint16_t i = 0; i < NF_CELLS; i++) {
+            if (core.op.amp_mv[i] != 0 && core.op.width_us[i] != 0 &&
+                core.op.width_us[i] <= core.op.done_us) {
+                nf_analog_set_gate(i, 0);
+                core.op.width_us[i] = 0;
+            }
+        }
     }
     if (next == 0) {
         uint8_t type = core.op.req_type;
@@ -355,7 +343,8 @@ static void start_pulse(enum op_kind kind, uint8_t type, uint16_t seq, uint32_t 
     core.op.crc = crc;
     core.op.done_us = 0;
     core.st.state = NF_STATE_PULSING;
-    core.duty_tokens_ns -= (uint64_t)core.op.longest_us * NS_PER_US;
+    /* checked in check_pulse_frame, with no time passing in between */
+    nf_duty_charge(&core.duty, (uint64_t)core.op.longest_us * NS_PER_US, hal_time_ns());
     core.st.frames_applied++;
     for (uint16_t i = 0; i < NF_CELLS; i++) {
         if (core.op.amp_mv[i] != 0) {
@@ -489,7 +478,7 @@ static uint8_t status_flags(void)
 static uint16_t put_status(void)
 {
     uint8_t *p = payload_out;
-    duty_refill(hal_time_ns());
+    uint64_t budget_us = nf_duty_available(&core.duty, hal_time_ns()) / NS_PER_US;
     p[0] = core.st.state;
     p[1] = status_flags();
     p[2] = core.st.last_error;
@@ -502,7 +491,6 @@ static uint16_t put_status(void)
     nf_put_u32(p + 24, core.st.retries_served);
     nf_put_i16(p + 28, (int16_t)nf_analog_bias_mv());
     nf_put_u16(p + 30, 0);
-    uint64_t budget_us = core.duty_tokens_ns / NS_PER_US;
     nf_put_u32(p + 32, budget_us > 0xFFFFFFFFull ? 0xFFFFFFFFu : (uint32_t)budget_us);
     core.st.flags &= (uint8_t)~NF_FLAG_WATCHDOG_TRIPPED; /* cleared by this read */
     return NF_STATUS_PAYLOAD_SIZE;
@@ -801,8 +789,7 @@ void nf_core_init(void)
     hal_timer_cancel();
     nf_analog_init();
     core.last_activity_ns = hal_time_ns();
-    core.duty_refill_ns = core.last_activity_ns;
-    core.duty_tokens_ns = DUTY_CAPACITY_NS;
+    nf_duty_init(&core.duty, NF_LIMIT_DUTY_CYCLE_MAX_PPM, core.last_activity_ns);
 }
 
 void nf_core_get_status(struct nf_core_status *out)
@@ -810,7 +797,7 @@ void nf_core_get_status(struct nf_core_status *out)
     *out = core.st;
     out->flags = status_flags();
     out->vds_mv = (int16_t)nf_analog_bias_mv();
-    out->duty_budget_ns = core.duty_tokens_ns;
+    out->duty_budget_ns = core.duty.tokens_ns;
 }
 
 bool nf_core_busy(void)

@@ -1,0 +1,95 @@
+# Firmware: host build, core unit tests (ASan/UBSan), fuzzing, vector check.
+#   make -C firmware host          the host-port firmware (build/host/nf-host-fw)
+#   make -C firmware test          core unit tests with -fsanitize=address,undefined
+#   make -C firmware fuzz          libFuzzer on the frame decoder + dispatcher, FUZZ_SECONDS=60
+#   make -C firmware fuzz-smoke    the same for 20 s (part of `make test`)
+#   make -C firmware vectors       rewrite vectors/*.json and core/tests/nf_vectors.h
+#   make -C firmware qemu-test     the same core tests on the emulated Cortex-M (ports/qemu-mps2)
+ROOT    := $(abspath ..)
+FW      := $(ROOT)/firmware
+BUILD   ?= $(FW)/build
+BOARD   ?= qemu-mps2
+PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
+CC      ?= cc
+CLANG   ?= clang
+FUZZ_SECONDS ?= 60
+FUZZ_JOBS    ?= 1
+
+WARN    := -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Werror
+SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+CORE_INC := -I$(FW)/core/include
+CORE_SRC := $(wildcard $(FW)/core/src/*.c)
+CORE_HDR := $(wildcard $(FW)/core/include/*.h)
+
+TEST_DIR  := $(FW)/core/tests
+TEST_SRC  := $(wildcard $(TEST_DIR)/test_*.c)
+TEST_LIB  := $(filter-out $(TEST_SRC),$(wildcard $(TEST_DIR)/*.c))
+TEST_BINS := $(patsubst $(TEST_DIR)/%.c,$(BUILD)/tests/%,$(TEST_SRC))
+
+HOST_DIR  := $(FW)/ports/host
+COMMON    := $(FW)/ports/common
+HOST_SRC  := $(wildcard $(HOST_DIR)/*.c) \
+             $(addprefix $(COMMON)/,analog_bridge.c analog_board.c hal_analog.c ltc2688.c adg1414.c ad7606.c)
+HOST_BIN  := $(BUILD)/host/nf-host-fw
+
+FUZZ_BIN    := $(BUILD)/fuzz/fuzz_frames
+FUZZ_CORPUS := $(BUILD)/fuzz/corpus
+FUZZ_SEEDS  := $(BUILD)/fuzz/seeds
+
+.PHONY: all host test fuzz fuzz-smoke fuzz-build vectors vectors-check qemu-test clean
+all: host test
+
+# ----- board header -------------------------------------------------------------------------
+$(BUILD)/host/board.h: $(ROOT)/boards/$(BOARD).toml $(ROOT)/neuroflow_hil/firmware/boardgen.py
+	@mkdir -p $(dir $@)
+	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
+
+# ----- host port ----------------------------------------------------------------------------
+host: $(HOST_BIN)
+$(HOST_BIN): $(HOST_SRC) $(CORE_SRC) $(CORE_HDR) $(wildcard $(HOST_DIR)/*.h $(COMMON)/*.h) $(BUILD)/host/board.h
+	$(CC) -std=c11 -O2 -g -D_GNU_SOURCE -Wall -Wextra -Werror -I$(BUILD)/host $(CORE_INC) -I$(COMMON) \
+	    $(HOST_SRC) $(CORE_SRC) -o $@
+
+# ----- unit tests (fixed test board: core/tests/board.h) -------------------------------------
+$(BUILD)/tests/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
+
+test: vectors-check $(TEST_BINS)
+	@fail=0; for t in $(TEST_BINS); do \
+	    echo "== $$(basename $$t)"; $$t || fail=$$((fail+1)); \
+	done; \
+	if [ $$fail -ne 0 ]; then echo "$$fail test program(s) failed"; exit 1; fi
+
+vectors-check:
+	$(PYTHON) $(FW)/vectors/generate.py --check
+
+vectors:
+	$(PYTHON) $(FW)/vectors/generate.py
+
+# ----- fuzzing ------------------------------------------------------------------------------
+fuzz-build: $(FUZZ_BIN)
+$(FUZZ_BIN): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h
+	@mkdir -p $(dir $@)
+	$(CLANG) -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	    -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
+
+$(FUZZ_SEEDS)/.stamp: $(wildcard $(FW)/vectors/*.json) $(FW)/core/fuzz/seeds.py
+	@mkdir -p $(FUZZ_SEEDS)
+	$(PYTHON) $(FW)/core/fuzz/seeds.py $(FW)/vectors $(FUZZ_SEEDS)
+	@touch $@
+
+fuzz: $(FUZZ_BIN) $(FUZZ_SEEDS)/.stamp
+	@mkdir -p $(FUZZ_CORPUS)
+	$(FUZZ_BIN) -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -jobs=$(FUZZ_JOBS) \
+	    -dict=$(FW)/core/fuzz/frames.dict -print_final_stats=1 \
+	    -artifact_prefix=$(BUILD)/fuzz/ $(FUZZ_CORPUS) $(FUZZ_SEEDS)
+
+fuzz-smoke:
+	$(MAKE) -f $(FW)/Makefile fuzz FUZZ_SECONDS=20
+
+qemu-test:
+	$(MAKE) -C $(FW)/ports/qemu-mps2 test
+
+clean:
+	rm -rf $(BUILD)/tests $(BUILD)/host $(BUILD)/fuzz
