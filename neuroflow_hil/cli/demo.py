@@ -7,6 +7,7 @@ from tqdm import tqdm
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
 from neuroflow_hil.vision.demo import run_demo
+from neuroflow_hil.vision.flow import make_engine
 
 
 @click.command()
@@ -18,7 +19,8 @@ from neuroflow_hil.vision.demo import run_demo
 @click.option("--flow", "engine", default="farneback", show_default=True, help="Flow engine.")
 def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str) -> None:
     """Run a scene through the chip and the ROI pipeline; write an annotated video + summary."""
-    with tqdm(total=frames, desc="demo", unit="frame", leave=False) as bar:
+    make_engine(engine).close()  # a bad engine name fails before any work
+    with tqdm(total=frames, desc="demo", unit="frame", leave=False, delay=1.0) as bar:
         summary = run_demo(source, chip_url, out_dir, frames, engine,
                            on_frame=lambda _res: bar.update())
 

@@ -128,15 +128,16 @@ def run_bench(
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
     if not engines:
         raise ConfigError("name at least one flow engine")
-    for name in engines:  # fail on a bad name before any long work
+    for name in engines:  # fail on a bad name or chip before any long work
         make_engine(name).close()
+    open_chip(chip_url).close()
     data = load_frames(source, gt, frames)
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
                            "threads": cv2.getNumThreads(), "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
-              leave=False) as bar:
+              leave=False, delay=1.0) as bar:
         for name in engines:
             bar.set_postfix_str(name)
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update)

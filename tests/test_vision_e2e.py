@@ -1,0 +1,161 @@
+"""The whole loop end to end, once per kind of frame source, through the CLI where it counts.
+
+A camera is the one source that cannot exist on a CI machine: `camera:N` is exercised up to
+OpenCV's VideoCapture (a clear error when there is no device); the code after the capture is
+the same as for a video file, which runs here on the real traffic video.
+"""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from neuroflow_hil.cli import cli
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.pipeline import Pipeline
+from neuroflow_hil.vision.sources import open_source
+from neuroflow_hil.vision.synthetic import KINDS
+
+MODE_KEYS = {"inference_ms", "processing_ms", "epe_moving", "ssim", "pa", "iou"}
+ENGINE_KEYS = {"cue_ms", "roi_fraction", "recall", "inference_ratio", "processing_ratio",
+               "conventional", "neuromorphic"}
+
+
+def _run(spec: str, engine: str = "dis-ultrafast", frames: int | None = None):
+    out = []
+    with open_chip("sim://?seed=2") as chip, open_source(spec, max_frames=frames) as src:
+        pipe = Pipeline(make_engine(engine), chip=chip)
+        for frame in src:
+            out.append((frame, pipe.step(frame)))
+    return out
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_synthetic_scene_recall_after_two_frames(kind):
+    for frame, res in _run(f"synthetic:{kind}?frames=8&seed=4"):
+        if frame.index < 2:
+            continue
+        assert res.rois, f"{kind} frame {frame.index}: no ROI"
+        assert res.scores["recall"] >= 0.99, f"{kind} frame {frame.index}"
+        assert res.roi_fraction < 0.7
+        assert res.flow.shape == (*frame.shape, 2)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_drift_and_noise_alone_give_no_roi(kind):
+    # objects=0: the same scene with only lighting drift, sensor noise and background sway.
+    results = _run(f"synthetic:{kind}?frames=8&objects=0&seed=5&drift=0.004&noise=3")
+    assert all(not res.rois for _, res in results)
+
+
+def test_synthetic_is_deterministic():
+    a = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]
+    b = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]
+    c = [f.image for f in open_source("synthetic:uav?frames=3&seed=10")]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[2], c[2])
+
+
+def test_traffic_video_end_to_end(shared_data, tmp_path):
+    video = str(shared_data / "videos" / "traffic_highway.avi")
+    results = _run(video, engine="farneback", frames=10)
+    assert len(results) == 10 and results[0][0].shape == (240, 320)
+    with_roi = [res for _, res in results[2:] if res.rois]
+    assert with_roi, "moving cars must raise ROIs"
+    assert all(0 < r.roi_fraction < 1 for r in with_roi)
+    assert any(np.abs(r.flow).max() > 0.5 for r in with_roi)
+    out = tmp_path / "demo"
+    res = CliRunner().invoke(cli, ["demo", "--source", video, "--out", str(out), "--frames", "6"])
+    assert res.exit_code == 0, res.output
+    cap = cv2.VideoCapture(str(out / "demo.mp4"))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    assert n == 6
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 6
+    assert json.loads((out / "summary.json").read_text())["frames"] == 6
+
+
+@pytest.mark.parametrize("seq", ["RubberWhale", "Urban2"])
+def test_middlebury_folder_bench_with_flo_truth(shared_data, seq):
+    folder = shared_data / "middlebury" / seq
+    res = CliRunner().invoke(cli, ["bench", "--source", str(folder), "--flow", "dis-fast",
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert data["frames"] == 2
+    e = data["engines"]["dis-fast"]
+    assert set(e) >= ENGINE_KEYS and set(e["conventional"]) >= MODE_KEYS
+    conv, neuro = e["conventional"]["epe_moving"], e["neuromorphic"]["epe_moving"]
+    assert conv is not None and conv < 2.0  # DIS on real Middlebury motion
+    assert neuro is not None and neuro >= 0
+    assert e["conventional"]["pa"] is None  # no masks in a Middlebury folder
+
+
+def test_image_folder_with_mask_truth(tmp_path):
+    frames_dir, masks_dir = tmp_path / "frames", tmp_path / "masks"
+    frames_dir.mkdir()
+    masks_dir.mkdir()
+    for f in open_source("synthetic:grasp?frames=6&seed=3"):
+        cv2.imwrite(str(frames_dir / f"f{f.index:03d}.png"), f.image)
+        cv2.imwrite(str(masks_dir / f"m{f.index:03d}.png"), f.gt.mask.astype(np.uint8) * 255)
+    res = CliRunner().invoke(cli, ["bench", "--source", str(frames_dir), "--gt", str(masks_dir),
+                                   "--flow", "dis-ultrafast", "--frames", "6", "--json"])
+    assert res.exit_code == 0, res.output
+    e = json.loads(res.output)["engines"]["dis-ultrafast"]
+    assert e["recall"] >= 0.99
+    for mode in ("conventional", "neuromorphic"):
+        assert e[mode]["pa"] > 0.9 and e[mode]["iou"] is not None
+        assert e[mode]["epe_moving"] is None  # masks only, no flow truth
+
+
+def test_bench_json_contract_on_synthetic():
+    res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:pingpong?seed=1",
+                                   "--frames", "6", "--flow", "dis-ultrafast,farneback",
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert data["source"] == "synthetic:pingpong?seed=1" and data["frames"] == 6
+    assert set(data["engines"]) == {"dis-ultrafast", "farneback"}
+    for e in data["engines"].values():
+        assert set(e) >= ENGINE_KEYS
+        for mode in ("conventional", "neuromorphic"):
+            assert set(e[mode]) >= MODE_KEYS
+            assert all(e[mode][k] is not None for k in MODE_KEYS)
+        assert 0 < e["roi_fraction"] < 0.5 and e["cue_ms"] > 0
+        assert e["inference_ratio"] < 1 and e["processing_ratio"] < 1
+    text = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "4",
+                                    "--flow", "dis-ultrafast"])
+    assert text.exit_code == 0 and "ratio neuromorphic/conventional" in text.output
+
+
+def test_demo_default_scene(tmp_path):
+    res = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path), "--frames", "5"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["source"] == "synthetic:vehicle" and summary["frames_with_roi"] >= 3
+    assert summary["recall"] >= 0.99
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["bench", "--source", "camera:7", "--frames", "3"],
+        ["bench", "--source", "synthetic:boat"],
+        ["bench", "--source", "no/such/file.avi"],
+        ["bench", "--source", "synthetic:uav?speed=3"],
+        ["bench", "--source", "synthetic:uav", "--flow", "farneback,warp9"],
+        ["bench", "--source", "synthetic:uav", "--chip", "nope://"],
+        ["demo", "--source", "synthetic:uav", "--flow", "tvl1x"],
+    ],
+)
+def test_user_mistakes_are_one_line_errors(args):
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:")
