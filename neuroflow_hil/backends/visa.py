@@ -137,7 +137,7 @@ class VisaChip(Chip):
             board=self.board.name,
             limits=self.limits,
             firmware_version=idn[3],
-            model_version=f"{idn[0]} {idn[1]}".strip(),
+            model_version="",  # a measured device has no model; the analyzer is in extra
             serial=idn[2],
             extra={
                 "identity": self.b1500.identity,

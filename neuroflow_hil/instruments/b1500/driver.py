@@ -151,9 +151,13 @@ class B1500:
         try:
             return fn(*args)
         except pyvisa.errors.VisaIOError as exc:
-            raise ChipConnectionError(f"B1500 did not answer: {exc.description}") from None
+            raise ChipConnectionError(
+                f"B1500 at {self.resource.resource_name} did not answer: {exc.description}"
+            ) from None
         except (OSError, EOFError) as exc:
-            raise ChipConnectionError(f"B1500 connection failed: {exc}") from None
+            raise ChipConnectionError(
+                f"B1500 at {self.resource.resource_name}: connection failed: {exc}"
+            ) from None
 
     def check_errors(self, after: str = "") -> None:
         reply = self._io(self.resource.query, cmd.error_query()).strip()

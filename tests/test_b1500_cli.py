@@ -1,0 +1,90 @@
+"""`neuroflow-hil instrument serve b1500` as a real subprocess, and a characterisation run
+through it with the `characterize` and `runs` commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+CLI = [sys.executable, "-m", "neuroflow_hil.cli"]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, env=ENV,
+                          timeout=300)
+
+
+@pytest.fixture()
+def served(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    proc = subprocess.Popen(
+        [*CLI, "instrument", "serve", "b1500", "--port", "0", "--chip", "sim://?rows=1&cols=1&seed=4"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,
+    )
+    try:
+        assert proc.stdout is not None
+        resource = proc.stdout.readline().strip()
+        assert resource.startswith("TCPIP0::127.0.0.1::") and resource.endswith("::SOCKET"), (
+            resource, proc.stderr.read() if proc.poll() is not None else "")
+        yield proc, resource
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+
+
+def test_serve_prints_resource_and_stops_cleanly(served):
+    proc, resource = served
+    import pyvisa
+
+    res = pyvisa.ResourceManager("@py").open_resource(
+        resource, read_termination="\r\n", write_termination="\r\n", timeout=5000)
+    assert "B1500A" in res.query("*IDN?")
+    res.close()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 0
+    assert "stopped" in proc.stderr.read()
+
+
+def test_characterisation_run_through_the_simulated_instrument(served, tmp_path):
+    _, resource = served
+    url = f"visa://{resource}"
+    info = _run("info", "--chip", url, cwd=tmp_path)
+    assert info.returncode == 0, info.stderr
+    assert "(visa backend)" in info.stdout and "A.06.01" in info.stdout  # analyzer firmware
+    db = str(tmp_path / "runs.db")
+    run = _run("characterize", "transfer", "--chip", url, "--db", db, "--no-progress",
+               cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    shown = _run("runs", "show", "1", "--db", db, "--json", cwd=tmp_path)
+    assert shown.returncode == 0, shown.stderr
+    rec = json.loads(shown.stdout)
+    assert rec["status"] == "completed" and rec["chip_info"]["backend"] == "visa"
+    assert "B1500A" in rec["instrument"]
+    assert rec["figures"]["memory_window_v"] == pytest.approx(11.2, abs=1.0)
+
+
+def test_user_mistakes_are_one_error_line(tmp_path):
+    bad_chip = _run("instrument", "serve", "b1500", "--port", "0", "--chip", "sim://?bogus=1",
+                    cwd=tmp_path)
+    assert bad_chip.returncode == 2
+    assert bad_chip.stderr.startswith("error: ") and "Traceback" not in bad_chip.stderr
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        taken = _run("instrument", "serve", "b1500", "--port", str(port), cwd=tmp_path)
+    assert taken.returncode == 2 and taken.stderr.startswith("error: cannot listen")
+    bad_visa = _run("info", "--chip", "visa://TCPIP0::127.0.0.1::1::SOCKET?timeout=1",
+                    cwd=tmp_path)
+    assert bad_visa.returncode == 2
+    assert bad_visa.stderr.startswith("error: B1500 at TCPIP0::127.0.0.1::1::SOCKET")
+    assert bad_visa.stderr.count("\n") == 1
