@@ -69,7 +69,7 @@ def test_run_to_the_end_records_every_frame(tmp_path: Path) -> None:
     with SimChip(seed=1) as chip:
         report = run_live(moving_square(12), CellStep(chip), chip, tmp_path, say=lambda s: None)
     assert report.reason == "end-of-source" and not report.failed
-    assert count_video_frames(tmp_path / "live.mp4") == 12
+    assert count_video_frames(tmp_path / "demo.mp4") == 12
     log = _log(tmp_path)
     assert [r["frame"] for r in log] == list(range(12))
     assert set(log[3]["stages_ms"]) >= {"capture", "grid", "pulses", "read", "draw"}
@@ -88,7 +88,7 @@ def test_frame_limit_stops_early(tmp_path: Path) -> None:
         report = run_live(moving_square(50), CellStep(chip), chip, tmp_path,
                           LiveOptions(max_frames=7), say=lambda s: None)
     assert report.reason == "frame-limit"
-    assert count_video_frames(tmp_path / "live.mp4") == 7 == len(_log(tmp_path))
+    assert count_video_frames(tmp_path / "demo.mp4") == 7 == len(_log(tmp_path))
 
 
 def test_failing_source_mid_run_leaves_valid_files(tmp_path: Path) -> None:
@@ -100,7 +100,7 @@ def test_failing_source_mid_run_leaves_valid_files(tmp_path: Path) -> None:
         report = run_live(dying_camera(), CellStep(chip), chip, tmp_path, say=lambda s: None)
     assert report.failed and report.reason == "source-failed"
     assert "No such device" in report.message
-    assert count_video_frames(tmp_path / "live.mp4") == 5 == len(_log(tmp_path))
+    assert count_video_frames(tmp_path / "demo.mp4") == 5 == len(_log(tmp_path))
     assert _summary(tmp_path)["stop_reason"] == "source-failed"
 
 
@@ -112,7 +112,7 @@ def test_live_source_that_stops_delivering_is_reported_as_lost(tmp_path: Path) -
     s = _summary(tmp_path)
     # a live source never waits for the loop, so some of its frames may have been dropped
     assert s["frames"] + s["drops"] == 4
-    assert count_video_frames(tmp_path / "live.mp4") == s["frames"] == len(_log(tmp_path))
+    assert count_video_frames(tmp_path / "demo.mp4") == s["frames"] == len(_log(tmp_path))
 
 
 def test_chip_process_dying_mid_run_stops_cleanly(tmp_path: Path) -> None:
@@ -129,7 +129,7 @@ def test_chip_process_dying_mid_run_stops_cleanly(tmp_path: Path) -> None:
     assert proc.returncode == 17  # it exited by itself, as an unplugged board
     assert report.reason == "chip-failed" and "chip connection lost" in report.message
     out = tmp_path / "out"
-    assert count_video_frames(out / "live.mp4") == 6 == len(_log(out))
+    assert count_video_frames(out / "demo.mp4") == 6 == len(_log(out))
     s = _summary(out)
     assert s["frames"] == 6 and s["chip_state"].startswith("unreachable")
     assert s["link_ms_median"] > 0  # a remote chip reports its link time
@@ -162,7 +162,7 @@ def test_realtime_source_faster_than_processing_drops_oldest(tmp_path: Path) -> 
     s = _summary(tmp_path)
     assert s["drops"] > 0
     assert s["frames"] + s["drops"] == 20
-    assert count_video_frames(tmp_path / "live.mp4") == s["frames"] == len(_log(tmp_path))
+    assert count_video_frames(tmp_path / "demo.mp4") == s["frames"] == len(_log(tmp_path))
     assert report.reason == "end-of-source"
 
 
@@ -176,4 +176,4 @@ def test_show_without_a_display_falls_back_with_a_message(tmp_path: Path, fps: f
         run_live(moving_square(2), CellStep(chip), chip, tmp_path,
                  LiveOptions(show=True, fps=fps), say=said.append)
     assert len(said) == 1 and "running headless" in said[0]
-    assert count_video_frames(tmp_path / "live.mp4") == 2
+    assert count_video_frames(tmp_path / "demo.mp4") == 2

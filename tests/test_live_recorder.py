@@ -38,7 +38,7 @@ def test_video_log_and_summary_round_trip(tmp_path: Path) -> None:
         for i in range(17):
             rec.write(_frame(i), {"frame": i, "latency_ms": float(i), "bad": math.nan})
         rec.close({"frames": 17, "fps": math.inf, "arr": np.arange(3)})
-    assert count_video_frames(tmp_path / "live.mp4") == 17
+    assert count_video_frames(tmp_path / "demo.mp4") == 17
     lines = (tmp_path / "frames.jsonl").read_text().splitlines()
     assert [json.loads(x)["frame"] for x in lines] == list(range(17))
     assert json.loads(lines[0])["bad"] is None
@@ -51,10 +51,10 @@ def test_grey_frames_and_a_size_change_still_make_one_video(tmp_path: Path) -> N
     rec.write(np.zeros((64, 80), np.uint8), {"frame": 0})
     rec.write(_frame(1, (128, 160)), {"frame": 1})
     rec.close()
-    cap = cv2.VideoCapture(str(tmp_path / "live.mp4"))
+    cap = cv2.VideoCapture(str(tmp_path / "demo.mp4"))
     ok, img = cap.read()
     assert ok and img.shape == (64, 80, 3)
-    assert count_video_frames(tmp_path / "live.mp4") == 2
+    assert count_video_frames(tmp_path / "demo.mp4") == 2
 
 
 def test_log_lines_are_on_disk_before_close(tmp_path: Path) -> None:

@@ -61,6 +61,13 @@ class DropOldestQueue(Generic[T]):
             self._cond.notify_all()
             return dropped
 
+    def wait_for_space(self) -> bool:
+        """Block until a `put` would not wait (or drop); False once the queue is closed."""
+        with self._cond:
+            while len(self._items) >= self.maxsize and not self._closed:
+                self._cond.wait()
+            return not self._closed
+
     def get(self, timeout: float | None = None) -> T:
         """Take the oldest item; raises `QueueClosedError` at the end, `TimeoutError` on timeout."""
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -135,6 +142,10 @@ class CaptureThread(threading.Thread):
                 delay = t0 + n * period - time.perf_counter()
                 if delay > 0 and self._stop_event.wait(delay):
                     return
+            # Offline, read a frame only when there is room for it: a frame read early would
+            # wait in the queue, and that wait is latency the result did not need.
+            if not self.queue.drop_oldest and not self.queue.wait_for_space():
+                return
             t_read = time.perf_counter_ns()
             try:
                 frame = next(frames)

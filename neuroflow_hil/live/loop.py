@@ -38,7 +38,9 @@ class LiveOptions:
     fps: float = 25.0  # source rate: the pacing in real time and the video's frame rate
     max_frames: int | None = None
     live_source: bool = False  # a camera: frames keep coming whether or not we keep up
-    queue_size: int = 2
+    # Live: room for one late frame before the oldest is dropped. Offline: one frame read
+    # ahead, so reading overlaps processing without frames ageing in the queue.
+    queue_size: int | None = None
     show: bool = False
     progress: bool = True
     total_hint: int | None = None  # frames the source has, for the progress bar
@@ -105,15 +107,18 @@ def run_live(
     options: LiveOptions | None = None,
     coloriser: FlowColoriser | None = None,
     say: Callable[[str], None] = print,
+    run_info: Callable[[], dict[str, Any]] | None = None,
 ) -> LiveReport:
     """Stream `frames` through `step` and record the result in `out_dir`.
 
     The chip is not closed here (its owner does that) but always left in its safe state.
+    `run_info()` is merged into the summary at the end (what the caller knows: source,
+    engine, its own statistics).
     """
     opts = options or LiveOptions()
-    queue: DropOldestQueue[CapturedFrame] = DropOldestQueue(
-        opts.queue_size, drop_oldest=opts.realtime or opts.live_source
-    )
+    dropping = opts.realtime or opts.live_source
+    size = opts.queue_size or (2 if dropping else 1)
+    queue: DropOldestQueue[CapturedFrame] = DropOldestQueue(size, drop_oldest=dropping)
     pace = opts.fps if opts.realtime and not opts.live_source else None
     capture = CaptureThread(frames, queue, fps=pace, max_frames=opts.max_frames)
     recorder = Recorder(out_dir, opts.fps)
@@ -185,9 +190,11 @@ def run_live(
                 "realtime": opts.realtime,
                 "source_fps": opts.fps,
                 "captured": capture.captured,
+                "video": str(recorder.video_path),
                 "video_frames": recorder.frames_written,
                 "wall_s": (time.perf_counter_ns() - t_start) / 1e9,
                 "stages": list(STAGES),
+                **(run_info() if run_info else {}),
             }
         )
         if output.error is not None:

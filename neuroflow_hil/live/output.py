@@ -38,9 +38,13 @@ class Processed:
 
 
 def picture(frame: Any) -> NDArray[np.uint8]:
-    """The image to draw on: a source `Frame`'s colour picture if it has one, else the array."""
-    bgr = getattr(frame, "bgr", None)
-    return bgr() if callable(bgr) else np.asarray(frame)
+    """The image to draw on: a source `Frame`'s colour picture if it has one, else its grey
+    image (the overlay makes its own BGR copy), else the array itself."""
+    colour = getattr(frame, "color", None)
+    if colour is not None:
+        return colour
+    grey = getattr(frame, "image", None)
+    return grey if grey is not None else np.asarray(frame)
 
 
 class Output:

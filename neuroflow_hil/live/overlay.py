@@ -77,20 +77,11 @@ def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None) 
     if inputs.flow is not None and coloriser is not None:
         for rect in inputs.rois:
             r = _clip_rect(rect, out.shape)
-            if r is None:
-                continue
-            x, y, rw, rh = r
-            patch = coloriser(np.ascontiguousarray(inputs.flow[y : y + rh, x : x + rw]))
-            cv2.addWeighted(out[y : y + rh, x : x + rw], 0.45, patch, 0.55, 0, out[y : y + rh, x : x + rw])
+            if r is not None:
+                _blend_flow(out, inputs.flow, r, coloriser, s)
 
     if inputs.mask is not None and inputs.mask.shape[:2] == (h, w):
-        m = inputs.mask.astype(bool)
-        if m.any():
-            tint = np.empty_like(out)
-            tint[:] = MASK_COLOUR
-            out[m] = cv2.addWeighted(out, 0.5, tint, 0.5, 0)[m]
-            contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, thick // 2))
+        _blend_mask(out, inputs.mask, thick)
 
     for rect in inputs.rois:
         r = _clip_rect(rect, out.shape)
@@ -117,6 +108,46 @@ def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None) 
 
     _draw_text(out, inputs.lines, s)
     return out
+
+
+# Flow is colour-coded on a grid this many pixels apart and enlarged: the colour code costs
+# ~0.2 us per pixel, too much for whole ROIs at 60 fps, and the eye cannot tell the difference.
+FLOW_COLOUR_STEP = 4
+# Slower than this (px/frame) counts as still and keeps the camera picture.
+STILL_PX = 0.5
+
+
+def _blend_flow(
+    out: NDArray[np.uint8], flow: NDArray[np.float32], r: Rect, coloriser: FlowColoriser, s: float
+) -> None:
+    x, y, rw, rh = r
+    step = FLOW_COLOUR_STEP
+    sub = np.ascontiguousarray(flow[y : y + rh : step, x : x + rw : step])
+    if sub.size == 0:
+        return
+    moving = np.hypot(sub[..., 0], sub[..., 1]) > STILL_PX
+    if not moving.any():
+        return
+    colours = cv2.resize(coloriser(sub), (rw, rh), interpolation=cv2.INTER_NEAREST)
+    sel = cv2.resize(moving.astype(np.uint8), (rw, rh), interpolation=cv2.INTER_NEAREST) > 0
+    region = out[y : y + rh, x : x + rw]
+    mixed = cv2.addWeighted(region, 0.45, colours, 0.55, 0)
+    region[sel] = mixed[sel]
+
+
+def _blend_mask(out: NDArray[np.uint8], mask: NDArray[np.bool_], thick: int) -> None:
+    m8 = mask.astype(np.uint8)
+    x, y, bw, bh = cv2.boundingRect(m8)
+    if bw == 0 or bh == 0:
+        return
+    region = out[y : y + bh, x : x + bw]
+    sel = mask[y : y + bh, x : x + bw].astype(bool)
+    tint = np.empty_like(region)
+    tint[:] = MASK_COLOUR
+    mixed = cv2.addWeighted(region, 0.5, tint, 0.5, 0)
+    region[sel] = mixed[sel]
+    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, thick // 2))
 
 
 def _draw_array_inset(out: NDArray[np.uint8], state: NDArray[np.generic], size: int, margin: int) -> None:

@@ -1,4 +1,4 @@
-"""Recording of a live run: annotated MP4, a JSON-lines log per frame, and `summary.json`.
+"""Recording of a live run: annotated MP4 (`demo.mp4`), a JSON-lines log per frame, and `summary.json`.
 
 The log is flushed line by line, so whatever happens to the process every processed frame is on
 disk. The MP4 container is finalised by `close()`, which the loop runs on every stop it can see
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
 
-VIDEO_NAME = "live.mp4"
+VIDEO_NAME = "demo.mp4"
 LOG_NAME = "frames.jsonl"
 SUMMARY_NAME = "summary.json"
 
@@ -51,7 +51,7 @@ def dumps(record: dict[str, Any]) -> str:
 
 
 class Recorder:
-    """Writes `live.mp4`, `frames.jsonl` and `summary.json` into `out_dir`."""
+    """Writes `demo.mp4`, `frames.jsonl` and `summary.json` into `out_dir`."""
 
     def __init__(self, out_dir: str | os.PathLike[str], fps: float, video: bool = True) -> None:
         self.out_dir = Path(out_dir)

@@ -1,0 +1,189 @@
+"""One live run from names: open the source and the chip, build the pipeline, stream, clean up.
+
+This is what `neuroflow-hil demo` and `scripts/bench_live.py` call; the loop itself
+(`run_live`) knows nothing about sources or pipelines.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neuroflow_hil.driver.errors import ChipError, ConfigError
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.live.loop import LiveOptions, LiveReport, run_live
+from neuroflow_hil.live.step import Step, StepView
+from neuroflow_hil.live.timed_chip import TimedChip
+from neuroflow_hil.vision.colorwheel import flow_to_color
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.frames import Frame
+from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
+from neuroflow_hil.vision.sources import FrameSource, open_source
+from neuroflow_hil.vision.tasks import TASKS
+
+TASK_CHOICES = (*TASKS, "all")
+# Flow speed (px/frame) shown at full saturation: the synthetic scenes move 10-20 px per frame.
+OVERLAY_MAX_FLOW = 20.0
+colour_code = partial(flow_to_color, max_flow=OVERLAY_MAX_FLOW)
+
+
+@dataclass
+class SessionConfig:
+    source: str = "synthetic:vehicle"
+    chip_url: str = "sim://"
+    engine: str = "dis-fast"
+    task: str = "all"
+    out_dir: str | Path = "out/demo"
+    frames: int | None = None
+    realtime: bool = False
+    fps: float | None = None  # None: the source's own rate
+    show: bool = False
+    preload: bool = False  # read the whole source into memory first (benchmarks)
+    score: bool = False  # accuracy against ground truth per frame (costs latency)
+    progress: bool = True
+
+
+def _tasks(task: str) -> tuple[str, ...]:
+    if task == "all":
+        return TASKS
+    if task not in TASKS:
+        raise ConfigError(f"unknown task {task!r}; choose one of {', '.join(TASK_CHOICES)}")
+    return (task,)
+
+
+def _view(res: FrameResult, chip_ms: dict[str, float], tasks: tuple[str, ...]) -> StepView:
+    t = res.timings_ms
+    timings: dict[str, float] = {}
+    if "grid_encode" in t:
+        timings["grid"] = t["grid_encode"]
+        timings.update(chip_ms)
+        # The pipeline's chip stage also decodes Eq. 4 and thresholds; that is host work.
+        timings["decode"] = max(t.get("chip", 0.0) - sum(chip_ms.values()), 0.0)
+        timings["cues"] = t.get("cues", 0.0)
+    if "inference" in t:
+        timings["flow"] = t["inference"]
+        timings["task"] = sum(t.get(k, 0.0) for k in tasks)
+        for k in tasks:
+            timings[f"task_{k}"] = t.get(k, 0.0)
+    extra: dict[str, Any] = {"index": res.index}
+    if res.scores:
+        extra["scores"] = res.scores
+    return StepView(
+        rois=[(r.x0, r.y0, r.width, r.height) for r in res.rois],
+        roi_fraction=res.roi_fraction,
+        timings_ms=timings,
+        array_state=res.chip.temporal if res.chip is not None else None,
+        flow=res.flow,
+        mask=res.mask,
+        boxes=list(res.boxes),
+        extra=extra,
+    )
+
+
+class PipelineStats:
+    """The pipeline's own figures over the run (as `neuroflow-hil bench` reports them)."""
+
+    SCORES = ("recall", "epe_moving", "ssim", "pa", "iou")
+
+    def __init__(self) -> None:
+        self.cue_ms: list[float] = []
+        self.inference_ms: list[float] = []
+        self.processing_ms: list[float] = []
+        self.frames_with_roi = 0
+        self.scores: dict[str, list[float]] = {k: [] for k in self.SCORES}
+
+    def add(self, res: FrameResult) -> None:
+        if not res.primed:
+            return
+        self.cue_ms.append(res.cue_ms)
+        self.inference_ms.append(res.inference_ms)
+        self.processing_ms.append(res.processing_ms)
+        self.frames_with_roi += bool(res.rois)
+        for k in self.SCORES:
+            v = res.scores.get(k)
+            if v is not None:
+                self.scores[k].append(float(v))
+
+    def summary(self) -> dict[str, Any]:
+        def med(xs: list[float]) -> float | None:
+            return float(np.median(xs)) if xs else None
+
+        return {
+            "cue_ms": med(self.cue_ms),
+            "inference_ms": med(self.inference_ms),
+            "processing_ms": med(self.processing_ms),
+            "frames_with_roi": self.frames_with_roi,
+            **{k: (float(np.mean(v)) if v else None) for k, v in self.scores.items()},
+        }
+
+
+def pipeline_step(pipe: Pipeline, chip: TimedChip, stats: PipelineStats | None = None) -> Step:
+    """Adapt `Pipeline.step` to what the loop consumes."""
+
+    def step(frame: Frame) -> StepView:
+        chip.take_timings()
+        res = pipe.step(frame)
+        if stats is not None:
+            stats.add(res)
+        return _view(res, chip.take_timings(), pipe.tasks)
+
+    return step
+
+
+def _frames(src: FrameSource, pipe: Pipeline, live: bool, preload: bool) -> Iterator[Frame]:
+    """Set the pipeline up on the first frame's size before the clock starts."""
+    it = iter(src)
+    try:
+        first = next(it)
+    except StopIteration:
+        raise ConfigError(f"frame source {src.name!r} has no frames") from None
+    pipe.prepare(first.shape)
+    # A camera's first frame is stale by now; a file's is just the first frame.
+    rest: Iterator[Frame] = it if live else itertools.chain([first], it)
+    if preload:
+        return iter(list(rest))
+    return rest
+
+
+def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveReport:
+    tasks = _tasks(cfg.task)
+    engine = make_engine(cfg.engine)
+    live = cfg.source.startswith("camera:")
+    with open_source(cfg.source, max_frames=cfg.frames) as src:
+        chip = open_chip(cfg.chip_url)
+        try:
+            timed = TimedChip(chip)
+            pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score)
+            stats = PipelineStats()
+            frames = _frames(src, pipe, live, cfg.preload)
+            fps = cfg.fps or src.fps or 25.0
+            total = len(src) - (1 if live else 0) if len(src) else None
+            opts = LiveOptions(
+                realtime=cfg.realtime,
+                fps=fps,
+                max_frames=cfg.frames,
+                live_source=live,
+                show=cfg.show,
+                progress=cfg.progress,
+                total_hint=total,
+            )
+            def info() -> dict[str, Any]:
+                return {"source": cfg.source, "engine": cfg.engine, "tasks": list(tasks),
+                        **stats.summary()}
+
+            report = run_live(
+                frames, pipeline_step(pipe, timed, stats), timed, cfg.out_dir, opts,
+                colour_code, say, run_info=info,
+            )
+        finally:
+            with contextlib.suppress(ChipError):  # a lost link: the report already says so
+                chip.close()
+            engine.close()
+    return report
