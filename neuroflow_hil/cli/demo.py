@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import signal
+
 import click
-from tqdm import tqdm
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
-from neuroflow_hil.vision.demo import run_demo
+from neuroflow_hil.live.session import TASK_CHOICES, SessionConfig, run_session
 from neuroflow_hil.vision.flow import make_engine
+
+# Exit codes after a stop that is not a success: shells' 128 + signal number, 1 for a lost
+# source or chip.
+_EXIT = {"interrupted": 128 + signal.SIGINT, "terminated": 128 + signal.SIGTERM,
+         "source-failed": 1, "chip-failed": 1, "error": 1}
 
 
 @click.command()
@@ -17,12 +23,27 @@ from neuroflow_hil.vision.flow import make_engine
 @click.option("--out", "out_dir", default="out/demo", show_default=True, help="Output folder.")
 @click.option("--frames", default=20, show_default=True, type=click.IntRange(2, None))
 @click.option("--flow", "engine", default="farneback", show_default=True, help="Flow engine.")
-def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str) -> None:
-    """Run a scene through the chip and the ROI pipeline; write an annotated video + summary."""
+@click.option("--task", default="all", show_default=True, type=click.Choice(TASK_CHOICES),
+              help="Task run on the ROI flow.")
+@click.option("--realtime", is_flag=True,
+              help="Play files and synthetic scenes at their frame rate (drops counted).")
+@click.option("--fps", type=click.FloatRange(0.1, 1000), default=None,
+              help="Source rate for --realtime and the video [default: the source's own].")
+@click.option("--show", is_flag=True, help="Open a live window when a display exists.")
+@click.option("--score/--no-score", default=True, show_default=True,
+              help="Score each frame against ground truth where the source has it.")
+def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str, task: str,
+         realtime: bool, fps: float | None, show: bool, score: bool) -> None:
+    """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
+    log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly."""
     make_engine(engine).close()  # a bad engine name fails before any work
-    with tqdm(total=frames, desc="demo", unit="frame", leave=False, delay=1.0) as bar:
-        summary = run_demo(source, chip_url, out_dir, frames, engine,
-                           on_frame=lambda _res: bar.update())
+    report = run_session(
+        SessionConfig(source=source, chip_url=chip_url, engine=engine, task=task,
+                      out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
+                      score=score),
+        say=lambda msg: click.echo(msg, err=True),
+    )
+    summary = report.summary
 
     def fmt(v: object, spec: str) -> str:
         return "-" if v is None else format(v, spec)
@@ -34,4 +55,11 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str) -> 
     click.echo(f"ROI area {fmt(summary['roi_fraction'] and 100 * summary['roi_fraction'], '.1f')}%"
                f" of the frame, in {summary['frames_with_roi']} frames; recall "
                f"{fmt(summary['recall'], '.3f')}")
+    st = summary["stage_ms_median"]
+    click.echo("stage medians (ms): " + ", ".join(
+        f"{k} {v:.2f}" for k, v in st.items() if v is not None and not k.startswith("task_")))
     click.echo(f"wrote {summary['video']} and {out_dir}/summary.json")
+    if report.reason in _EXIT:
+        click.echo(("error: " if report.failed else "") + report.message, err=True)
+        raise SystemExit(_EXIT[report.reason])
+    click.echo(report.message)
