@@ -112,6 +112,7 @@ class B1500:
         self.resource = resource
         self.guard = guard
         self.fmt = 1
+        self._spgu_staged: dict[int, list[str]] = {}
         self.identity = self.query(cmd.idn_query(), check=False)
         self.modules = parse_modules(self.query(cmd.module_query(0), check=False))
         self.check_errors()
@@ -217,6 +218,7 @@ class B1500:
 
     # ----- setup ------------------------------------------------------------------------
     def reset(self) -> None:
+        self._spgu_staged.clear()
         self.write(cmd.reset())
         self.fmt = 1
 
@@ -332,6 +334,7 @@ class B1500:
     def spgu_setup(self, ch: int) -> None:
         self.module(ch)
         self.write(cmd.spgu_operation(0))
+        self._spgu_staged.pop(ch, None)
         self.write(cmd.spgu_output_mode(ch, cmd.SpguMode.TWO_LEVEL))
 
     def spgu_pulse(
@@ -354,8 +357,12 @@ class B1500:
             cmd.spgu_run_mode(cmd.SpguRunMode.COUNT, count),
             cmd.spgu_apply([ch]),
         ]
-        for m in msgs:
-            self.write(m)
+        # Trains repeat one pulse shape: send the setup only when it changes.
+        if self._spgu_staged.get(ch) != msgs:
+            self._spgu_staged.pop(ch, None)
+            for m in msgs:
+                self.write(m)
+            self._spgu_staged[ch] = msgs
         self.write(cmd.spgu_run())
         deadline = time.monotonic() + count * period + 5.0
         while self.query(cmd.spgu_busy_query()) != "0":
