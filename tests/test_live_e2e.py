@@ -1,0 +1,107 @@
+"""End to end through the real pipeline: synthetic scene, real traffic video, a dying chip."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import pytest
+from click.testing import CliRunner
+from live_remote_chip import RemoteChip, start_server
+from test_live_recorder import count_video_frames
+
+from neuroflow_hil.cli import cli
+from neuroflow_hil.live.loop import LiveOptions, run_live
+from neuroflow_hil.live.session import PipelineStats, colour_code, pipeline_step
+from neuroflow_hil.live.timed_chip import TimedChip
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.pipeline import Pipeline
+from neuroflow_hil.vision.sources import open_source
+
+SUMMARY_KEYS = {"frames", "fps", "latency_ms_median", "latency_ms_p99", "drops", "roi_fraction"}
+STAGES = {"capture", "grid", "pulses", "read", "cues", "flow", "task", "draw"}
+
+
+def _check_outputs(out: Path, frames: int) -> tuple[list[dict], dict]:
+    assert count_video_frames(out / "demo.mp4") == frames
+    log = [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
+    assert [r["frame"] for r in log] == list(range(frames))
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) >= SUMMARY_KEYS and summary["frames"] == frames
+    return log, summary
+
+
+def test_synthetic_vehicle_through_the_demo(tmp_path: Path) -> None:
+    out = tmp_path / "vehicle"
+    res = CliRunner().invoke(cli, ["demo", "--source", "synthetic:vehicle", "--chip", "sim://",
+                                   "--flow", "dis-fast", "--task", "tracking", "--out", str(out),
+                                   "--frames", "12"])
+    assert res.exit_code == 0, res.output
+    log, summary = _check_outputs(out, 12)
+    assert set(summary["stage_ms_median"]) >= STAGES
+    assert all(summary["stage_ms_median"][k] is not None for k in STAGES)
+    assert set(log[5]["stages_ms"]) >= STAGES
+    # the pedestrian is in view after the first two frames: ROIs and tracked boxes
+    assert all(r["rois"] for r in log[3:])
+    assert sum(bool(r["boxes"]) for r in log[3:]) >= 6
+    assert 0 < summary["roi_fraction"] < 0.5 and summary["recall"] >= 0.99
+    assert summary["tasks"] == ["tracking"] and summary["chip_state"] == "safe"
+    assert "frame limit reached: 12 frames" in res.output
+    cap = cv2.VideoCapture(str(out / "demo.mp4"))
+    ok, img = cap.read()
+    assert ok and img.shape == (800, 800, 3)
+
+
+def test_real_traffic_video_in_real_time(shared_data: Path, tmp_path: Path) -> None:
+    video = shared_data / "videos" / "traffic_highway.avi"
+    out = tmp_path / "traffic"
+    res = CliRunner().invoke(cli, ["demo", "--source", str(video), "--flow", "farneback",
+                                   "--task", "segmentation", "--out", str(out), "--frames", "36",
+                                   "--realtime", "--fps", "50"])
+    assert res.exit_code == 0, res.output
+    log, summary = _check_outputs(out, 36 - _drops(out))
+    assert summary["captured"] == 36 and summary["realtime"] is True
+    assert sum(bool(r["rois"]) for r in log) >= len(log) // 2, "moving cars must raise ROIs"
+    cap = cv2.VideoCapture(str(out / "demo.mp4"))
+    assert cap.read()[1].shape == (240, 320, 3)
+
+
+def _drops(out: Path) -> int:
+    return json.loads((out / "summary.json").read_text())["drops"]
+
+
+def test_chip_process_killed_under_the_real_pipeline(tmp_path: Path) -> None:
+    # die_after counts frame steps after the pipeline's own calibration (10 chip steps).
+    proc, port, calls = start_server(tmp_path, die_after=10 + 8)
+    out = tmp_path / "out"
+    try:
+        remote = RemoteChip(port)
+        timed = TimedChip(remote)
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=timed, tasks=("tracking",),
+                        score=False)
+        src = open_source("synthetic:uav?frames=40")
+        frames = iter(src)
+        first = next(frames)
+        pipe.prepare(first.shape)
+        report = run_live([first, *frames], pipeline_step(pipe, timed, PipelineStats()), timed,
+                          out, LiveOptions(fps=25), colour_code, say=lambda s: None)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert report.reason == "chip-failed", report.message
+    log, summary = _check_outputs(out, summary_frames(out))
+    assert 1 <= len(log) < 40
+    assert summary["chip_state"].startswith("unreachable")
+    assert summary["link_ms_median"] is not None and "chip" in summary["stage_ms_median"]
+
+
+def summary_frames(out: Path) -> int:
+    return json.loads((out / "summary.json").read_text())["frames"]
+
+
+@pytest.mark.parametrize("spec", ["camera:9"])
+def test_missing_camera_is_a_one_line_error(spec: str, tmp_path: Path) -> None:
+    res = CliRunner().invoke(cli, ["demo", "--source", spec, "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert res.output.strip().startswith("error:") and len(res.output.strip().splitlines()) == 1
