@@ -3,7 +3,7 @@
 Specs:
 - `synthetic:KIND[?seed=N&frames=N&noise=S&drift=G&sway=P&objects=0|1]` with KIND one of
   vehicle, uav, pingpong, grasp (ground truth: flow, masks, boxes);
-- `camera:N` (OpenCV VideoCapture device N);
+- `camera:N[?width=W&height=H&fps=F]` (OpenCV VideoCapture device N, requested mode);
 - a video file (anything OpenCV reads);
 - a folder of images, taken in sorted name order. A Middlebury-style folder (`frame10.png`,
   `frame11.png`, `flow10.flo`) gets its `.flo` ground truth attached to the matching frame.
@@ -77,12 +77,15 @@ class SyntheticSource(FrameSource):
 class VideoSource(FrameSource):
     """A video file or a camera through OpenCV's VideoCapture."""
 
-    def __init__(self, target: str | int, name: str, max_frames: int | None = None) -> None:
+    def __init__(self, target: str | int, name: str, max_frames: int | None = None,
+                 settings: dict[int, float] | None = None) -> None:
         self.name = name
         self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
             what = f"camera {target}" if isinstance(target, int) else f"video {target}"
             raise ConfigError(f"cannot open {what}")
+        for prop, value in (settings or {}).items():
+            self._cap.set(prop, value)  # a camera may pick the nearest mode it supports
         self.fps = float(self._cap.get(cv2.CAP_PROP_FPS)) or 30.0
         count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT))
         self._count = max(count, 0) if isinstance(target, str) else 0
@@ -211,6 +214,27 @@ def _synthetic(spec: str, max_frames: int | None) -> SyntheticSource:
     return SyntheticSource(scene, spec)
 
 
+_CAMERA_OPTS = {"width": cv2.CAP_PROP_FRAME_WIDTH, "height": cv2.CAP_PROP_FRAME_HEIGHT,
+                "fps": cv2.CAP_PROP_FPS}
+
+
+def _camera_settings(spec: str, query: str) -> dict[int, float]:
+    """`camera:N?width=W&height=H&fps=F` -> VideoCapture properties to request."""
+    out: dict[int, float] = {}
+    for key, vals in parse_qs(query, keep_blank_values=True).items():
+        if key not in _CAMERA_OPTS:
+            raise ConfigError(f"unknown option {key!r} in {spec!r}; allowed: "
+                              + ", ".join(sorted(_CAMERA_OPTS)))
+        try:
+            value = float(vals[-1])
+        except ValueError:
+            raise ConfigError(f"option {key!r} in {spec!r} must be a number") from None
+        if value <= 0:
+            raise ConfigError(f"option {key!r} in {spec!r} must be positive")
+        out[_CAMERA_OPTS[key]] = value
+    return out
+
+
 def open_source(spec: str, gt: str | None = None, max_frames: int | None = None) -> FrameSource:
     """Open a frame source by spec (see the module docstring). Errors are `ConfigError`s."""
     if max_frames is not None and max_frames < 1:
@@ -220,10 +244,10 @@ def open_source(spec: str, gt: str | None = None, max_frames: int | None = None)
             raise ConfigError("synthetic scenes bring their own ground truth; drop --gt")
         return _synthetic(spec, max_frames)
     if spec.startswith("camera:"):
-        num = spec.split(":", 1)[1]
+        num, _, query = spec.split(":", 1)[1].partition("?")
         if not num.isdigit():
             raise ConfigError(f"camera spec must be camera:N with a device number, got {spec!r}")
-        return VideoSource(int(num), spec, max_frames)
+        return VideoSource(int(num), spec, max_frames, _camera_settings(spec, query))
     path = Path(spec).expanduser()
     if path.is_dir():
         return FolderSource(path, gt, max_frames)
