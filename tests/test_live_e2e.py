@@ -100,8 +100,18 @@ def summary_frames(out: Path) -> int:
     return json.loads((out / "summary.json").read_text())["frames"]
 
 
-@pytest.mark.parametrize("spec", ["camera:9"])
-def test_missing_camera_is_a_one_line_error(spec: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("spec", "words"),
+    [
+        ("camera:9", "cannot open camera 9"),
+        ("camera:9?width=640&height=480&fps=30", "cannot open camera 9"),
+        ("camera:0?zoom=2", "unknown option 'zoom'"),
+        ("camera:0?fps=-5", "must be positive"),
+    ],
+)
+def test_camera_mistakes_are_one_line_errors(spec: str, words: str, tmp_path: Path) -> None:
+    # No camera is attached to CI machines; what is checked is the user-facing error.
     res = CliRunner().invoke(cli, ["demo", "--source", spec, "--out", str(tmp_path)])
     assert res.exit_code == 2
-    assert res.output.strip().startswith("error:") and len(res.output.strip().splitlines()) == 1
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0]
