@@ -139,8 +139,11 @@ def _dac(data: dict[str, Any], name: str, where: str, need: tuple[float, float])
         channel=t.integer("channel", 0, 63, default=0),
     )
     if (dac.span_min_v, dac.span_max_v) not in DAC_SPANS_V:
-        raise t.fail("span_min_v", f"/span_max_v {dac.span_min_v:g}..{dac.span_max_v:g} V is not "
-                     f"an LTC2688 span ({', '.join(f'{a:g}..{b:g}' for a, b in DAC_SPANS_V)})")
+        spans = ", ".join(f"{a:g}..{b:g}" for a, b in DAC_SPANS_V)
+        raise ConfigError(
+            f"{where}: fields '{name}.span_min_v'..'{name}.span_max_v' = {dac.span_min_v:g}.."
+            f"{dac.span_max_v:g} V are not an LTC2688 span ({spans})"
+        )
     if dac.span_min_v > need[0] or dac.span_max_v < need[1]:
         raise t.fail("span_max_v", f"span {dac.span_min_v:g}..{dac.span_max_v:g} V does not cover "
                      f"the limits {need[0]:g}..{need[1]:g} V")

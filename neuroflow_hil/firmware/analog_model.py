@@ -232,16 +232,21 @@ class AnalogBoard:
         """One chip-select frame on device `dev` at firmware time `t_ns`; returns MISO bytes."""
         with self.lock:
             self._sync(t_ns)
+            writes = bool(data) and data[0] != LTC_NOOP and not data[0] & LTC_READ
             if dev == DEV_GATE_DAC:
-                if self._group_start is not None:
-                    self._flush(t_ns, reopen=True)  # a DAC change while a gate is on
+                closed = [ch for ch in range(self.n) if self._since[ch] is not None]
                 out = self.gate_dac.frame(data)
-                self._currents = None
+                if writes:
+                    self._currents = None
+                # A new voltage on a gate that is on ends that part of the pulse (the old
+                # voltage was recorded at the edge); writes to gates that are off do not.
+                if any(self.gate_dac.volts(ch) != self._amp_v[ch] for ch in closed):
+                    self._flush(t_ns, reopen=True)
                 return out
             if dev == DEV_BIAS_DAC:
-                out = self.bias_dac.frame(data)
-                self._currents = None
-                return out
+                if writes:
+                    self._currents = None
+                return self.bias_dac.frame(data)
             if dev == DEV_SWITCH:
                 if len(data) != self.hw.switch_devices:  # one byte per ADG1414 in the chain
                     raise BridgeProtocolError(

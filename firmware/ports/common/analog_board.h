@@ -32,5 +32,7 @@ float nf_board_code_to_amps(int16_t code, uint8_t g);
 uint8_t nf_board_channel_of_cell(uint8_t row, uint8_t col);
 /* True once hal_analog.c refused a gate or bias value (it then held that output at 0 V). */
 bool nf_board_fault(void);
+/* Called by the analog HAL before a gate is driven (weak no-op unless a port defines it). */
+void nf_port_hold_clock(void);
 
 #endif

@@ -10,6 +10,9 @@ static bool gate_fault;
 
 void hal_gate_set_mv(uint16_t channel, int32_t mv)
 {
+    if (mv != 0) {
+        nf_port_hold_clock(); /* the core takes the pulse start time after staging the DACs */
+    }
     /* the core checked the limit; a refusal here means a core bug, so keep the gate at 0 V */
     if (channel >= NF_BOARD_CHANNELS || nf_board_set_gate_mv((uint8_t)channel, mv) != 0) {
         gate_fault = true;
@@ -19,6 +22,13 @@ void hal_gate_set_mv(uint16_t channel, int32_t mv)
     }
 }
 
+/* Ports with a simulated analog side override this to hold their clock still from the
+ * moment a gate is about to be driven until the core's operation is over, so pulse widths
+ * are exact in virtual time whatever the emulator's speed. */
+__attribute__((weak)) void nf_port_hold_clock(void)
+{
+}
+
 void hal_switch_set(const uint8_t *closed)
 {
     uint32_t mask = 0;
@@ -26,6 +36,9 @@ void hal_switch_set(const uint8_t *closed)
         if (closed[ch / 8] >> (ch % 8) & 1u) {
             mask |= 1u << ch;
         }
+    }
+    if (mask) {
+        nf_port_hold_clock(); /* before the edge is stamped */
     }
     nf_board_set_switches(mask);
 }

@@ -4,10 +4,14 @@
  * the watchdog, and the pulse timer is TIMER0 (NF_QEMU_REALTIME_TIMER) or virtual time.
  *
  * Virtual time (default): the analog side is simulated, so a pulse's width and a TIA's
- * settling need not pass in real time. The port keeps an offset added to the hardware clock
- * and jumps it to each timer deadline, which makes pulse widths exact and runs fast. */
+ * settling need not pass in real time. The clock follows the hardware timer, but stands still
+ * from the moment a gate is about to be driven until the core's operation is over (at most
+ * one pulse frame or sweep, so the host watchdog still runs); it jumps to each deadline and
+ * over each settling delay. So the bridge sees exact pulse widths however slowly the
+ * emulator runs, and a 1 s pulse costs no real second. */
 #include <stdbool.h>
 
+#include "analog_board.h"
 #include "analog_bridge.h"
 #include "board.h"
 #include "cmsdk.h"
@@ -20,7 +24,9 @@
 
 static uint64_t hw_ticks_hi;
 static uint32_t hw_last_raw;
-static uint64_t virt_ns;
+static uint64_t base_ns;    /* clock value at hw_at_base (or the value while frozen) */
+static uint64_t hw_at_base;
+static bool frozen;        /* a gate is on: only virtual jumps move the clock */
 static volatile bool timer_due;
 static uint64_t timer_deadline;
 
@@ -38,12 +44,37 @@ static uint64_t hw_ns(void)
 
 uint64_t hal_time_ns(void)
 {
-    return hw_ns() + virt_ns;
+    uint64_t hw = hw_ns();
+    return frozen ? base_ns : base_ns + (hw - hw_at_base);
+}
+
+static void clock_jump(uint64_t ns)
+{
+    base_ns += ns;
+}
+
+void nf_port_hold_clock(void)
+{
+#ifndef NF_QEMU_REALTIME_TIMER
+    if (!frozen) {
+        base_ns = hal_time_ns();
+        frozen = true;
+    }
+#endif
+}
+
+/* Real time runs again once the core has no operation in flight (main loop only). */
+static void release_clock(void)
+{
+    if (frozen && !nf_core_busy()) {
+        hw_at_base = hw_ns();
+        frozen = false;
+    }
 }
 
 void hal_delay_ns(uint64_t ns)
 {
-    virt_ns += ns; /* simulated TIAs settle in simulated time */
+    clock_jump(ns); /* simulated TIAs settle in simulated time */
 }
 
 void hal_idle_ns(uint64_t ns)
@@ -162,12 +193,13 @@ int main(void)
 #ifndef NF_QEMU_REALTIME_TIMER
             uint64_t now = hal_time_ns();
             if (timer_deadline > now) {
-                virt_ns += timer_deadline - now;
+                clock_jump(timer_deadline - now);
             }
 #endif
             timer_due = false;
             nf_core_timer_expired();
         }
+        release_clock();
         nf_core_poll();
         nf_irq_disable();
         if (!nf_uart0_pending() && !timer_due) {
