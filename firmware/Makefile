@@ -1,5 +1,5 @@
 # Firmware: host build, core unit tests (ASan/UBSan), fuzzing, vector check.
-#   make -C firmware host          the host-port firmware (build/host/nf-host-fw)
+#   make -C firmware host          the host-port firmware (build/host/nf_host)
 #   make -C firmware test          core unit tests with -fsanitize=address,undefined
 #   make -C firmware fuzz          libFuzzer on the frame decoder + dispatcher, FUZZ_SECONDS=60
 #   make -C firmware fuzz-smoke    the same for 20 s (part of `make test`)
@@ -30,7 +30,7 @@ HOST_DIR  := $(FW)/ports/host
 COMMON    := $(FW)/ports/common
 HOST_SRC  := $(wildcard $(HOST_DIR)/*.c) \
              $(addprefix $(COMMON)/,analog_bridge.c analog_board.c hal_analog.c ltc2688.c adg1414.c ad7606.c)
-HOST_BIN  := $(BUILD)/host/nf-host-fw
+HOST_BIN  := $(BUILD)/host/nf_host
 
 FUZZ_BIN    := $(BUILD)/fuzz/fuzz_frames
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus

@@ -47,6 +47,8 @@ void nf_core_poll(void);
 /* The pulse timer armed with hal_timer_start_ns() has expired (never call it from inside a
  * HAL call). */
 void nf_core_timer_expired(void);
+/* Shutdown or brown-out: stop any operation, every gate and the drain bias to 0 V. */
+void nf_core_safe(void);
 /* Snapshot of the counters (does not clear the watchdog-tripped flag, unlike STATUS). */
 void nf_core_get_status(struct nf_core_status *out);
 /* True while a pulse frame or sweep is running (waiting for the timer). */

@@ -284,6 +284,17 @@ static void read_and_reply(uint8_t req_type, uint16_t seq, uint32_t crc, int16_t
     send_reply((uint8_t)(req_type | NF_REPLY_BIT), seq, put_readout(), true, crc);
 }
 
+/* Gate DACs of the last pulse frame back to 0 V (their switches are already open). */
+static void zero_idle_dacs(void)
+{
+    for (uint16_t i = 0; i < NF_CELLS; i++) {
+        if (core.op.amp_mv[i] != 0) {
+            nf_analog_set_gate(i, 0);
+            core.op.amp_mv[i] = 0;
+        }
+    }
+}
+
 /* Open the switches of pulses that have ended; arm the timer for the next end. */
 static void pulse_advance(void)
 {
@@ -302,11 +313,13 @@ static void pulse_advance(void)
         }
     }
     if (changed) {
-        nf_analog_latch(); /* the switch makes the falling edge; the DAC follows */
+        /* The switch makes the falling edge. The DAC outputs of ended pulses are zeroed once
+         * the reply is out (zero_idle_dacs): behind an open switch they reach no gate, and
+         * the host's next frame need not wait for them. */
+        nf_analog_latch();
         for (uint16_t i = 0; i < NF_CELLS; i++) {
             if (core.op.amp_mv[i] != 0 && core.op.width_us[i] != 0 &&
                 core.op.width_us[i] <= core.op.done_us) {
-                nf_analog_set_gate(i, 0);
                 core.op.width_us[i] = 0;
             }
         }
@@ -327,6 +340,7 @@ static void pulse_advance(void)
             nf_put_u32(payload_out + 4, longest);
             send_reply((uint8_t)(type | NF_REPLY_BIT), seq, 8, true, crc);
         }
+        zero_idle_dacs();
         return;
     }
     core.op.done_us = next;
@@ -798,6 +812,16 @@ void nf_core_get_status(struct nf_core_status *out)
     out->flags = status_flags();
     out->vds_mv = (int16_t)nf_analog_bias_mv();
     out->duty_budget_ns = core.duty.tokens_ns;
+}
+
+void nf_core_safe(void)
+{
+    if (core.op.kind != OP_NONE) {
+        core.op.kind = OP_NONE;
+        core.st.state = NF_STATE_IDLE;
+        hal_timer_cancel();
+    }
+    nf_analog_safe();
 }
 
 bool nf_core_busy(void)
