@@ -1,0 +1,80 @@
+"""COBS framing over a byte link: every frame ends with 0x00, so a receiver resynchronises at the
+next delimiter after any garbage (a corrupted, dropped or inserted byte costs one frame, never
+the stream)."""
+
+from __future__ import annotations
+
+from time import monotonic
+
+from cobs import cobs
+
+from neuroflow_hil.protocol.link import ByteLink
+
+DELIMITER = b"\x00"
+
+
+def encode_frame(body: bytes) -> bytes:
+    """COBS-encode `body` and append the delimiter."""
+    return cobs.encode(body) + DELIMITER
+
+
+def decode_frame(encoded: bytes) -> bytes:
+    """Undo `encode_frame` for one frame without its delimiter; raises `cobs.DecodeError`."""
+    return cobs.decode(encoded)
+
+
+class FrameChannel:
+    """Send and receive whole frames (COBS-decoded bodies) over a `ByteLink`.
+
+    `max_encoded` bounds the bytes kept while waiting for a delimiter, so a stream of garbage
+    without zeros cannot grow the buffer. `gap_s` is the longest silence tolerated inside a
+    frame: a frame whose delimiter was lost would otherwise swallow the next reply.
+    """
+
+    def __init__(self, link: ByteLink, max_encoded: int = 4096, gap_s: float = 0.02) -> None:
+        self.link = link
+        self.max_encoded = max_encoded
+        self.gap_s = gap_s
+        self._buf = bytearray()
+        self.bad_frames = 0  # frames that were not valid COBS or were cut short
+
+    def send(self, body: bytes) -> None:
+        self.link.write(encode_frame(body))
+
+    def send_raw(self, data: bytes) -> None:
+        """Bytes as they are, e.g. a lone delimiter to flush a half-received frame."""
+        self.link.write(data)
+
+    def discard(self) -> None:
+        self._buf.clear()
+        self.link.discard_input()
+
+    def recv(self, timeout_s: float) -> bytes | None:
+        """The next well-formed COBS frame body, or None when nothing complete arrived in time."""
+        buf = self._buf
+        deadline = monotonic() + timeout_s
+        while True:
+            end = buf.find(0)
+            while end >= 0:
+                encoded = bytes(buf[:end])
+                del buf[: end + 1]
+                if encoded:
+                    try:
+                        return cobs.decode(encoded)
+                    except cobs.DecodeError:
+                        self.bad_frames += 1
+                end = buf.find(0)
+            if len(buf) > self.max_encoded:
+                buf.clear()
+                self.bad_frames += 1
+            left = deadline - monotonic()
+            if left <= 0:
+                return None
+            chunk = self.link.read_some(min(left, self.gap_s) if buf else left)
+            if chunk:
+                buf += chunk
+            elif buf:
+                # Silence in the middle of a frame: its delimiter was lost on the way.
+                buf.clear()
+                self.bad_frames += 1
+                return None

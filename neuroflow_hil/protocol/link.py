@@ -1,0 +1,171 @@
+"""Byte links to the board: one small interface over pyserial ports, sockets and USB bulk pipes.
+
+The frame layer above only needs "write these bytes" and "give me whatever has arrived, waiting
+at most this long". pyserial's own `read(n)` waits for all `n` bytes and its socket handler
+reports `in_waiting` as 0 or 1, so reading a frame through it costs one call per byte; where the
+port exposes a file descriptor or socket we read everything available in one system call.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import select
+import socket
+from typing import Any, Protocol
+
+import serial
+
+from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
+
+READ_CHUNK = 4096
+
+
+class ByteLink(Protocol):
+    """What the frame layer needs from a transport."""
+
+    name: str
+
+    def write(self, data: bytes) -> None: ...
+
+    def read_some(self, timeout_s: float) -> bytes:
+        """Return the bytes available now, waiting up to `timeout_s` for the first; b'' on timeout."""
+        ...
+
+    def discard_input(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def _lost(name: str, exc: BaseException) -> ChipConnectionError:
+    return ChipConnectionError(f"lost the connection to the board on {name}: {exc}")
+
+
+class PortLink:
+    """Any pyserial-like object (`read`, `write`, `in_waiting`, `timeout`), e.g. a fault injector.
+
+    The port's `timeout` is set once: changing it reconfigures a real serial port.
+    """
+
+    def __init__(self, port: Any, name: str = "", poll_s: float = 0.002) -> None:
+        self.port = port
+        self.name = name or str(getattr(port, "port", None) or type(port).__name__)
+        self._poll_s = poll_s
+        port.timeout = poll_s
+
+    def write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise _lost(self.name, exc) from None
+
+    def read_some(self, timeout_s: float) -> bytes:
+        from time import monotonic
+
+        deadline = monotonic() + timeout_s
+        try:
+            while True:
+                first = self.port.read(1)
+                if first:
+                    waiting = self.port.in_waiting
+                    return first + self.port.read(waiting) if waiting else first
+                if monotonic() >= deadline:
+                    return b""
+        except (serial.SerialException, OSError) as exc:
+            raise _lost(self.name, exc) from None
+
+    def discard_input(self) -> None:
+        try:
+            self.port.reset_input_buffer()
+        except (serial.SerialException, OSError) as exc:
+            raise _lost(self.name, exc) from None
+
+    def close(self) -> None:
+        with contextlib.suppress(serial.SerialException, OSError):
+            self.port.close()
+
+
+class FdLink:
+    """A pyserial port that has a file descriptor (POSIX serial, pty) or a socket (`socket://`).
+
+    pyserial still opens and configures the port (baud rate, raw mode, host:port parsing); only
+    the hot read/write path goes straight to the descriptor.
+    """
+
+    def __init__(self, port: Any, name: str = "") -> None:
+        self.port = port
+        self.name = name or str(getattr(port, "port", None) or "port")
+        sock = getattr(port, "_socket", None)
+        if isinstance(sock, socket.socket):
+            # Without TCP_NODELAY every small frame waits for the peer's delayed ACK (~40 ms).
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+            self._fd = sock.fileno()
+            self._recv = sock.recv
+            self._send = sock.send
+        else:
+            self._fd = port.fileno()
+            fd = self._fd
+            self._recv = lambda n: os.read(fd, n)
+            self._send = lambda b: os.write(fd, b)
+        self._poll = select.poll()
+        self._poll.register(self._fd, select.POLLIN)
+
+    def write(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                try:
+                    n = self._send(view)
+                except BlockingIOError:
+                    select.select([], [self._fd], [], 1.0)
+                    continue
+                view = view[n:]
+        except OSError as exc:
+            raise _lost(self.name, exc) from None
+
+    def read_some(self, timeout_s: float) -> bytes:
+        try:
+            if not self._poll.poll(max(0, int(timeout_s * 1000 + 0.999))):
+                return b""
+            data = self._recv(READ_CHUNK)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            if exc.errno == errno.EIO:  # the pty's other side closed: the firmware is gone
+                raise ChipConnectionError(f"the board on {self.name} hung up") from None
+            raise _lost(self.name, exc) from None
+        if not data:
+            raise ChipConnectionError(f"the board on {self.name} closed the connection")
+        return data
+
+    def discard_input(self) -> None:
+        while self._poll.poll(0):
+            try:
+                if not self._recv(READ_CHUNK):
+                    return
+            except BlockingIOError:
+                return
+            except OSError:
+                return
+
+    def close(self) -> None:
+        with contextlib.suppress(serial.SerialException, OSError):
+            self.port.close()
+
+
+def open_serial_link(port_url: str, baudrate: int = 115200) -> ByteLink:
+    """Open a pyserial URL or device path (`/dev/ttyACM0`, `socket://host:port`, `rfc2217://...`)."""
+    try:
+        port = serial.serial_for_url(port_url, baudrate=baudrate, timeout=0.002, exclusive=None)
+    except ValueError as exc:
+        raise ConfigError(f"cannot open {port_url!r}: {exc}") from None
+    except (serial.SerialException, OSError) as exc:
+        raise ChipConnectionError(f"cannot open {port_url!r}: {exc}") from None
+    has_fd = isinstance(getattr(port, "_socket", None), socket.socket)
+    if not has_fd and hasattr(port, "fd") and isinstance(getattr(port, "fd", None), int):
+        has_fd = True
+    if has_fd:
+        return FdLink(port, port_url)
+    return PortLink(port, port_url)
