@@ -360,7 +360,7 @@ def _wire(name: str) -> bytes:
     return b"\x00" + bytes.fromhex(VECTORS[name]["wire_hex"])
 
 
-def _recv_frame(sock: socket.socket) -> bytes:
+def _recv_frame(sock) -> bytes:
     from cobs import cobs
 
     buf = b""
@@ -376,17 +376,47 @@ def _recv_frame(sock: socket.socket) -> bytes:
                 return body
 
 
-def test_firmware_under_qemu_drives_the_simulated_chip_once_per_frame() -> None:
+class _Pty:
+    """The host-port firmware's pty, read and written like the TCP socket."""
+
+    def __init__(self, path: str) -> None:
+        import serial
+
+        self.port = serial.Serial(path, timeout=5)
+
+    def sendall(self, data: bytes) -> None:
+        self.port.write(data)
+
+    def recv(self, n: int) -> bytes:
+        first = self.port.read(1)
+        return first + self.port.read(self.port.in_waiting)
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def _connect(url: str):
+    if url.startswith("socket://"):
+        host, port = url.removeprefix("socket://").split(":")
+        sock = socket.create_connection((host, int(port)))
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return sock
+    return _Pty(url)
+
+
+@pytest.mark.parametrize("kind", ["qemu", "host"])
+def test_emulated_firmware_drives_the_simulated_chip_once_per_frame(kind: str) -> None:
     pulse = VECTORS["pulse_request"]["fields"]
-    with emulation("qemu", seed=3) as em:
-        host, port = em.url.removeprefix("socket://").split(":")
-        with socket.create_connection((host, int(port))) as sock:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    with emulation(kind, seed=3) as em:
+        link = _connect(em.url)
+        try:
             replies = []
             for name in ("hello_request", "set_vds_request", "pulse_request", "pulse_request",
                          "read_request"):
-                sock.sendall(_wire(name))
-                replies.append(_recv_frame(sock))
+                link.sendall(_wire(name))
+                replies.append(_recv_frame(link))
+        finally:
+            link.close()
         model = em.bridge.board_model
         assert [r[1] for r in replies] == [0x81, 0x83, 0x84, 0x84, 0x85]
         assert replies[2] == replies[3]  # the retry is answered again ...
@@ -397,12 +427,17 @@ def test_firmware_under_qemu_drives_the_simulated_chip_once_per_frame() -> None:
         on = (amps != 0) & (widths > 0)
         # 16-bit DAC codes: within one LSB of the requested amplitude
         np.testing.assert_allclose(applied.amps_v[on], amps[on], atol=30 / 65536 * 1.01)
-        np.testing.assert_allclose(applied.widths_s[on], widths[on], rtol=1e-6, atol=1e-7)
         assert not applied.amps_v[~on].any()
+        if kind == "qemu":  # virtual time: exact widths however slowly QEMU runs
+            np.testing.assert_allclose(applied.widths_s[on], widths[on], rtol=1e-6, atol=1e-7)
+        else:  # real time on a shared machine: at least as long, and in the requested order
+            assert (applied.widths_s[on] >= widths[on] * 0.999).all()
+            order = np.argsort(widths[on], kind="stable")
+            assert (np.diff(applied.widths_s[on][order]) >= -1e-3).all()
         assert model.max_abs_gate_v <= 15.0
         assert em.bridge.errors == []
         pid = em.pid
-    assert not _alive(pid)
+    assert _wait_gone(pid)
 
 
 # ----- launcher cleanup ----------------------------------------------------------------------
@@ -431,21 +466,23 @@ def _wait_gone(pid: int, limit_s: float = 30.0) -> bool:
 _CHILD = """
 import sys, time
 from neuroflow_hil.firmware.emulate import emulation
-with emulation("qemu", seed=1) as em:
+with emulation(sys.argv[1], seed=1) as em:
     print(em.pid, em.url, flush=True)
     time.sleep(600)
 """
 
 
-def test_qemu_is_killed_when_the_caller_is_sigkilled() -> None:
-    child = subprocess.Popen([sys.executable, "-c", _CHILD], stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("kind", ["qemu", "host"])
+def test_firmware_is_killed_when_the_caller_is_sigkilled(kind: str) -> None:
+    child = subprocess.Popen([sys.executable, "-c", _CHILD, kind], stdout=subprocess.PIPE,
+                             text=True)
     try:
         line = child.stdout.readline()
         pid = int(line.split()[0])
         assert _alive(pid)
         child.kill()  # SIGKILL: no finally, no atexit in the caller
         child.wait()
-        assert _wait_gone(pid), f"QEMU pid {pid} survived its caller"
+        assert _wait_gone(pid), f"firmware pid {pid} survived its caller"
     finally:
         if child.poll() is None:
             child.kill()
