@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 CLI    := $(VENV)/bin/neuroflow-hil
 STAMP  := $(VENV)/.installed
 
-.PHONY: install system-deps demo test lint fuzz bench clean
+.PHONY: install system-deps firmware demo test lint fuzz bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,13 @@ install: $(STAMP)
 # Debian packages for the firmware (Cortex-M toolchain, QEMU, clang for fuzzing).
 system-deps:
 	bash scripts/install_system_deps.sh
+
+# Every firmware image: emulated board (Cortex-M3 and M4), the neuroflow-r1 board, the host port.
+firmware: install system-deps
+	$(MAKE) -C firmware/ports/qemu-mps2 CPU=cortex-m3
+	$(MAKE) -C firmware/ports/qemu-mps2 CPU=cortex-m4
+	$(MAKE) -C firmware/ports/stm32g4
+	$(MAKE) -C firmware host
 
 demo: install
 	$(CLI) demo --source synthetic:vehicle --chip sim:// --out out/demo
