@@ -71,7 +71,7 @@ vectors:
 fuzz-build: $(FUZZ_BIN)
 $(FUZZ_BIN): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h
 	@mkdir -p $(dir $@)
-	$(CLANG) -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	$(CLANG) -std=c11 -O1 -g -Wall -Wextra -Werror -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	    -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
 
 $(FUZZ_SEEDS)/.stamp: $(wildcard $(FW)/vectors/*.json) $(FW)/core/fuzz/seeds.py
