@@ -109,15 +109,21 @@ def test_readout_rejects_mismatched_grid():
 # ----- cues ------------------------------------------------------------------------------
 def test_cue_rectangle_for_a_moving_square():
     a, b = _square_pair(x0=215, dx=12)
-    enc = Encoder(a.shape, (4, 4))
+    enc = Encoder(a.shape, (4, 4), EncoderParams(row_step=1))
     out = enc.encode(a, b)
     det = CueDetector(enc.grid, CueParams(pad_px=8))
     active = out.pulses < 0
-    (roi,) = det.detect(active, out.absdiff, out.common_mode)
+    (roi,) = det.detect(active, out.absdiff, out.row_step, out.common_mode)
     # The square covered x 215..256, y 150..179 across both frames; 8 px padding.
     assert (roi.x0, roi.y0, roi.x1, roi.y1) == (215 - 8, 150 - 8, 257 + 8, 180 + 8)
+    # Sampling every 4th row (the default) may only widen the rows by less than the step.
+    out4 = Encoder(a.shape, (4, 4)).encode(a, b)
+    assert out4.row_step == 4 and out4.pulses[1, 2] < 0
+    (r4,) = det.detect(out4.pulses < 0, out4.absdiff, out4.row_step, out4.common_mode)
+    assert (r4.x0, r4.x1) == (roi.x0, roi.x1)
+    assert roi.y0 - 4 < r4.y0 <= roi.y0 and roi.y1 <= r4.y1 < roi.y1 + 4
     untight = CueDetector(enc.grid, CueParams(pad_px=0, tighten=False))
-    assert untight.detect(active, out.absdiff) == [Roi(200, 100, 300, 200)]
+    assert untight.detect(active, out.absdiff, out.row_step) == [Roi(200, 100, 300, 200)]
 
 
 def test_cue_grows_into_a_neighbour_cell_the_chip_missed():
@@ -126,7 +132,7 @@ def test_cue_grows_into_a_neighbour_cell_the_chip_missed():
     out = enc.encode(a, b)
     active = np.zeros((4, 4), bool)
     active[1, 2] = True  # only one of the two cells flagged
-    (roi,) = CueDetector(enc.grid, CueParams(pad_px=0)).detect(active, out.absdiff)
+    (roi,) = CueDetector(enc.grid, CueParams(pad_px=0)).detect(active, out.absdiff, out.row_step)
     assert roi.x1 == 280 + 12 + 30 and roi.x0 == 280
 
 

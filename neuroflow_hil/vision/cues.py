@@ -133,9 +133,13 @@ class CueDetector:
         return [(int(s[1]), int(s[0]), int(s[1] + s[3] - 1), int(s[0] + s[2] - 1))
                 for s in stats[1:n]]
 
-    def _tighten(self, r: Roi, absdiff: NDArray[np.uint8], level: float) -> Roi | None:
-        crop = absdiff[r.y0 : r.y1, r.x0 : r.x1]
-        _, b = cv2.threshold(crop, level, 1, cv2.THRESH_BINARY)
+    def _tighten(self, r: Roi, change: NDArray[np.uint8], step: int, level: float) -> Roi | None:
+        """The rows/columns of `r` holding enough changed pixels; `change` is the per-pixel
+        |I(t) - I(t-1)| of every `step`-th row (what the encoder already computed)."""
+        s0, s1 = -(-r.y0 // step), -(-r.y1 // step)  # sampled rows inside r
+        if s1 <= s0:
+            return None
+        _, b = cv2.threshold(change[s0:s1, r.x0 : r.x1], level, 1, cv2.THRESH_BINARY)
         cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
         p = self.params
         xs = np.flatnonzero(cols >= max(p.min_count, p.min_share * cols.max()))
@@ -145,49 +149,62 @@ class CueDetector:
         ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
         if ys.size == 0:
             return None
-        return Roi(r.x0 + int(xs[0]), r.y0 + int(ys[0]), r.x0 + int(xs[-1]) + 1,
-                   r.y0 + int(ys[-1]) + 1)
+        # A sampled row stands for the rows up to the next sampled one on either side.
+        return Roi(r.x0 + int(xs[0]), max((s0 + int(ys[0])) * step - step + 1, r.y0),
+                   r.x0 + int(xs[-1]) + 1, min((s0 + int(ys[-1]) + 1) * step, r.y1))
 
-    def _tighten_grow(self, roi: Roi, cells: tuple[int, int, int, int],
-                      absdiff: NDArray[np.uint8], level: float) -> Roi:
+    def _tighten_grow(self, cells: tuple[int, int, int, int], change: NDArray[np.uint8],
+                      step: int, level: float) -> Roi:
         """Tighten inside the component's cells; where the moving pixels come within
-        `grow_margin_px` of the edge of those cells (an object straddling into a cell whose
-        share stayed under the chip's threshold), grow the search by one cell on that side
-        and tighten again."""
+        `grow_margin_px` of the edge of those cells next to an unflagged cell (an object
+        straddling into a cell whose share stayed under the chip's threshold), tighten in that
+        neighbour strip too and take the union."""
         R, C = self.grid.grid_shape
         r0, c0, r1, c1 = cells
+        region = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
+        tight = self._tighten(region, change, step, level)
+        if tight is None:
+            return region  # nothing passes the pixel test: the chip's word wins
         g = self.params.grow_margin_px
         for _ in range(2):
-            tight = self._tighten(roi, absdiff, level)
-            if tight is None:
-                # Nothing passes the pixel test: the chip's word wins, keep the cells.
-                return roi
-            grow = (
-                tight.y0 - roi.y0 < g and r0 > 0,
-                tight.x0 - roi.x0 < g and c0 > 0,
-                roi.y1 - tight.y1 < g and r1 < R - 1,
-                roi.x1 - tight.x1 < g and c1 < C - 1,
-            )
-            if not any(grow):
-                return tight
-            r0, c0 = r0 - grow[0], c0 - grow[1]
-            r1, c1 = r1 + grow[2], c1 + grow[3]
-            roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
-        return self._tighten(roi, absdiff, level) or roi
+            strips = []
+            if tight.y0 - region.y0 < g and r0 > 0:
+                r0 -= 1
+                strips.append((r0, c0, r0, c1))
+            if region.y1 - tight.y1 < g and r1 < R - 1:
+                r1 += 1
+                strips.append((r1, c0, r1, c1))
+            if tight.x0 - region.x0 < g and c0 > 0:
+                c0 -= 1
+                strips.append((r0, c0, r1, c0))
+            if region.x1 - tight.x1 < g and c1 < C - 1:
+                c1 += 1
+                strips.append((r0, c1, r1, c1))
+            if not strips:
+                break
+            region = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
+            for cell_strip in strips:
+                t = self._tighten(Roi(*self.grid.cell_rect(*cell_strip)), change, step, level)
+                if t is not None:
+                    tight = tight.union(t)
+        return tight
 
     def detect(
         self,
         active: NDArray[np.bool_],
-        absdiff: NDArray[np.uint8] | None = None,
+        change: NDArray[np.uint8] | None = None,
+        row_step: int = 1,
         common_mode: float = 0.0,
     ) -> list[Roi]:
-        """ROIs of one frame from the active cells (and the per-pixel change, to tighten)."""
-        return self.detect_with_cores(active, absdiff, common_mode)[0]
+        """ROIs of one frame from the active cells; `change` (the per-pixel |I(t) - I(t-1)|
+        of every `row_step`-th row) lets the rectangles tighten."""
+        return self.detect_with_cores(active, change, row_step, common_mode)[0]
 
     def detect_with_cores(
         self,
         active: NDArray[np.bool_],
-        absdiff: NDArray[np.uint8] | None = None,
+        change: NDArray[np.uint8] | None = None,
+        row_step: int = 1,
         common_mode: float = 0.0,
     ) -> tuple[list[Roi], list[Roi]]:
         """The flow ROIs and, inside them, the padded cue boxes before growing to the
@@ -199,9 +216,10 @@ class CueDetector:
         level = max(p.min_level, p.noise_factor * common_mode)
         rois, cores = [], []
         for r0, c0, r1, c1 in self.components(active):
-            roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
-            if p.tighten and absdiff is not None:
-                roi = self._tighten_grow(roi, (r0, c0, r1, c1), absdiff, level)
+            if p.tighten and change is not None:
+                roi = self._tighten_grow((r0, c0, r1, c1), change, row_step, level)
+            else:
+                roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
             roi = roi.padded(p.pad_px, W, H)
             cores.append(roi)
             if p.min_side_px:

@@ -42,6 +42,7 @@ class EncoderParams:
     bia2: float = 30.0  # mild branch: V~ = 15 - V^/2 V, a full depress
     width_s: float = 1e-4  # pulse width
     change: str = "mean-abs"  # or "block-mean" (the paper's literal Eq. 1 on block means)
+    row_step: int = 4  # average every row_step-th pixel row of each block (memory-bound stage)
     common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
 
     def with_(self, **changes: float | str | None) -> EncoderParams:
@@ -63,17 +64,23 @@ class BlockGrid:
         self.y_edges = [i * self.m for i in range(R)] + [H]
         self.x_edges = [j * self.n for j in range(C)] + [W]
         self._area = float(self.m * self.n)
+        # Summing the m runs of each block row is one small matrix product (cheaper than a
+        # strided numpy sum): ones where image row k belongs to cell row i, over the area.
+        rows = np.arange(R * self.m) // self.m
+        self._rows_to_cells = (rows[None, :] == np.arange(R)[:, None]).astype(np.float32)
+        self._rows_to_cells /= self._area
 
     def mean(self, img: NDArray) -> NDArray[np.float32]:
         """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
         R, C = self.grid_shape
         m, n = self.m, self.n
         core = img[: R * m, : C * n]
-        if not core.flags.c_contiguous:
+        if core.strides[1] != core.itemsize or core.strides[0] != core.shape[1] * core.itemsize:
             core = np.ascontiguousarray(core)
         # Each image row split into C runs of n pixels; summing a run is one reduce.
-        runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
-        return runs.reshape(R, m, C).sum(axis=1) / self._area
+        dtype = cv2.CV_32S if img.dtype == np.uint8 else cv2.CV_32F
+        runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=dtype)
+        return self._rows_to_cells @ runs.reshape(R * m, C).astype(np.float32)
 
     def cell_rect(self, r0: int, c0: int, r1: int, c1: int) -> tuple[int, int, int, int]:
         """Pixel rectangle (x0, y0, x1, y1), exclusive ends, of cells r0..r1 x c0..c1."""
@@ -89,7 +96,8 @@ class Encoded:
     v: F64  # Eq. 1 (V)
     v_abs: F64  # Eq. 2 (V)
     pulses: F64  # Eq. 3, clipped to the board limit (V)
-    absdiff: NDArray[np.uint8] | None  # per-pixel |I(t) - I(t-1)| (for tightening ROIs)
+    absdiff: NDArray[np.uint8] | None  # |I(t) - I(t-1)| of every row_step-th row ("mean-abs")
+    row_step: int
 
 
 class Encoder:
@@ -107,6 +115,12 @@ class Encoder:
             raise ConfigError(f"encoder change must be 'mean-abs' or 'block-mean', "
                               f"got {self.params.change!r}")
         self.grid = BlockGrid(frame_shape, grid_shape)
+        if self.params.row_step < 1:
+            raise ConfigError("encoder row_step must be at least 1")
+        step = self.params.row_step if frame_shape[0] >= grid_shape[0] * self.params.row_step else 1
+        self._step = step
+        # The same cells over the row-sampled image.
+        self._sampled = BlockGrid(((frame_shape[0] + step - 1) // step, frame_shape[1]), grid_shape)
         self.vmax_abs = float(vmax_abs)
         self._prev_mean: NDArray[np.float32] | None = None
         n_cells = grid_shape[0] * grid_shape[1]
@@ -122,13 +136,15 @@ class Encoder:
 
     def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
         p = self.params
+        st = self._step
+        absdiff = None
         if p.change == "mean-abs":
-            absdiff = cv2.absdiff(cur, prev)
-            change = self.grid.mean(absdiff)
+            absdiff = cv2.absdiff(cur[::st], prev[::st])
+            change = (self._sampled if st > 1 else self.grid).mean(absdiff)
         else:
-            absdiff = None
-            m = self.grid.mean(cur)
-            prev_m = self._prev_mean if self._prev_mean is not None else self.grid.mean(prev)
+            grid = self._sampled if st > 1 else self.grid
+            m = grid.mean(cur[::st])
+            prev_m = self._prev_mean if self._prev_mean is not None else grid.mean(prev[::st])
             change = np.abs(m - prev_m)
             self._prev_mean = m
         if self._cm_rank is None:
@@ -137,4 +153,4 @@ class Encoder:
             cm = float(np.partition(change.ravel(), self._cm_rank)[self._cm_rank])
         v = p.a * (change.astype(np.float64) - cm)
         v_abs = np.abs(v)
-        return Encoded(change, cm, v, v_abs, self.pulses_for(v_abs), absdiff)
+        return Encoded(change, cm, v, v_abs, self.pulses_for(v_abs), absdiff, st)

@@ -162,7 +162,8 @@ class Pipeline:
             t1 = perf_counter()
             step = self._array.step(enc.pulses)
             t2 = perf_counter()
-            rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.common_mode)
+            rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.row_step,
+                                                         enc.common_mode)
             t3 = perf_counter()
             t["grid_encode"], t["chip"], t["cues"] = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
             res.chip, res.pulses, res.rois, res.task_rois = step, enc.pulses, rois, cores

@@ -10,7 +10,7 @@ whole background (camera shake). Everything is drawn from one seed, so a scene r
 | vehicle    | 800 x 800    | pedestrian ~200 x 70 px running across, 10-20 px/frame |
 | uav        | 160 x 160    | small drone ~12 px, fast, changing direction          |
 | pingpong   | 480 x 640    | ball r = 9 px on a bouncing parabola, ~18 px/frame      |
-| grasp      | 480 x 640    | robot arm + gripper carrying a box, ~6 px/frame         |
+| grasp      | 480 x 640    | robot arm + gripper carrying a box, 6-10 px/frame       |
 """
 
 from __future__ import annotations
@@ -204,9 +204,15 @@ class SyntheticScene:
         cv2.rectangle(m, (28, 330), (82, 400), 1, -1)
         tex[330:401, 28:83] = 210  # the box
         tex += 10 * _smooth_noise(rng, h, w, (1.0, 3.0))
+        # The arm sweeps the box to and fro at 6-10 px/frame, lifting it a little on the way.
         n, path = self.n_frames, np.empty((self.n_frames, 2), np.int64)
+        x, vx = 80.0, 1.0
         for t in range(n):
-            path[t] = (round(260 + 200 * np.sin(0.09 * t)), round(-230 + 40 * np.sin(0.05 * t)))
+            path[t] = (round(x), round(-230 + 30 * np.sin(0.15 * t)))
+            step = rng.uniform(6, 10)
+            if not 20 <= x + vx * step <= W - w - 20:
+                vx = -vx
+            x += vx * step
         return bg, [Sprite(tex, m.astype(bool), path)]
 
     # ----- rendering ----------------------------------------------------------------------

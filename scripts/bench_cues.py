@@ -1,0 +1,65 @@
+"""Median cost of cue detection (frame -> grid -> Eq. 1-3 -> chip step -> Eq. 4 -> ROIs).
+
+Frames are pre-rendered and cycled so every step reads frames that are not hot in the cache,
+as a camera's would be. Prints JSON: per-stage and total medians in microseconds.
+
+    .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--reps 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from time import perf_counter
+
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.cues import CueDetector, CueParams
+from neuroflow_hil.vision.encoder import Encoder
+from neuroflow_hil.vision.readout import TemporalArray
+from neuroflow_hil.vision.sources import open_source
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--source", default="synthetic:vehicle")
+    ap.add_argument("--chip", default="sim://")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--reps", type=int, default=400)
+    args = ap.parse_args()
+    frames = [f.image for f in open_source(args.source, max_frames=args.frames)]
+    with open_chip(args.chip) as chip:
+        enc = Encoder(frames[0].shape, chip.shape, vmax_abs=chip.limits.vgs_max_abs_v)
+        arr = TemporalArray(chip, enc)
+        arr.calibrate()
+        det = CueDetector(enc.grid, CueParams(pad_px=16, min_side_px=256))
+        t_enc, t_chip, t_cue, total, n_rois = [], [], [], [], []
+        for k in range(args.reps):
+            i = 1 + k % (len(frames) - 1)
+            a, b = frames[i - 1], frames[i]
+            t0 = perf_counter()
+            e = enc.encode(a, b)
+            t1 = perf_counter()
+            step = arr.step(e.pulses)
+            t2 = perf_counter()
+            rois = det.detect(step.active, e.absdiff, e.row_step, e.common_mode)
+            t3 = perf_counter()
+            t_enc.append(t1 - t0)
+            t_chip.append(t2 - t1)
+            t_cue.append(t3 - t2)
+            total.append(t3 - t0)
+            n_rois.append(len(rois))
+
+    def us(xs: list[float]) -> float:
+        return round(statistics.median(xs) * 1e6, 1)
+
+    print(json.dumps({
+        "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
+        "array": list(chip.shape), "reps": args.reps,
+        "grid_encode_us": us(t_enc), "chip_step_us": us(t_chip), "cues_us": us(t_cue),
+        "cue_detection_us": us(total), "mean_rois": sum(n_rois) / len(n_rois),
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
