@@ -12,7 +12,9 @@ import re
 from typing import Any
 from urllib.parse import urlsplit
 
+from neuroflow_hil.backends.mcu import URL_OPTIONS, McuChip
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
+from neuroflow_hil.driver.registry import query_params
 
 VENDOR_CLASS = 0xFF
 _URL = re.compile(r"^(?P<vid>[0-9a-fA-F]{4}):(?P<pid>[0-9a-fA-F]{4})(?:/(?P<serial>[^/?#]+))?$")
@@ -151,3 +153,15 @@ def _serial_of(device: Any) -> str | None:
 def open_usb_link(url: str) -> UsbLink:
     vid, pid, serial = parse_usb_url(url)
     return UsbLink(find_device(vid, pid, serial), name=f"usb://{vid:04x}:{pid:04x}")
+
+
+
+class UsbMcuChip(McuChip):
+    """`McuChip` over the vendor bulk interface; the serial URLs' options except `baud`."""
+
+    scheme = "usb"
+
+    @classmethod
+    def from_url(cls, url: str) -> McuChip:
+        opts = query_params(url, {k: v for k, v in URL_OPTIONS.items() if k != "baud"})
+        return cls.open_link(open_usb_link(url), url, opts)

@@ -1,0 +1,327 @@
+"""`McuChip` — the board's MCU firmware over any byte link (PROTOCOL.md v1).
+
+URLs (pyserial's, so anything `serial.serial_for_url` opens works):
+
+    serial:///dev/ttyACM0        USB CDC or UART (a pty path of the host-port firmware too)
+    socket://127.0.0.1:5555      TCP, e.g. the firmware under QEMU
+    rfc2217://host:port          a networked serial server
+
+Options: `board` (board name or file; default the board the firmware names), `timeout`
+(seconds per try, default 0.05), `retries` (re-sends of one request, default 5), `heartbeat`
+(1/0, keep the firmware watchdog fed while idle, default 1), `baud` (default 921600).
+
+At open the driver says HELLO (which also clears the firmware's retry cache), reads the limits
+the firmware enforces (INFO) and refuses to run unless they are at least as strict as the host
+board file's; the stricter of the two is what the host-side checks then use.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from dataclasses import replace
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+from numpy.typing import NDArray
+
+from neuroflow_hil.driver.boards import Board, Limits, load_board
+from neuroflow_hil.driver.chip import Chip, ChipInfo
+from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigError
+from neuroflow_hil.driver.registry import query_params
+from neuroflow_hil.protocol import codec
+from neuroflow_hil.protocol.client import ProtocolClient
+from neuroflow_hil.protocol.codec import Hello, Info, MsgType
+from neuroflow_hil.protocol.framing import FrameChannel
+from neuroflow_hil.protocol.link import ByteLink, open_serial_link
+
+DEFAULT_TIMEOUT_S = 0.05
+DEFAULT_RETRIES = 5
+DEFAULT_BAUD = 921_600
+URL_OPTIONS: dict[str, type] = {
+    "board": str, "timeout": float, "retries": int, "heartbeat": int, "baud": int,
+}
+
+
+class FrameAccountingError(ChipError):
+    """The firmware's applied-frame counter moved by other than one for one pulse frame."""
+
+
+def serial_target(url: str) -> str:
+    """What pyserial opens for a chip URL: a device path or pyserial's own URL, no options."""
+    parts = urlsplit(url)
+    scheme = parts.scheme.lower()
+    if scheme == "serial":
+        path = parts.netloc + parts.path
+        if not path:
+            raise ConfigError(f"no serial device in {url!r} (expected serial:///dev/ttyACM0)")
+        return path
+    if not parts.netloc:
+        raise ConfigError(f"no host:port in {url!r} (expected {scheme}://127.0.0.1:5555)")
+    return f"{scheme}://{parts.netloc}"
+
+
+def check_limits(fw: Info, board: Board) -> Limits:
+    """Refuse firmware limits looser than the board file's; return the stricter set of both."""
+    b = board.limits
+    fw_lim = {
+        "vgs_max_abs_v": fw.vgs_max_mv / 1e3,
+        "read_vgs_max_abs_v": fw.read_vgs_max_mv / 1e3,
+        "vds_min_v": fw.vds_min_mv / 1e3,
+        "vds_max_v": fw.vds_max_mv / 1e3,
+        "pulse_width_min_s": fw.width_min_us / 1e6,
+        "pulse_width_max_s": fw.width_max_us / 1e6,
+        "compliance_a": float(fw.compliance_a),
+        "duty_cycle_max": fw.duty_ppm / 1e6,
+        "watchdog_timeout_s": fw.watchdog_ms / 1e3,
+    }
+    # Which way is stricter, and how much the wire units' rounding may differ (mV, us, ppm).
+    lower_is_stricter = {
+        "vgs_max_abs_v": 5e-4, "read_vgs_max_abs_v": 5e-4, "vds_max_v": 5e-4,
+        "pulse_width_max_s": 5e-7, "compliance_a": 1e-7 * b.compliance_a,
+        "duty_cycle_max": 5e-7, "watchdog_timeout_s": 5e-4,
+    }
+    higher_is_stricter = {"vds_min_v": 5e-4, "pulse_width_min_s": 5e-7}
+    looser = []
+    for key, tol in lower_is_stricter.items():
+        if fw_lim[key] > getattr(b, key) + tol:
+            looser.append(f"{key} {fw_lim[key]:g} > {getattr(b, key):g}")
+    for key, tol in higher_is_stricter.items():
+        if fw_lim[key] < getattr(b, key) - tol:
+            looser.append(f"{key} {fw_lim[key]:g} < {getattr(b, key):g}")
+    if looser:
+        where = board.path or board.name
+        raise ConfigError(
+            f"the firmware enforces looser limits than the board file {where}: "
+            + "; ".join(looser) + " (flash firmware built for this board)"
+        )
+    strict = {
+        k: (min if k in lower_is_stricter else max)(fw_lim[k], getattr(b, k)) for k in fw_lim
+    }
+    return Limits(**strict)
+
+
+class McuChip(Chip):
+    scheme = "serial"
+
+    def __init__(
+        self,
+        link: ByteLink,
+        url: str,
+        board: str | Board | None = None,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        retries: int = DEFAULT_RETRIES,
+        heartbeat: bool = True,
+    ) -> None:
+        if not timeout_s > 0:
+            raise ConfigError(f"timeout must be positive, got {timeout_s!r}")
+        if retries < 0:
+            raise ConfigError(f"retries must be 0 or more, got {retries!r}")
+        self.link = link
+        self.channel = FrameChannel(link)
+        self.client = ProtocolClient(self.channel, timeout_s, retries, name=link.name)
+        self._hb_thread: threading.Thread | None = None
+        self._hb_stop = threading.Event()
+        try:
+            self.hello = self._hello()
+            self.fw_info = codec.parse_info(self.client.request(MsgType.INFO).payload)
+            host_board = board if isinstance(board, Board) else self._host_board(board)
+            if (host_board.rows, host_board.cols) != (self.hello.rows, self.hello.cols):
+                raise ConfigError(
+                    f"the firmware drives a {self.hello.rows}x{self.hello.cols} array, the board "
+                    f"file {host_board.name!r} says {host_board.rows}x{host_board.cols}"
+                )
+            limits = check_limits(self.fw_info, host_board)
+            super().__init__(url, replace(host_board, limits=limits))
+            self._n = self.hello.rows * self.hello.cols
+            self.client.cols = self.hello.cols
+            self.frames_applied = self.status().frames_applied
+        except BaseException:
+            link.close()
+            raise
+        self.max_sweep_points = self.hello.max_payload // 5
+        if heartbeat:
+            self._start_heartbeat()
+
+    # ----- construction -------------------------------------------------------------------
+    @classmethod
+    def from_url(cls, url: str) -> McuChip:
+        opts = query_params(url, URL_OPTIONS)
+        link = open_serial_link(serial_target(url), int(opts.get("baud", DEFAULT_BAUD)))
+        return cls.open_link(link, url, opts)
+
+    @classmethod
+    def open_link(cls, link: ByteLink, url: str, opts: dict[str, Any] | None = None) -> McuChip:
+        opts = opts or {}
+        return cls(
+            link,
+            url,
+            board=opts.get("board"),  # type: ignore[arg-type]
+            timeout_s=float(opts.get("timeout", DEFAULT_TIMEOUT_S)),
+            retries=int(opts.get("retries", DEFAULT_RETRIES)),
+            heartbeat=bool(opts.get("heartbeat", 1)),
+        )
+
+    def _hello(self) -> Hello:
+        self.channel.discard()
+        try:
+            reply = self.client.request(MsgType.HELLO)
+        except ChipConnectionError:
+            raise ChipConnectionError(
+                f"no neuroflow firmware answers on {self.link.name} (no HELLO reply): check the "
+                "cable, the port and that the board is powered"
+            ) from None
+        hello = codec.parse_hello(reply.payload)
+        if hello.protocol_version != codec.PROTOCOL_VERSION:
+            raise ConfigError(
+                f"the firmware speaks protocol version {hello.protocol_version}, this driver "
+                f"{codec.PROTOCOL_VERSION}: update one of them"
+            )
+        return hello
+
+    def _host_board(self, name: str | None) -> Board:
+        try:
+            return load_board(name or self.hello.board)
+        except ConfigError as exc:
+            if name:
+                raise
+            raise ConfigError(
+                f"the firmware reports board {self.hello.board!r}, which has no board file here "
+                f"({exc}); pass ?board=NAME_OR_FILE"
+            ) from None
+
+    # ----- heartbeat ----------------------------------------------------------------------
+    def _start_heartbeat(self) -> None:
+        period = self.fw_info.watchdog_ms / 1e3 / 4
+
+        def beat() -> None:
+            client = self.client
+            while not self._hb_stop.wait(period / 2):
+                if time.monotonic() - client.last_activity < period:
+                    continue
+                if not client.lock.acquire(blocking=False):
+                    continue  # a request is running: that feeds the watchdog
+                try:
+                    client.request(MsgType.HEARTBEAT)
+                except ChipError:
+                    pass  # the next real request reports the failure to its caller
+                finally:
+                    client.lock.release()
+
+        self._hb_thread = threading.Thread(target=beat, name=f"heartbeat {self.link.name}",
+                                           daemon=True)
+        self._hb_thread.start()
+
+    def _stop_heartbeat(self) -> None:
+        self._hb_stop.set()
+        if self._hb_thread is not None:
+            self._hb_thread.join(timeout=2)
+            self._hb_thread = None
+
+    # ----- extra operations ---------------------------------------------------------------
+    def status(self) -> codec.Status:
+        """The firmware's counters and flags (frames applied, watchdog trips, errors...)."""
+        return codec.parse_status(self.client.request(MsgType.STATUS).payload)
+
+    def set_vds(self, vds_v: float) -> None:
+        self._check_open()
+        self._check_vds(vds_v)
+        self.client.request(MsgType.SET_VDS, codec.set_vds(int(codec.volts_to_mv(vds_v))))
+
+    # ----- hooks --------------------------------------------------------------------------
+    def _info(self) -> ChipInfo:
+        h, i = self.hello, self.fw_info
+        return ChipInfo(
+            backend="mcu",
+            url=self.url,
+            rows=self.shape[0],
+            cols=self.shape[1],
+            board=self.board.name,
+            limits=self.limits,
+            firmware_version=h.firmware_version,
+            serial=f"{h.serial:08X}" if h.serial else "",
+            extra={
+                "link": self.link.name,
+                "firmware_board": h.board,
+                "virtual_time": h.virtual_time,
+                "max_payload": h.max_payload,
+                "adc_bits": i.adc_bits,
+                "tia_gains_ohm": list(i.gain_ohm),
+                "frames_applied": self.frames_applied,
+            },
+        )
+
+    def _pulse_payload(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> bytes:
+        return codec.pulse_frame(codec.volts_to_mv(amps), codec.seconds_to_us(widths))
+
+    @staticmethod
+    def _longest(amps: NDArray[np.float64], widths: NDArray[np.float64]) -> float:
+        active = widths[amps != 0]
+        return float(active.max()) if active.size else 0.0
+
+    def _account(self, frames_applied: int, pulses: int) -> None:
+        expected = (self.frames_applied + pulses) & 0xFFFFFFFF
+        self.frames_applied = frames_applied
+        if frames_applied != expected:
+            raise FrameAccountingError(
+                f"the board's applied-frame counter is {frames_applied}, expected {expected}: "
+                "a pulse frame was lost or applied twice"
+            )
+
+    def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None:
+        reply = self.client.request(
+            MsgType.PULSE, self._pulse_payload(amps, widths), self._longest(amps, widths)
+        )
+        self._account(codec.parse_pulse_reply(reply.payload).frames_applied, 1)
+
+    def _readout(self, payload: bytes, pulses: int) -> NDArray[np.float64]:
+        r = codec.parse_readout(payload, self._n)
+        self._account(r.frames_applied, pulses)
+        return r.current_a.reshape(self.shape)
+
+    def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]:
+        bias = codec.read_bias(int(codec.volts_to_mv(vds_v)), int(codec.volts_to_mv(vgs_v)))
+        return self._readout(self.client.request(MsgType.READ, bias).payload, 0)
+
+    def _pulse_and_read(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> NDArray[np.float64]:
+        payload = codec.read_bias(
+            int(codec.volts_to_mv(vds_v)), int(codec.volts_to_mv(vgs_v))
+        ) + self._pulse_payload(amps, widths)
+        reply = self.client.request(MsgType.PULSE_READ, payload, self._longest(amps, widths))
+        return self._readout(reply.payload, 1)
+
+    def _sweep_transfer(
+        self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float
+    ) -> NDArray[np.float64]:
+        mv = codec.volts_to_mv(vgs)
+        vds_mv = int(codec.volts_to_mv(vds_v))
+        dwell_us = int(codec.seconds_to_us(dwell_s))
+        out = np.empty(mv.size)
+        step = self.max_sweep_points
+        for start in range(0, mv.size, step):
+            part = mv[start : start + step]
+            reply = self.client.request(
+                MsgType.SWEEP,
+                codec.sweep(cell[0], cell[1], vds_mv, dwell_us, part),
+                part.size * dwell_s,
+            )
+            out[start : start + part.size] = codec.parse_sweep_reply(reply.payload, part.size)[0]
+        return out
+
+    def _wait(self, seconds: float) -> None:
+        self.client.request(MsgType.WAIT, codec.wait(int(codec.seconds_to_us(seconds))))
+        if not self.hello.virtual_time:
+            # A real board's gates simply sit at 0 V; the heartbeat thread keeps it fed.
+            time.sleep(seconds)
+
+    def _safe(self) -> None:
+        self.client.request(MsgType.SAFE)
+
+    def _close(self) -> None:
+        self._stop_heartbeat()
+        with contextlib.suppress(ChipError):
+            self.link.close()

@@ -1,0 +1,123 @@
+"""Stop-and-wait requests over a frame channel, with PROTOCOL.md section 3's retry rules.
+
+Every new request gets the next sequence number; a retry re-sends the *identical* frame, so the
+firmware recognises it (same seq and CRC) and answers from its cache instead of applying a
+pulse frame twice. Replies to other sequence numbers (late answers to earlier tries) are
+dropped; a garbled reply or a firmware complaint about a garbled request triggers an immediate
+re-send instead of a wait for the timeout.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from dataclasses import dataclass
+
+from neuroflow_hil.driver.errors import ChipConnectionError
+from neuroflow_hil.protocol import codec
+from neuroflow_hil.protocol.codec import ErrorCode, FrameError, MsgType
+from neuroflow_hil.protocol.errors import BusyError, firmware_error
+from neuroflow_hil.protocol.framing import DELIMITER, FrameChannel, encode_frame
+
+# Firmware complaints (with the untrusted seq) about a request it could not read.
+_GARBLED = (ErrorCode.FRAMING, ErrorCode.BAD_CRC, ErrorCode.BAD_LENGTH)
+
+
+@dataclass
+class LinkStats:
+    requests: int = 0
+    sends: int = 0  # first sends plus re-sends
+    timeouts: int = 0
+    garbled_replies: int = 0  # frames that failed CRC/length/version checks here
+    garbled_requests: int = 0  # firmware said it could not read what we sent
+    stale_replies: int = 0
+    busy: int = 0
+
+
+class ProtocolClient:
+    """Requests and replies; one outstanding request at a time (a lock guards the channel)."""
+
+    def __init__(
+        self,
+        channel: FrameChannel,
+        timeout_s: float = 0.05,
+        retries: int = 5,
+        name: str = "board",
+        cols: int = 0,
+    ) -> None:
+        self.channel = channel
+        self.timeout_s = timeout_s
+        self.retries = retries
+        self.name = name
+        self.cols = cols
+        self.stats = LinkStats()
+        self.lock = threading.RLock()
+        self.last_activity = time.monotonic()
+        self._seq = random.randrange(codec.SEQ_MODULO)
+
+    def request(
+        self, type_: int, payload: bytes = b"", op_time_s: float = 0.0
+    ) -> codec.Frame:
+        """Send one request and return its OK reply; raise a `FirmwareError` for an ERROR reply
+        and `ChipConnectionError` when no valid reply comes after every retry."""
+        with self.lock:
+            seq = self._seq
+            self._seq = codec.next_seq(seq)
+            # The leading delimiter flushes whatever half frame the firmware still holds.
+            wire = DELIMITER + encode_frame(codec.encode(type_, seq, payload))
+            want = type_ | codec.REPLY_BIT
+            stats = self.stats
+            stats.requests += 1
+            wait_s = self.timeout_s + op_time_s
+            channel = self.channel
+            tries = self.retries + 1
+            attempt = 0
+            while attempt < tries:
+                attempt += 1
+                channel.send_raw(wire)
+                stats.sends += 1
+                deadline = time.monotonic() + wait_s
+                while True:
+                    body = channel.recv(deadline - time.monotonic())
+                    if body is None:
+                        stats.timeouts += 1
+                        break
+                    try:
+                        reply = codec.decode(body)
+                    except FrameError:
+                        stats.garbled_replies += 1
+                        break  # likely our reply, damaged: ask again at once
+                    if reply.type == MsgType.ERROR:
+                        try:
+                            err = codec.parse_error(reply.payload)
+                        except FrameError:
+                            stats.garbled_replies += 1
+                            break
+                        if reply.seq == codec.SEQ_UNTRUSTED and err.code in _GARBLED:
+                            stats.garbled_requests += 1
+                            break
+                        if reply.seq != seq:
+                            stats.stale_replies += 1
+                            continue
+                        if err.code == ErrorCode.BUSY:
+                            # BUSY is not cached: the same frame runs once the board is free.
+                            stats.busy += 1
+                            if attempt >= tries:
+                                self.last_activity = time.monotonic()
+                                raise BusyError(err, self.cols)
+                            time.sleep(min(0.01, wait_s))
+                            break
+                        self.last_activity = time.monotonic()
+                        raise firmware_error(err, self.cols)
+                    if reply.seq != seq or reply.type != want:
+                        stats.stale_replies += 1
+                        continue
+                    self.last_activity = time.monotonic()
+                    return reply
+            self.last_activity = time.monotonic()
+            raise ChipConnectionError(
+                f"the board on {self.name} did not answer {MsgType(type_).name} "
+                f"after {tries} tries ({wait_s * 1e3:.0f} ms each): unplugged, powered off "
+                "or not running the neuroflow firmware?"
+            )
