@@ -29,7 +29,27 @@ def visa_b1500_provider() -> Iterator[str]:
         yield f"visa://{server.resource}"
 
 
+@contextlib.contextmanager
+def mcu_pty_provider() -> Iterator[str]:
+    """The host-port firmware on a pty, its analog side answered by the simulated chip."""
+    from neuroflow_hil.firmware.emulate import emulated_board
+
+    with emulated_board(kind="host", seed=7) as path:
+        yield path if "://" in path else f"serial://{path}"
+
+
+@contextlib.contextmanager
+def mcu_qemu_provider() -> Iterator[str]:
+    """The firmware under QEMU (mps2-an385) over TCP, analog side bridged to the simulated chip."""
+    from neuroflow_hil.firmware.emulate import emulated_board
+
+    with emulated_board(kind="qemu", seed=7) as url:
+        yield url
+
+
 PROVIDERS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "sim": sim_provider,
     "visa-b1500": visa_b1500_provider,
+    "mcu-pty": mcu_pty_provider,
+    "mcu-qemu": mcu_qemu_provider,
 }
