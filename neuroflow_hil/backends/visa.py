@@ -1,4 +1,5 @@
-"""`visa://RESOURCE` — one device wired to a Keysight B1500A parameter analyzer.
+"""`visa://RESOURCE` — a device wired to a Keysight B1500A parameter analyzer (or an array of
+them, through a switch matrix).
 
 Wiring (defaults in brackets, all URL options):
 
@@ -11,8 +12,12 @@ Wiring (defaults in brackets, all URL options):
 * `board=NAME` [sim] — board file whose limits apply; `compliance=A` lowers the drain and gate
   current compliance below the board's; `timeout=S` [10] is the VISA timeout.
 
-The array is the single wired device (1x1); other cells of a chip are reached by moving the
-probes (or a switch matrix) by hand between runs. `RESOURCE` is any VISA resource string,
+Without a matrix the array is the single wired device (1x1); other devices are reached by
+moving the probes between runs. With `matrix=RESOURCE` (a Keysight B2200A/B2201A, wiring in
+`neuroflow_hil/instruments/b2200/wiring.py`) and `rows=R&cols=C` [board shape] the array is
+R x C: each read routes the devices to the drain SMU one after another, and devices sharing a
+pulse shape get their pulse at once with their gates in parallel on the gate line.
+`RESOURCE` is any VISA resource string,
 e.g. `TCPIP0::192.168.0.5::5025::SOCKET` (pyvisa-py), `GPIB0::17::INSTR@ivi` (a vendor VISA),
 or `GPIB0::17::INSTR@sim` (pyvisa-sim with the bundled grammar file, no device physics).
 """
@@ -30,12 +35,15 @@ from neuroflow_hil.driver.errors import ConfigError, LimitError
 from neuroflow_hil.driver.registry import query_params
 from neuroflow_hil.instruments.b1500.driver import B1500, Guard
 from neuroflow_hil.instruments.b1500.limits import check_pulse_width
+from neuroflow_hil.instruments.b2200.driver import SwitchMatrix
+from neuroflow_hil.instruments.b2200.wiring import ArrayWiring
 
 MAX_STEPS = 10001  # points per WV sweep
 STEP_TOL_V = 1e-6  # the instrument re-computes the steps from start/stop
 
 _OPTIONS = {
     "gate": int, "drain": int, "spgu": int, "board": str, "compliance": float, "timeout": float,
+    "matrix": str, "rows": int, "cols": int,
 }
 
 
@@ -60,10 +68,13 @@ class VisaChip(Chip):
         drain: int = 2,
         spgu: int | None = None,
         compliance_a: float | None = None,
+        matrix: SwitchMatrix | None = None,
     ) -> None:
-        super().__init__(url, Board(board.name, board.description, 1, 1, board.limits,
+        rows, cols = (matrix.wiring.rows, matrix.wiring.cols) if matrix else (1, 1)
+        super().__init__(url, Board(board.name, board.description, rows, cols, board.limits,
                                     board.path, board.raw))
         self.b1500 = instrument
+        self.matrix = matrix
         self.gate, self.drain, self.spgu = gate, drain, spgu
         self.compliance_a = compliance_a or board.limits.compliance_a
         self._forced: dict[int, float] = {}
@@ -106,13 +117,37 @@ class VisaChip(Chip):
             if spgu:
                 instrument.module(spgu)
                 guard.roles[spgu] = "gate"
-            return cls(url, board, instrument, gate, drain, spgu or None,
-                       float(comp) if comp is not None else None)  # type: ignore[arg-type]
+            matrix = None
+            if opts.get("matrix"):
+                m_res, _, m_lib = str(opts["matrix"]).partition("@")
+                wiring = ArrayWiring(int(opts.get("rows", board.rows)),  # type: ignore[arg-type]
+                                     int(opts.get("cols", board.cols)))  # type: ignore[arg-type]
+                matrix = SwitchMatrix.open(m_res, f"@{m_lib}" if m_lib else lib, wiring,
+                                           float(opts.get("timeout", 10.0)))  # type: ignore[arg-type]
+            elif "rows" in opts or "cols" in opts:
+                raise ConfigError(f"{url!r}: rows/cols need a switch matrix (matrix=RESOURCE)")
+            try:
+                return cls(url, board, instrument, gate, drain, spgu or None,
+                           float(comp) if comp is not None else None,  # type: ignore[arg-type]
+                           matrix)
+            except BaseException:
+                if matrix is not None:
+                    matrix.close()
+                raise
         except BaseException:
             instrument.close()
             raise
 
     # ----- helpers ----------------------------------------------------------------------
+    def _route(self, kind: str, cells: list[tuple[int, int]]) -> None:
+        """Through the matrix, connect one device to measure or several gates to pulse.
+        Gate and drain go to 0 V first: relays never switch a live line."""
+        if self.matrix is None or self.matrix.routed == (kind, tuple(cells)):
+            return
+        self._force(self.gate, 0.0)
+        self._force(self.drain, 0.0)
+        self.matrix.route(kind, cells)
+
     def _force(self, ch: int, volts: float) -> None:
         """DV only when the value changes: every command costs a round trip plus ERRX?."""
         if self._forced.get(ch) != volts:
@@ -132,8 +167,8 @@ class VisaChip(Chip):
         return ChipInfo(
             backend="visa",
             url=self.url,
-            rows=1,
-            cols=1,
+            rows=self.shape[0],
+            cols=self.shape[1],
             board=self.board.name,
             limits=self.limits,
             firmware_version=idn[3],
@@ -145,14 +180,22 @@ class VisaChip(Chip):
                 "wiring": {"gate": self.gate, "drain": self.drain, "source": "GNDU",
                            "spgu": self.spgu or 0},
                 "compliance_a": self.compliance_a,
+                "matrix": self.matrix.identity if self.matrix else "",
             },
         )
 
     def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None:
-        amp, width = float(amps[0, 0]), float(widths[0, 0])
-        if amp == 0.0:
-            return
-        self._check_instrument_pulse(amp, width)
+        # Devices sharing one pulse shape get it at once, their gates in parallel.
+        groups: dict[tuple[float, float], list[tuple[int, int]]] = {}
+        for i, j in zip(*np.nonzero(amps), strict=True):
+            groups.setdefault((float(amps[i, j]), float(widths[i, j])), []).append((i, j))
+        for amp, width in groups:
+            self._check_instrument_pulse(amp, width)
+        for (amp, width), cells in groups.items():
+            self._route("gates", cells)
+            self._pulse(amp, width)
+
+    def _pulse(self, amp: float, width: float) -> None:
         if self.spgu:
             self._force(self.gate, 0.0)
             self.b1500.spgu_pulse(self.spgu, amp, width)
@@ -161,15 +204,19 @@ class VisaChip(Chip):
             self._forced[self.gate] = 0.0  # the pulsed source rests at its 0 V base
 
     def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]:
-        self._force(self.gate, vgs_v)
-        self._force(self.drain, vds_v)
-        reading = self.b1500.spot_current(self.drain)
-        self._force(self.gate, 0.0)
-        return np.array([[reading.value]], dtype=np.float64)
+        out = np.empty(self.shape)
+        for cell in np.ndindex(*self.shape):
+            self._route("measure", [cell])
+            self._force(self.gate, vgs_v)
+            self._force(self.drain, vds_v)
+            out[cell] = self.b1500.spot_current(self.drain).value
+            self._force(self.gate, 0.0)
+        return out
 
     def _sweep_transfer(
         self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float
     ) -> NDArray[np.float64]:
+        self._route("measure", [cell])
         self._force(self.drain, vds_v)
         out = np.concatenate([self._sweep_segment(seg, dwell_s) for seg in _segments(vgs)])
         self._forced.pop(self.gate, None)  # the sweep left the gate at its start value
@@ -195,6 +242,8 @@ class VisaChip(Chip):
     def _close(self) -> None:
         try:
             self.b1500.disconnect()
+            if self.matrix is not None:
+                self.matrix.close()
         finally:
             self.b1500.close()
 

@@ -1,8 +1,9 @@
-"""`neuroflow-hil instrument serve b1500 [--port P] [--chip URL] [--cell I,J]`.
+"""`neuroflow-hil instrument serve b1500 [--port P] [--chip URL] [--cell I,J] [--matrix P]`.
 
 Starts the simulated Keysight B1500A on a local TCP socket, wired to one device of a simulated
-chip, prints its VISA resource string (and the matching `visa://` chip URL) and serves until
-stopped with Ctrl-C or SIGTERM.
+chip (or, with `--matrix`, to all of them through a simulated B2201A switch matrix), prints
+the VISA resource string(s) on stdout (and the matching `visa://` chip URL on stderr) and
+serves until stopped with Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -42,10 +43,17 @@ def instrument() -> None:
               help="Simulated chip (sim:// URL) whose device the SMUs are wired to.")
 @click.option("--cell", default="0,0", show_default=True, help="Wired device ROW,COL.")
 @click.option("--no-spgu", is_flag=True, help="Leave the B1525A SPGU out of the mainframe.")
-def serve(kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bool) -> None:
+@click.option("--matrix", "matrix_port", type=click.IntRange(0, 65535), default=None,
+              help="Also serve a B2201A switch matrix on this port (0 = any free port) that "
+                   "routes every device of the chip to the analyzer; --cell is then unused.")
+def serve(
+    kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bool,
+    matrix_port: int | None,
+) -> None:
     """Serve a simulated instrument until stopped."""
     from neuroflow_hil.instruments.b1500.server import B1500Server
     from neuroflow_hil.instruments.b1500.simulator import DEFAULT_MODULES, SimulatedB1500
+    from neuroflow_hil.instruments.b2200.simulator import SimulatedB2201
 
     chip = open_chip(chip_url)
     if not isinstance(chip, SimChip):
@@ -56,17 +64,24 @@ def serve(kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bo
         raise ConfigError(f"--cell {cell} is outside the {chip.shape[0]}x{chip.shape[1]} chip")
     modules = tuple(m for m in DEFAULT_MODULES if not (no_spgu and m == "B1525A"))
     sim = SimulatedB1500(chip, wired, modules, spgu=None if no_spgu else 501)
+    matrix = SimulatedB2201(sim) if matrix_port is not None else None
     try:
         server = B1500Server(sim, host, port)
+        mserver = B1500Server(matrix, host, matrix_port or 0) if matrix is not None else None
     except OSError as exc:
-        raise ConfigError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+        raise ConfigError(f"cannot listen on {host}: {exc.strerror or exc}") from None
 
     def _stop(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _stop)
     click.echo(server.resource)
-    click.echo(f"chip URL: visa://{server.resource}", err=True)
+    url = f"visa://{server.resource}"
+    if mserver is not None:
+        click.echo(mserver.resource)
+        mserver.start()
+        url += f"?matrix={mserver.resource}&rows={chip.shape[0]}&cols={chip.shape[1]}"
+    click.echo(f"chip URL: {url}", err=True)
     sys.stdout.flush()
     try:
         server.serve_forever()
@@ -74,3 +89,5 @@ def serve(kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bo
         click.echo("stopped", err=True)
     finally:
         server.stop_listening()
+        if mserver is not None:
+            mserver.stop()

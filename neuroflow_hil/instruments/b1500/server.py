@@ -1,4 +1,5 @@
-"""Serve a `SimulatedB1500` on a local TCP socket, reachable as a VISA SOCKET resource.
+"""Serve a simulated instrument (`SimulatedB1500`, `SimulatedB2201`) on a local TCP socket,
+reachable as a VISA SOCKET resource.
 
 Commands end with LF (CR/LF accepted); replies end with CR/LF like the instrument's GPIB/LAN
 output, so pyvisa clients set `read_termination="\\r\\n"`. Every connection talks to the same
@@ -11,8 +12,13 @@ import socket
 import socketserver
 import threading
 from types import TracebackType
+from typing import Protocol
 
-from neuroflow_hil.instruments.b1500.simulator import SimulatedB1500
+
+class LineInstrument(Protocol):
+    """A simulated instrument: one command line in, the reply (or None) out."""
+
+    def handle(self, line: str) -> str | None: ...
 
 
 def resource_string(host: str, port: int) -> str:
@@ -57,7 +63,7 @@ class _Server(socketserver.ThreadingTCPServer):
     daemon_threads = True
     allow_reuse_address = True
 
-    def __init__(self, addr: tuple[str, int], instrument: SimulatedB1500) -> None:
+    def __init__(self, addr: tuple[str, int], instrument: LineInstrument) -> None:
         self.instrument = instrument
         super().__init__(addr, _Handler)
 
@@ -65,7 +71,7 @@ class _Server(socketserver.ThreadingTCPServer):
 class B1500Server:
     """A running simulated instrument: `with B1500Server(sim) as srv: open(srv.resource)`."""
 
-    def __init__(self, instrument: SimulatedB1500, host: str = "127.0.0.1", port: int = 0):
+    def __init__(self, instrument: LineInstrument, host: str = "127.0.0.1", port: int = 0):
         self.instrument = instrument
         self._server = _Server((host, port), instrument)
         self.host, self.port = self._server.server_address[:2]

@@ -1,7 +1,8 @@
 """A stateful simulated Keysight B1500A whose SMUs are wired to the simulated chip.
 
-Wiring (one device of a `SimChip`, cell `cell`): the gate SMU forces the gate, the drain SMU
-forces V_ds and measures I_ds, the source is on the ground unit, and the SPGU output reaches
+Wiring (one device of a `SimChip`, cell `cell`, or whichever devices a switch matrix connects,
+see `set_wiring`): the gate SMU forces the gate, the drain SMU forces V_ds and measures I_ds,
+the source is on the ground unit, and the SPGU output reaches
 the gate through an SMU/PG selector (while the SPGU runs it drives the gate node). Whatever
 voltage the gate node holds while simulated time passes programs the device through the same
 physics as `sim://` — a staircase sweep's hysteresis, a pulsed SMU's or SPGU's pulse, or a
@@ -109,9 +110,11 @@ class SimulatedB1500:
     ) -> None:
         self.chip = chip or SimChip("sim://?rows=1&cols=1", rows=1, cols=1)
         self.model = self.chip.model
-        self.cell = cell
         if not (0 <= cell[0] < self.model.shape[0] and 0 <= cell[1] < self.model.shape[1]):
             raise ValueError(f"cell {cell} is outside the simulated {self.model.shape} array")
+        self.gate_mask = np.zeros(self.model.shape, bool)
+        self.drain_mask = np.zeros(self.model.shape, bool)
+        self.gate_mask[cell] = self.drain_mask[cell] = True
         self.modules = tuple(modules)
         self.smus: dict[int, Smu] = {}
         self.spgus: dict[int, SpguOutput] = {}
@@ -227,6 +230,12 @@ class SimulatedB1500:
         return chans
 
     # ----- the wired device -------------------------------------------------------------
+    def set_wiring(self, gate_mask: np.ndarray, drain_mask: np.ndarray) -> None:
+        """Which devices' gates reach the gate SMU/SPGU and whose drain (with the source on
+        GNDU) reaches the drain SMU — set by a switch matrix. Callers hold `lock`."""
+        self.gate_mask = np.asarray(gate_mask, bool).reshape(self.model.shape).copy()
+        self.drain_mask = np.asarray(drain_mask, bool).reshape(self.model.shape).copy()
+
     def _node_v(self, smu: Smu) -> float:
         return smu.value if smu.connected and smu.force == "V" else 0.0
 
@@ -243,8 +252,7 @@ class SimulatedB1500:
         if vg == 0.0:
             self.model.advance(seconds)
             return
-        amps = np.zeros(self.model.shape)
-        amps[self.cell] = vg
+        amps = np.where(self.gate_mask, vg, 0.0)
         self.model.pulse(amps, np.full(self.model.shape, seconds))
 
     def _measure(self, ch: int) -> flex_data.Reading:
@@ -256,7 +264,13 @@ class SimulatedB1500:
         vg = self.gate_v()
         if ch == self.drain:
             vd = self._node_v(smu)
-            current = float(self.model.current(vg, vd)[self.cell])
+            # Devices whose gate is not on the gate SMU float near 0 V; only devices whose
+            # drain is on the drain SMU (source grounded) add to its current.
+            if self.drain_mask.any():
+                each = self.model.current(np.where(self.gate_mask, vg, 0.0), vd)
+                current = float(each[self.drain_mask].sum())
+            else:  # the matrix left the drain SMU on an open line
+                current = 1e-15 * float(self._rng.standard_normal())
         elif ch == self.gate:
             current = vg / GATE_LEAK_OHM + 1e-15 * float(self._rng.standard_normal())
         else:
