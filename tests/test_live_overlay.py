@@ -6,6 +6,7 @@ import numpy as np
 
 from neuroflow_hil.live.overlay import (
     BOX_COLOUR,
+    MASK_ALPHA,
     MASK_COLOUR,
     ROI_COLOUR,
     OverlayInputs,
@@ -31,9 +32,10 @@ def test_rois_boxes_and_mask_are_drawn_in_their_colours() -> None:
     assert out.shape == (240, 320, 3) and out.dtype == np.uint8
     assert tuple(out[50, 120]) == ROI_COLOUR  # top edge of the ROI
     assert tuple(out[70, 130]) == (100, 100, 100)  # inside the ROI, no flow given: untouched
-    assert tuple(out[120, 215]) == BOX_COLOUR
+    assert tuple(out[121, 215]) == BOX_COLOUR  # 1 px inside its rectangle (the ROI line)
     inside = out[160, 50].astype(int)
-    assert abs(inside - (np.array(MASK_COLOUR) + 100) / 2).max() <= 2
+    expected = MASK_ALPHA * np.array(MASK_COLOUR) + (1 - MASK_ALPHA) * 100
+    assert abs(inside - expected).max() <= 2
     assert frame[50, 120] == 100  # the input is not drawn on
 
 
@@ -62,7 +64,18 @@ def test_array_inset_shows_each_cell_and_text_is_drawn() -> None:
     assert (out[:20, :60] == 0).any()
 
 
-def test_colour_wheel_legend_is_a_disc() -> None:
+def test_colour_wheel_legend_is_a_disc_scaled_to_the_coloriser() -> None:
     wheel = colour_wheel(41, red_for_rightward)
     assert tuple(wheel[20, 38]) == (0, 0, 255) and tuple(wheel[20, 2]) == (255, 0, 0)
     assert tuple(wheel[0, 0]) == (0, 0, 0)
+
+
+def test_legend_rim_is_the_colorisers_saturation_speed() -> None:
+    from neuroflow_hil.live.session import FlowColours
+    from neuroflow_hil.vision.colorwheel import flow_to_color
+
+    code = FlowColours(20.0)
+    wheel = colour_wheel(41, code)
+    rim = flow_to_color(np.array([[[20.0 * 20.0 / 20.5, 0.0]]], np.float32), max_flow=20.0)
+    assert np.abs(wheel[20, 40].astype(int) - rim[0, 0].astype(int)).max() <= 3
+    assert wheel[20, 40].astype(int).min() < 100  # saturated, not the pale centre

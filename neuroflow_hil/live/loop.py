@@ -44,6 +44,7 @@ class LiveOptions:
     show: bool = False
     progress: bool = True
     total_hint: int | None = None  # frames the source has, for the progress bar
+    snapshot: int | None = None  # also save this processed frame as a PNG
 
 
 @dataclass
@@ -121,7 +122,7 @@ def run_live(
     queue: DropOldestQueue[CapturedFrame] = DropOldestQueue(size, drop_oldest=dropping)
     pace = opts.fps if opts.realtime and not opts.live_source else None
     capture = CaptureThread(frames, queue, fps=pace, max_frames=opts.max_frames)
-    recorder = Recorder(out_dir, opts.fps)
+    recorder = Recorder(out_dir, opts.fps, snapshot=opts.snapshot)
     display = Display(opts.show, say) if opts.show else None
     shown = display is not None and display.enabled
     output = Output(recorder, display if shown else None, coloriser, threaded=not shown)

@@ -19,6 +19,8 @@ ROI_COLOUR = (0, 255, 0)
 BOX_COLOUR = (0, 255, 255)
 MASK_COLOUR = (255, 0, 255)
 TEXT_COLOUR = (255, 255, 255)
+# Light enough that the flow colours inside a segmented object stay readable.
+MASK_ALPHA = 0.3
 
 
 @dataclass
@@ -53,11 +55,15 @@ def _clip_rect(rect: Rect, shape: tuple[int, ...]) -> Rect | None:
 
 @lru_cache(maxsize=8)
 def colour_wheel(diameter: int, coloriser: FlowColoriser) -> NDArray[np.uint8]:
-    """The legend: the colour of every flow direction and speed, as a disc on black."""
+    """The legend: the colour of every flow direction and speed, as a disc on black.
+
+    The rim is the speed the coloriser saturates at: its `max_flow` attribute if it has one.
+    """
     r = diameter / 2.0
     yy, xx = np.mgrid[0:diameter, 0:diameter].astype(np.float32)
     u, v = (xx - r + 0.5) / r, (yy - r + 0.5) / r
-    flow = np.dstack([u, v]).astype(np.float32)
+    rim = float(getattr(coloriser, "max_flow", 1.0))
+    flow = (np.dstack([u, v]) * rim).astype(np.float32)
     wheel = coloriser(flow).copy()
     wheel[u * u + v * v > 1.0] = 0
     return wheel
@@ -91,8 +97,10 @@ def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None) 
     for rect in inputs.boxes:
         r = _clip_rect(rect, out.shape)
         if r is not None:
+            # inset by the ROI line width, so a box that fills its ROI leaves the ROI visible
             x, y, rw, rh = r
-            cv2.rectangle(out, (x, y), (x + rw - 1, y + rh - 1), BOX_COLOUR, thick)
+            cv2.rectangle(out, (x + thick, y + thick), (x + rw - 1 - thick, y + rh - 1 - thick),
+                          BOX_COLOUR, thick)
 
     inset = max(24, round(min(h, w) * 0.2))
     margin = max(4, round(6 * s))
@@ -105,6 +113,7 @@ def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None) 
         region = out[y0 : y0 + d, x0 : x0 + d]
         disc = wheel.any(axis=2)
         region[disc] = wheel[disc]
+        _caption(out, "flow", x0, y0, s)
 
     _draw_text(out, inputs.lines, s)
     return out
@@ -144,7 +153,7 @@ def _blend_mask(out: NDArray[np.uint8], mask: NDArray[np.bool_], thick: int) -> 
     sel = mask[y : y + bh, x : x + bw].astype(bool)
     tint = np.empty_like(region)
     tint[:] = MASK_COLOUR
-    mixed = cv2.addWeighted(region, 0.5, tint, 0.5, 0)
+    mixed = cv2.addWeighted(region, 1.0 - MASK_ALPHA, tint, MASK_ALPHA, 0)
     region[sel] = mixed[sel]
     contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, thick // 2))
@@ -164,6 +173,17 @@ def _draw_array_inset(out: NDArray[np.uint8], state: NDArray[np.generic], size: 
     x0, y0 = out.shape[1] - tw - margin, margin
     cv2.rectangle(out, (x0 - 1, y0 - 1), (x0 + tw, y0 + th), (255, 255, 255), 1)
     out[y0 : y0 + th, x0 : x0 + tw] = tile
+    _caption(out, "array", x0, y0 + th + max(12, th // 4), max(out.shape[0] / 480.0, 0.4))
+
+
+def _caption(out: NDArray[np.uint8], text: str, x: int, y_base: int, s: float) -> None:
+    """Small white-on-black label with its baseline at `y_base` (above a legend, below the
+    inset)."""
+    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.4 * s, max(1, round(s))
+    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
+    y = y_base - base - 2 if y_base - th - base > 0 else th + 2
+    cv2.rectangle(out, (x, y - th - 2), (x + tw + 4, y + base), (0, 0, 0), -1)
+    cv2.putText(out, text, (x + 2, y), font, scale, TEXT_COLOUR, thick, cv2.LINE_AA)
 
 
 def _draw_text(out: NDArray[np.uint8], lines: Sequence[str], s: float) -> None:

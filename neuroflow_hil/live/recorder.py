@@ -53,7 +53,13 @@ def dumps(record: dict[str, Any]) -> str:
 class Recorder:
     """Writes `demo.mp4`, `frames.jsonl` and `summary.json` into `out_dir`."""
 
-    def __init__(self, out_dir: str | os.PathLike[str], fps: float, video: bool = True) -> None:
+    def __init__(
+        self,
+        out_dir: str | os.PathLike[str],
+        fps: float,
+        video: bool = True,
+        snapshot: int | None = None,
+    ) -> None:
         self.out_dir = Path(out_dir)
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -64,6 +70,9 @@ class Recorder:
         self.log_path = self.out_dir / LOG_NAME
         self.summary_path = self.out_dir / SUMMARY_NAME
         self.record_video = video
+        # Frame number to also save losslessly as `frame_NNNNN.png` (a still for docs).
+        self.snapshot = snapshot
+        self.frames_logged = 0
         self._writer: cv2.VideoWriter | None = None
         self._size: tuple[int, int] | None = None
         self.frames_written = 0
@@ -95,8 +104,11 @@ class Recorder:
                 image_bgr = cv2.cvtColor(image_bgr, cv2.COLOR_GRAY2BGR)
             self._writer.write(np.ascontiguousarray(image_bgr))
             self.frames_written += 1
+        if self.snapshot is not None and self.frames_logged == self.snapshot:
+            cv2.imwrite(str(self.out_dir / f"frame_{self.snapshot:05d}.png"), image_bgr)
         self._log.write(dumps(record) + "\n")
         self._log.flush()
+        self.frames_logged += 1
 
     def close(self, summary: dict[str, Any] | None = None) -> None:
         """Finalise the video, close the log and write the summary. Safe to call twice."""

@@ -10,11 +10,11 @@ import contextlib
 import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ChipError, ConfigError
 from neuroflow_hil.driver.registry import open_chip
@@ -31,7 +31,20 @@ from neuroflow_hil.vision.tasks import TASKS
 TASK_CHOICES = (*TASKS, "all")
 # Flow speed (px/frame) shown at full saturation: the synthetic scenes move 10-20 px per frame.
 OVERLAY_MAX_FLOW = 20.0
-colour_code = partial(flow_to_color, max_flow=OVERLAY_MAX_FLOW)
+
+
+@dataclass(frozen=True)
+class FlowColours:
+    """The Middlebury colour code at a fixed saturation speed, so every ROI and every frame use
+    one scale (the overlay's legend reads `max_flow`)."""
+
+    max_flow: float
+
+    def __call__(self, flow: NDArray[np.float32]) -> NDArray[np.uint8]:
+        return flow_to_color(flow, max_flow=self.max_flow)
+
+
+colour_code = FlowColours(OVERLAY_MAX_FLOW)
 
 
 @dataclass
@@ -47,6 +60,7 @@ class SessionConfig:
     show: bool = False
     preload: bool = False  # read the whole source into memory first (benchmarks)
     score: bool = False  # accuracy against ground truth per frame (costs latency)
+    snapshot: int | None = None  # also save this processed frame as a PNG
     progress: bool = True
 
 
@@ -173,6 +187,7 @@ def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveR
                 show=cfg.show,
                 progress=cfg.progress,
                 total_hint=total,
+                snapshot=cfg.snapshot,
             )
             def info() -> dict[str, Any]:
                 return {"source": cfg.source, "engine": cfg.engine, "tasks": list(tasks),
