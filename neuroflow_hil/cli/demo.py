@@ -32,15 +32,18 @@ _EXIT = {"interrupted": 128 + signal.SIGINT, "terminated": 128 + signal.SIGTERM,
 @click.option("--show", is_flag=True, help="Open a live window when a display exists.")
 @click.option("--score/--no-score", default=True, show_default=True,
               help="Score each frame against ground truth where the source has it.")
+@click.option("--snapshot", type=click.IntRange(0, None), default=None,
+              help="Also save annotated frame N as frame_NNNNN.png in --out.")
 def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str, task: str,
-         realtime: bool, fps: float | None, show: bool, score: bool) -> None:
+         realtime: bool, fps: float | None, show: bool, score: bool,
+         snapshot: int | None) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
     log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly."""
     make_engine(engine).close()  # a bad engine name fails before any work
     report = run_session(
         SessionConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
-                      score=score),
+                      score=score, snapshot=snapshot),
         say=lambda msg: click.echo(msg, err=True),
     )
     summary = report.summary
