@@ -80,3 +80,13 @@ def test_unwritable_output_folder_is_a_config_error(tmp_path: Path) -> None:
     blocker.write_text("x")
     with pytest.raises(ConfigError, match="cannot create output folder"):
         Recorder(blocker / "out", fps=25)
+
+
+def test_snapshot_saves_exactly_the_requested_frame(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path, fps=25, snapshot=2)
+    for i in range(4):
+        rec.write(_frame(i), {"frame": i})
+    rec.close()
+    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert pngs == ["frame_00002.png"]
+    assert np.array_equal(cv2.imread(str(tmp_path / pngs[0])), _frame(2))
