@@ -30,6 +30,19 @@ def visa_b1500_provider() -> Iterator[str]:
 
 
 @contextlib.contextmanager
+def visa_b1500_matrix_provider() -> Iterator[str]:
+    """The simulated B1500A and B2201A switch matrix routing a simulated 4x4 array."""
+    from neuroflow_hil.backends.sim import SimChip
+    from neuroflow_hil.instruments.b1500.server import B1500Server
+    from neuroflow_hil.instruments.b1500.simulator import SimulatedB1500
+    from neuroflow_hil.instruments.b2200.simulator import SimulatedB2201
+
+    analyzer = SimulatedB1500(SimChip("sim://?seed=7", seed=7))
+    with B1500Server(analyzer) as b1500, B1500Server(SimulatedB2201(analyzer)) as matrix:
+        yield f"visa://{b1500.resource}?matrix={matrix.resource}&rows=4&cols=4"
+
+
+@contextlib.contextmanager
 def mcu_pty_provider() -> Iterator[str]:
     """The host-port firmware on a pty, its analog side answered by the simulated chip."""
     from neuroflow_hil.firmware.emulate import emulated_board
@@ -50,6 +63,7 @@ def mcu_qemu_provider() -> Iterator[str]:
 PROVIDERS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "sim": sim_provider,
     "visa-b1500": visa_b1500_provider,
+    "visa-b1500-matrix": visa_b1500_matrix_provider,
     "mcu-pty": mcu_pty_provider,
     "mcu-qemu": mcu_qemu_provider,
 }
