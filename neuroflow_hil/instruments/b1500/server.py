@@ -1,8 +1,8 @@
 """Serve a simulated instrument (`SimulatedB1500`, `SimulatedB2201`) on a local TCP socket,
 reachable as a VISA SOCKET resource.
 
-Commands end with LF (CR/LF accepted); replies end with CR/LF like the instrument's GPIB/LAN
-output, so pyvisa clients set `read_termination="\\r\\n"`. Every connection talks to the same
+Commands end with LF (CR/LF accepted); replies end with the instrument's own terminator
+(CR/LF for the B1500A, LF for the B2201A). Every connection talks to the same
 instrument state, one command line at a time.
 """
 
@@ -17,6 +17,8 @@ from typing import Protocol
 
 class LineInstrument(Protocol):
     """A simulated instrument: one command line in, the reply (or None) out."""
+
+    reply_end: bytes  # the instrument's output terminator
 
     def handle(self, line: str) -> str | None: ...
 
@@ -56,7 +58,7 @@ class _Handler(socketserver.BaseRequestHandler):
                     continue
                 reply = instrument.handle(line)
                 if reply is not None:
-                    sock.sendall(reply.encode("ascii") + b"\r\n")
+                    sock.sendall(reply.encode("ascii") + instrument.reply_end)
 
 
 class _Server(socketserver.ThreadingTCPServer):

@@ -99,6 +99,8 @@ def _floats(args: list[str], lo: int, hi: int) -> list[float]:
 class SimulatedB1500:
     """The FLEX interpreter. `handle(line)` returns the reply text or None for no reply."""
 
+    reply_end = b"\r\n"
+
     def __init__(
         self,
         chip: SimChip | None = None,
@@ -235,6 +237,10 @@ class SimulatedB1500:
         GNDU) reaches the drain SMU — set by a switch matrix. Callers hold `lock`."""
         self.gate_mask = np.asarray(gate_mask, bool).reshape(self.model.shape).copy()
         self.drain_mask = np.asarray(drain_mask, bool).reshape(self.model.shape).copy()
+
+    def node_v(self, ch: int) -> float:
+        """The voltage an SMU holds on its line (0 V when disconnected or forcing current)."""
+        return self._node_v(self.smus[ch])
 
     def _node_v(self, smu: Smu) -> float:
         return smu.value if smu.connected and smu.force == "V" else 0.0

@@ -23,6 +23,8 @@ _LONG = {"ROUTE": "ROUT", "CLOSE": "CLOS", "SYSTEM": "SYST", "ERROR": "ERR",
 
 
 class SimulatedB2201:
+    reply_end = b"\n"
+
     def __init__(self, analyzer: SimulatedB1500) -> None:
         self.analyzer = analyzer
         rows, cols = analyzer.model.shape
@@ -32,6 +34,9 @@ class SimulatedB2201:
         self.esr = 0
         self.errors: deque[str] = deque(maxlen=30)
         self.commands: list[str] = []
+        #: relay changes made while the gate or drain line was not at 0 V (a diagnostic only
+        #: the simulator can give: hot switching wears relays and can pulse a device)
+        self.hot_switches = 0
         self._apply()
 
     def _apply(self) -> None:
@@ -44,6 +49,10 @@ class SimulatedB2201:
                 gate[i, j] = (GATE_IN, g) in self.closed
                 drain[i, j] = (DRAIN_IN, d) in self.closed and (SOURCE_IN, s) in self.closed
         self.analyzer.set_wiring(gate, drain)
+
+    def _lines_live(self) -> bool:
+        a = self.analyzer
+        return a.gate_v() != 0.0 or a.node_v(a.drain) != 0.0
 
     def _error(self, code: int, text: str) -> None:
         self.errors.append(f'{code:+d},"{text}"')
@@ -82,7 +91,10 @@ class SimulatedB2201:
                 cmd = cmd.strip()
                 if cmd:
                     self.commands.append(cmd)
+                    before = set(self.closed)
                     reply = self._one(cmd)
+                    if self.closed != before and self._lines_live():
+                        self.hot_switches += 1
                     if reply is not None:
                         replies.append(reply)
             self._apply()
