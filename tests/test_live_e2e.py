@@ -115,3 +115,19 @@ def test_camera_mistakes_are_one_line_errors(spec: str, words: str, tmp_path: Pa
     assert res.exit_code == 2
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0]
+
+
+def test_image_folder_with_a_broken_file_mid_run(tmp_path: Path) -> None:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f in open_source("synthetic:uav?frames=14&seed=2"):
+        cv2.imwrite(str(folder / f"f{f.index:03d}.png"), f.image)
+    (folder / "f009.png").write_bytes(b"\x89PNG truncated by a full disk")
+    out = tmp_path / "out"
+    res = CliRunner().invoke(cli, ["demo", "--source", str(folder), "--flow", "dis-ultrafast",
+                                   "--task", "tracking", "--out", str(out), "--frames", "14"])
+    assert res.exit_code == 1, res.output
+    last = res.output.strip().splitlines()[-1]
+    assert last.startswith("error: frame source failed: cannot read image") and "f009" in last
+    log, summary = _check_outputs(out, 9)
+    assert summary["stop_reason"] == "source-failed" and summary["chip_state"] == "safe"
