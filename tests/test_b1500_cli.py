@@ -88,3 +88,26 @@ def test_user_mistakes_are_one_error_line(tmp_path):
     assert bad_visa.returncode == 2
     assert bad_visa.stderr.startswith("error: B1500 at TCPIP0::127.0.0.1::1::SOCKET")
     assert bad_visa.stderr.count("\n") == 1
+
+
+def test_serve_with_matrix_and_variation_run(tmp_path):
+    proc = subprocess.Popen(
+        [*CLI, "instrument", "serve", "b1500", "--port", "0", "--matrix", "0",
+         "--chip", "sim://?seed=4"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,
+    )
+    try:
+        assert proc.stdout is not None and proc.stderr is not None
+        analyzer, matrix = proc.stdout.readline().strip(), proc.stdout.readline().strip()
+        url = proc.stderr.readline().strip().removeprefix("chip URL: ")
+        assert url == f"visa://{analyzer}?matrix={matrix}&rows=4&cols=4"
+        db = str(tmp_path / "runs.db")
+        run = _run("characterize", "variation", "--chip", url, "--db", db, "--no-progress",
+                   cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+        rec = json.loads(_run("runs", "show", "1", "--db", db, "--json", cwd=tmp_path).stdout)
+        assert rec["figures"]["devices"] == 16
+        assert 0.02 < rec["figures"]["spread_cv_mean"] < 0.4  # Fig. 2l: moderate spread
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
