@@ -3,8 +3,9 @@
 Both modes see the same frames, one after the other per frame (so load on the machine hits them
 alike), with the same engine, settings and OpenCV thread count; the conventional mode is the
 plain full-frame call. Times are medians in ms over the frames after the warm-up; the ratios
-are ratios of summed times (flow cost is linear in area, so the inference ratio should equal
-the mean ROI area fraction); accuracies are means; a metric without ground truth is None.
+are medians of per-frame ratios (flow cost is linear in area, so the inference ratio should
+equal the median ROI area fraction; ratios of summed times are reported too); accuracies are
+means; a metric without ground truth is None.
 """
 
 from __future__ import annotations
@@ -88,6 +89,12 @@ def bench_engine(
     if not neuro_res:
         raise ConfigError("no frames left to measure after the warm-up")
     sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
+    # Per frame the two modes run back to back, so a per-frame ratio sees the same machine
+    # load on both sides; its median is robust to the load spikes of a shared machine.
+    inf_ratios = [n.inference_ms / c.inference_ms for n, c in zip(neuro_res, conv_res, strict=True)
+                  if c.inference_ms > 0]
+    proc_ratios = [n.processing_ms / c.processing_ms
+                   for n, c in zip(neuro_res, conv_res, strict=True) if c.processing_ms > 0]
     inf_n = sum(r.inference_ms for r in neuro_res)
     inf_c = sum(r.inference_ms for r in conv_res)
     proc_n = sum(r.processing_ms for r in neuro_res)
@@ -102,10 +109,13 @@ def bench_engine(
         "cue_ms": _median([r.cue_ms for r in neuro_res]),
         "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
         "roi_fraction": float(sum(fractions) / len(fractions)),
+        "roi_fraction_median": _median(fractions),
         "recall": _mean(recalls),
         "recall_min": min(known) if known else None,
-        "inference_ratio": _ratio(inf_n, inf_c),
-        "processing_ratio": _ratio(proc_n, proc_c),
+        "inference_ratio": _median(inf_ratios),
+        "processing_ratio": _median(proc_ratios),
+        "inference_ratio_of_sums": _ratio(inf_n, inf_c),
+        "processing_ratio_of_sums": _ratio(proc_n, proc_c),
         "epe_ratio": epe_ratio,
         "frames_measured": len(neuro_res),
         "threads": cv2.getNumThreads(),

@@ -59,6 +59,16 @@ class Roi:
         y0, y1 = _grow_span(self.y0, self.y1, side, height)
         return Roi(x0, y0, x1, y1)
 
+    def long_side_at_least(self, side: int, width: int, height: int) -> Roi:
+        """Grow the longer side (centred, inside the frame) to at least `side` px."""
+        if max(self.width, self.height) >= side:
+            return self
+        if (self.width >= self.height and width >= side) or height < side:
+            x0, x1 = _grow_span(self.x0, self.x1, side, width)
+            return Roi(x0, self.y0, x1, self.y1)
+        y0, y1 = _grow_span(self.y0, self.y1, side, height)
+        return Roi(self.x0, y0, self.x1, y1)
+
     def padded(self, pad: int, width: int, height: int) -> Roi:
         return Roi(max(self.x0 - pad, 0), max(self.y0 - pad, 0),
                    min(self.x1 + pad, width), min(self.y1 + pad, height))
@@ -105,6 +115,7 @@ class CueParams:
     # Smallest ROI side: a flow pyramid on a small crop gets fewer levels than on the frame
     # and then misses large motion (Farneback needs ~128 px for 3 levels of 0.5).
     min_side_px: int = 0
+    min_long_side_px: int = 0  # smallest longer side (DIS picks its scales from it)
     tighten: bool = True
     min_level: float = 8.0  # grey levels: the least per-pixel change counted when tightening
     noise_factor: float = 6.0  # ... or this times the common-mode change, if larger
@@ -118,7 +129,8 @@ class CueDetector:
         self.params = params or CueParams()
         if self.params.connectivity not in (4, 8):
             raise ConfigError(f"connectivity must be 4 or 8, got {self.params.connectivity}")
-        if min(self.params.pad_px, self.params.expand_cells, self.params.min_side_px) < 0:
+        pp = self.params
+        if min(pp.pad_px, pp.expand_cells, pp.min_side_px, pp.min_long_side_px) < 0:
             raise ConfigError("ROI padding and region expansion must be non-negative")
         self.grid = grid
         k = 2 * self.params.expand_cells + 1
@@ -224,5 +236,7 @@ class CueDetector:
             cores.append(roi)
             if p.min_side_px:
                 roi = roi.at_least(p.min_side_px, W, H)
+            if p.min_long_side_px:
+                roi = roi.long_side_at_least(p.min_long_side_px, W, H)
             rois.append(roi)
         return merge_rois(rois), merge_rois(cores)

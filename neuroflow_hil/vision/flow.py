@@ -42,8 +42,12 @@ class FlowEngine(abc.ABC):
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
 
     def min_side_for(self, frame_shape: tuple[int, int]) -> int:
-        """Smallest ROI side that gets the same treatment as the whole frame."""
+        """Smallest ROI side (both ways) that gets the same treatment as the whole frame."""
         return min(self.min_side_px, *frame_shape)
+
+    def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
+        """Smallest longer ROI side that gets the same treatment as the whole frame."""
+        return 0
 
     def calc(self, prev: Grey, cur: Grey) -> Flow:
         """Dense flow from `prev` to `cur` over the whole frame (H x W x 2, px)."""
@@ -129,10 +133,13 @@ class DisEngine(FlowEngine):
             raise ConfigError(f"unknown DIS preset {preset!r}; known: {', '.join(DIS_PRESETS)}")
         self.preset = preset
         self.name = f"dis-{preset}"
-        # Below ~3 patches per side at the preset's finest scale DIS drops to scale 0 (full
-        # resolution, several times slower per pixel): keep crops above that.
-        self.min_side_px = 144 if preset == "medium" else 96
+        # DIS derives its scales from the longer side; below this (measured on OpenCV 5.1) it
+        # drops its finest scale to 0 (full resolution, several times slower per pixel).
+        self.min_long_px = 48 if preset == "medium" else 96
         self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
+
+    def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
+        return min(self.min_long_px, max(frame_shape))
 
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
         dis = self._full if full_frame else cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])

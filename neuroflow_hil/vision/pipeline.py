@@ -126,8 +126,11 @@ class Pipeline:
                                 vmax_abs=self.chip.limits.vgs_max_abs_v)
         self._array = TemporalArray(self.chip, self._encoder)
         self._array.calibrate()
-        cp = self.cue_params or CueParams(pad_px=self.engine.min_pad_px,
-                                          min_side_px=self.engine.min_side_for(shape))
+        cp = self.cue_params or CueParams(
+            pad_px=self.engine.min_pad_px,
+            min_side_px=self.engine.min_side_for(shape),
+            min_long_side_px=self.engine.min_long_side_for(shape),
+        )
         self._cues = CueDetector(self._encoder.grid, cp)
 
     def prepare(self, shape: tuple[int, int]) -> None:
