@@ -38,5 +38,10 @@ test: install system-deps lint
 bench: install
 	$(PY) scripts/bench_sim.py
 
+# libFuzzer on the firmware's frame decoder and dispatcher for FUZZ_SECONDS (default 60).
+FUZZ_SECONDS ?= 60
+fuzz: install system-deps
+	$(MAKE) -C firmware fuzz FUZZ_SECONDS=$(FUZZ_SECONDS)
+
 clean:
 	rm -rf $(VENV) out build firmware/build .pytest_cache .ruff_cache
