@@ -7,6 +7,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import pyvisa
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from neuroflow_hil import LimitError, open_chip
 from neuroflow_hil.backends.sim import SimChip
@@ -184,3 +186,49 @@ def test_procedures_through_instrument_agree_with_sim():
     assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
     # negative pulses first raise the current, positive pulses then lower it
     assert train_visa[15] > 3 * train_visa[0] and train_visa[-1] < train_visa[15] / 3
+
+
+@pytest.mark.parametrize(
+    "raw",
+    ["DV 1,0,-20,0.001", "DV 2,0,5", "DV 2,0,1,0.5", "PV 1,0,0,-16,0.001",
+     "WV 1,3,0,-16,16,11", "SPV 501,1,0,-20", "SPT 501,1,0,2,2E-08,2E-08", "DI 1,0,1E-06",
+     "PT 0,2,3", "CN 1;DV 1,0,-30"],
+)
+def test_raw_commands_beyond_board_limits_refused(served, raw):
+    """Even a hand-written FLEX string to a wired terminal is checked before it is sent."""
+    sim, resource = served
+    with open_chip(f"visa://{resource}") as chip:
+        sent = len(sim.commands)
+        with pytest.raises(LimitError):
+            chip.b1500.write(raw)
+        assert len(sim.commands) == sent
+        chip.b1500.write("CN 3;DV 3,0,-30")  # a spare SMU is not a device terminal
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    amp=st.floats(-40, 40, allow_nan=False),
+    width=st.floats(1e-8, 3.0),
+    spgu=st.booleans(),
+)
+def test_no_pulse_request_reaches_the_device_beyond_limits(amp, width, spgu):
+    """Whatever is asked, the instrument only ever sees gate pulses within the board limits
+    and the pulse source's own range; refused requests send nothing."""
+    sim = _sim()
+    with B1500Server(sim) as srv, open_chip(
+        f"visa://{srv.resource}" + ("" if spgu else "?spgu=0")
+    ) as chip:
+        sent = len(sim.commands)
+        lim = chip.limits
+        min_width = lim.pulse_width_min_s if spgu else 5e-4
+        in_range = abs(amp) <= lim.vgs_max_abs_v and min_width <= width <= lim.pulse_width_max_s
+        ok = amp == 0.0 or in_range  # 0 V is no pulse, whatever the width
+        if ok:
+            chip.apply_pulses([[amp]], width)
+        else:
+            with pytest.raises(LimitError):
+                chip.apply_pulses([[amp]], width)
+            assert len(sim.commands) == sent
+        for c in sim.commands:
+            if c.startswith(("SPV", "PV")):
+                assert abs(float(c.split(",")[-1 if c.startswith("SPV") else 3])) <= 15.0

@@ -75,6 +75,38 @@ class Guard:
                 f"{lim.pulse_width_min_s:g}..{lim.pulse_width_max_s:g} s"
             )
 
+    def check_command(self, command: str) -> None:
+        """The safety net under raw `write()`s: parse every FLEX command that sets an output
+        on a guarded channel and refuse what the typed methods would refuse."""
+        for part in command.split(";"):
+            m = re.match(r"^\s*([A-Za-z]+)\s*(.*)$", part)
+            if m is None:
+                continue
+            name = m[1].upper()
+            try:
+                args = [float(a) for a in m[2].split(",")] if m[2].strip() else []
+            except ValueError:
+                continue  # not numeric: the instrument rejects it itself
+            if not args:
+                continue
+            ch = int(args[0])
+            what = f"{name} on channel {ch}"
+            guarded = ch in self.roles
+            values = {"DV": [2], "PV": [2, 3], "WV": [3, 4], "SPV": [2, 3]}.get(name)
+            comp = {"DV": 3, "PV": 4, "WV": 6}.get(name)
+            if values is not None and guarded:
+                for k in values:
+                    if k < len(args):
+                        self.check_voltage(ch, args[k], what)
+                if comp is not None and comp < len(args):
+                    self.check_compliance(args[comp], what)
+            elif name in ("DI", "PI", "WI", "WSI") and guarded:
+                raise LimitError(f"{what}: current forcing on a wired terminal is not allowed")
+            elif name == "SPT" and guarded and len(args) > 3:
+                self.check_width(args[3], what)
+            elif name == "PT" and len(args) > 1 and "gate" in self.roles.values():
+                self.check_width(args[1], "PT")
+
 
 def parse_modules(unt: str) -> dict[int, str]:
     """`UNT?` reply -> {slot: model} for the installed modules."""
@@ -170,10 +202,14 @@ class B1500:
             raise InstrumentError(f"B1500 error {int(m[1])}{where}: {m[2]}")
 
     def write(self, command: str) -> None:
+        if self.guard is not None:
+            self.guard.check_command(command)
         self._io(self.resource.write, command)
         self.check_errors(command)
 
     def query(self, command: str, check: bool = True) -> str:
+        if self.guard is not None:
+            self.guard.check_command(command)
         reply = self._io(self.resource.query, command).strip()
         if check:
             self.check_errors(command)
@@ -246,6 +282,7 @@ class B1500:
         self.write(cmd.force_voltage(ch, volts, compliance_a))
 
     def force_current(self, ch: int, amps: float, compliance_v: float | None = None) -> None:
+        """`DI` on a spare SMU; a guarded (wired) terminal refuses current forcing."""
         lim = self.module(ch)
         amps = _finite(amps, f"DI on channel {ch}")
         if abs(amps) > lim.i_max:
