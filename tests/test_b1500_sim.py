@@ -232,3 +232,18 @@ def test_no_pulse_request_reaches_the_device_beyond_limits(amp, width, spgu):
         for c in sim.commands:
             if c.startswith(("SPV", "PV")):
                 assert abs(float(c.split(",")[-1 if c.startswith("SPV") else 3])) <= 15.0
+
+
+def test_stale_errors_are_drained_at_open_and_adc_setup(served):
+    sim, resource = served
+    sim.handle("FOO;BAR")  # a previous session left two errors behind
+    b = B1500.open(resource)
+    try:
+        assert not sim.errors
+        b.setup(21)
+        b.set_adc(2, 1, 2, 1)  # high-resolution ADC, 1 PLC
+        b.set_current_range(2, -11)
+        assert sim.commands[-6:] == ["AAD 2,1", "ERRX?", "AIT 1,2,1", "ERRX?", "RI 2,-11", "ERRX?"]
+        assert sim.smus[2].adc == 1 and sim.smus[2].i_range == -11
+    finally:
+        b.close()

@@ -34,6 +34,7 @@ from neuroflow_hil.instruments.b1500.limits import (
 
 SIM_YAML = Path(__file__).with_name("sim.yaml")
 PA_MAX_S = 655.35
+ERROR_QUEUE_DEPTH = 100
 SPGU_POLL_S = 1e-3
 
 
@@ -147,7 +148,14 @@ class B1500:
         self._spgu_staged: dict[int, list[str]] = {}
         self.identity = self.query(cmd.idn_query(), check=False)
         self.modules = parse_modules(self.query(cmd.module_query(0), check=False))
-        self.check_errors()
+        self._drain_errors()
+
+    def _drain_errors(self) -> None:
+        """Errors a previous session left in the queue are not ours: read them away."""
+        for _ in range(ERROR_QUEUE_DEPTH):
+            if self._io(self.resource.query, cmd.error_query()).strip().startswith(("+0", "0")):
+                return
+        raise InstrumentError("the B1500 error queue does not empty")
 
     @classmethod
     def open(
@@ -262,6 +270,18 @@ class B1500:
         """Select the data format this session parses."""
         self.write(cmd.data_format(fmt, 0))
         self.fmt = fmt
+
+    def set_adc(self, ch: int, adc: int, mode: int = cmd.AdcMode.AUTO,
+                coeff: float | None = None) -> None:
+        """Which A/D converter a channel uses (AAD) and that converter's integration (AIT)."""
+        self.module(ch)
+        self.write(cmd.adc_select(ch, adc))
+        self.write(cmd.adc_integration(adc, mode, coeff))
+
+    def set_current_range(self, ch: int, code: int) -> None:
+        """Current measurement range (RI): `IRange` code, negative for a fixed range."""
+        self.module(ch)
+        self.write(cmd.current_range(ch, code))
 
     def connect(self, channels: Iterable[int]) -> None:
         chans = list(channels)
