@@ -248,3 +248,41 @@ def test_all_interrupted_then_resumed_completes_the_group(tmp_path: Path) -> Non
         assert [e[1] for e in store.events(7)] == ["started", "aborted", "resumed", "completed"]
         assert store.get_run(7).n_points > kept
         assert store.integrity_check() == "ok"
+
+
+class _SlowSim:
+    """A simulated chip whose reads take a few ms, like a real readout; it records how many
+    points another process could see in the store at each read."""
+
+    @staticmethod
+    def make(db: Path):  # noqa: ANN205
+        from neuroflow_hil.backends.sim import SimChip
+
+        class Slow(SimChip):
+            seen: list[int] = []
+
+            def _pulse_and_read(self, amps, widths, vds_v, vgs_v):  # noqa: ANN001, ANN202
+                time.sleep(0.003)  # slower than the 1 ms burst gap: no batching
+                self.seen.append(len(_committed(db, 1)))
+                return super()._pulse_and_read(amps, widths, vds_v, vgs_v)
+
+        return Slow("sim://?seed=1")
+
+
+def test_steps_of_a_slow_readout_are_committed_one_by_one(tmp_path: Path) -> None:
+    db = tmp_path / "r.db"
+    chip = _SlowSim.make(db)
+    with RunStore(db) as store:
+        run_procedure(chip, store, "pulse-train", {"n_pulses": 5}, progress=False)
+    # At the n-th read, the n steps before it are already visible to another reader.
+    assert chip.seen == list(range(10))
+
+
+def test_a_burst_of_steps_keeps_every_step_in_order(tmp_path: Path) -> None:
+    db = tmp_path / "r.db"
+    with RunStore(db) as store, open_chip("sim://?seed=1") as chip:
+        run = run_procedure(chip, store, "transfer", {"v_max": "5,10"}, progress=False).run_id
+        pts = store.points(run)
+    # A sweep returns all its points at once: 201 for +-5 V, 401 for +-10 V in 0.1 V steps.
+    assert pts.step.tolist() == list(range(201 + 401)) and pts.seq.tolist() == list(range(602))
+    assert pts.x[:3].tolist() == pytest.approx([-5.0, -4.9, -4.8]) and pts.x[201] == pytest.approx(-10.0)

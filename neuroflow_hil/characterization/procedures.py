@@ -14,6 +14,7 @@ is checked against the chip's limits, so a request beyond them refuses with noth
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.characterization import protocols as proto
-from neuroflow_hil.characterization.store import Point, RunStore
+from neuroflow_hil.characterization.store import Point, RunStore, deferred_signals
 from neuroflow_hil.driver.boards import Limits
 from neuroflow_hil.driver.chip import Chip, ChipInfo
 from neuroflow_hil.driver.errors import ConfigError, LimitError
@@ -595,6 +596,38 @@ class _Tap(Chip):
         """The tap never closes the real chip; its owner does."""
 
 
+#: Steps arriving closer together than this (bulk data, a simulated chip) share a commit ...
+BURST_GAP_S = 1e-3
+#: ... until the oldest of them has waited this long; any other step is committed at once.
+COMMIT_INTERVAL_S = 0.05
+
+
+class _StepWriter:
+    """Commits whole steps: each at once, except bursts, which are batched for a short time."""
+
+    def __init__(self, store: RunStore, run_id: int, interval_s: float) -> None:
+        self.store, self.run_id, self.interval_s = store, run_id, interval_s
+        self.pending: list[list[Point]] = []
+        self.prev = float("-inf")
+        self.oldest = 0.0
+
+    def add(self, points: list[Point]) -> None:
+        now = time.monotonic()
+        burst = now - self.prev < BURST_GAP_S
+        self.prev = now
+        if not self.pending:
+            self.oldest = now
+        self.pending.append(points)
+        if not burst or now - self.oldest >= self.interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        with deferred_signals():  # stored and cleared together, or neither
+            if self.pending:
+                self.store.add_steps(self.run_id, self.pending)
+                self.pending = []
+
+
 @dataclass
 class RunResult:
     run_id: int
@@ -626,8 +659,14 @@ def run_procedure(
     group_id: int | None = None,
     progress: bool = True,
     software_version: str = "",
+    commit_interval_s: float = COMMIT_INTERVAL_S,
 ) -> RunResult:
     """Run (or resume) one procedure on `chip`, every step committed as it is measured.
+
+    Each step is committed as it arrives, except bursts of steps less than 1 ms apart (bulk
+    sweep data, a simulated chip measuring thousands per second, where one synced commit per
+    step would dominate): those share a transaction for up to `commit_interval_s`, and the
+    rest of a burst is committed when the next step comes or the block ends.
 
     Ctrl-C (KeyboardInterrupt) puts the chip in the safe state, marks the run aborted and
     re-raises; any other error marks it failed and re-raises. Points stored so far stay.
@@ -673,6 +712,7 @@ def run_procedure(
         store.mark_resumed(run_id, chip.url, meta["chip_info"])
 
     tap = _Tap(chip)
+    writer = _StepWriter(store, run_id, commit_interval_s)
     bar = tqdm(
         total=total, desc=f"run {run_id} {name}", unit="step", disable=None if progress else True, leave=False
     )
@@ -700,22 +740,26 @@ def run_procedure(
                 ) -> None:
                     reads, tap.reads = tap.reads, []
                     step = block.offset + index
-                    store.add_step(run_id, proc.to_points(params, cell, step, record, reads))
+                    writer.add(proc.to_points(params, cell, step, record, reads))
                     advance_to(base + index + 1)
 
                 tap.reads = []
                 block.run(tap, on_point, start)
+                writer.flush()
             before += block.size
             advance_to(before)
     except KeyboardInterrupt as exc:
         bar.close()
         _make_safe(chip)
+        writer.flush()
         store.finish(run_id, "aborted", "interrupted by the user")
         exc.run_id = run_id  # type: ignore[attr-defined]  # for the caller's message
         raise
     except BaseException as exc:
         bar.close()
         _make_safe(chip)
+        with contextlib.suppress(Exception):
+            writer.flush()
         store.finish(run_id, "failed", f"{type(exc).__name__}: {exc}")
         raise
     bar.close()

@@ -11,6 +11,7 @@ Default location: `$NEUROFLOW_DB` if set, else `./neuroflow-runs.db`; `--db` ove
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -77,6 +78,34 @@ CREATE TABLE IF NOT EXISTS events (
     detail  TEXT NOT NULL DEFAULT ''
 );
 """
+
+
+_critical = 0  # depth of deferred_signals() blocks
+_interrupt_pending = False
+
+
+def interrupt_handler(signum: int, frame: object) -> None:
+    """SIGINT/SIGTERM handler: KeyboardInterrupt now, or when the current store write ends."""
+    global _interrupt_pending
+    if _critical:
+        _interrupt_pending = True
+        return
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold an interrupt (with `interrupt_handler` installed) until the block is done, so a
+    write is never cut in half, its transaction committed but its bookkeeping not."""
+    global _critical, _interrupt_pending
+    _critical += 1
+    try:
+        yield
+    finally:
+        _critical -= 1
+        if not _critical and _interrupt_pending:
+            _interrupt_pending = False
+            raise KeyboardInterrupt
 
 
 def default_db_path() -> Path:
@@ -291,11 +320,19 @@ class RunStore:
 
     def add_step(self, run_id: int, points: Iterable[Point]) -> int:
         """Store all points of one step in one transaction; returns how many were stored."""
+        return self.add_steps(run_id, [points])
+
+    def add_steps(self, run_id: int, steps: Iterable[Iterable[Point]]) -> int:
+        """Store whole steps in one transaction (all or none); returns how many points."""
+        with deferred_signals():
+            return self._add_steps(run_id, steps)
+
+    def _add_steps(self, run_id: int, steps: Iterable[Iterable[Point]]) -> int:
         seq = self._next_seq(run_id)
         now = time.time()
         rows = [
             (run_id, seq + n, p.step, p.series, p.row, p.col, float(p.x), float(p.y), now)
-            for n, p in enumerate(points)
+            for n, p in enumerate(p for points in steps for p in points)
         ]
         if not rows:
             return 0
@@ -463,22 +500,16 @@ class RunStore:
             self._seq[run_id] = int(row[0])
         return self._seq[run_id]
 
-    class _Tx:
-        def __init__(self, db: sqlite3.Connection) -> None:
-            self.db = db
-
-        def __enter__(self) -> sqlite3.Connection:
-            self.db.execute("BEGIN IMMEDIATE")
-            return self.db
-
-        def __exit__(self, exc_type: object, *rest: object) -> None:
-            if exc_type is None:
-                self.db.execute("COMMIT")
-            else:
-                self.db.execute("ROLLBACK")
-
-    def _transaction(self) -> RunStore._Tx:
-        return RunStore._Tx(self._db)
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        with deferred_signals():
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._db
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
 
 
 def iter_runs_arg(store: RunStore, spec: str) -> Iterator[RunRecord]:

@@ -20,7 +20,7 @@ import click
 from neuroflow_hil import __version__
 from neuroflow_hil.characterization.figures import check_targets, extract
 from neuroflow_hil.characterization.procedures import ALL_SEQUENCE, PROCEDURES, Procedure, run_procedure
-from neuroflow_hil.characterization.store import DB_ENV, RunStore
+from neuroflow_hil.characterization.store import DB_ENV, RunStore, interrupt_handler
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
 from neuroflow_hil.driver.chip import Chip
 from neuroflow_hil.driver.errors import ConfigError
@@ -40,17 +40,15 @@ def parse_cell(raw: str | None) -> tuple[int, int] | None:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM (e.g. a job scheduler stopping us) takes the same clean path as Ctrl-C."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
+def _interrupts_deferred_during_writes() -> Iterator[None]:
+    """Ctrl-C and SIGTERM (e.g. a job scheduler stopping us) take the same clean abort path,
+    and never land in the middle of a store write."""
+    old = {sig: signal.signal(sig, interrupt_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _report(store: RunStore, run_id: int, as_json: bool) -> bool:
@@ -148,7 +146,7 @@ def _make_command(proc: Procedure) -> click.Command:
                 rec = store.get_run(resume)
                 chip_url = chip_url or rec.chip_url
             cell = parse_cell(cell_raw) or (0, 0)
-            with open_chip(chip_url or "sim://") as chip, _sigterm_as_interrupt():
+            with open_chip(chip_url or "sim://") as chip, _interrupts_deferred_during_writes():
                 run_id = _run_one(chip, store, proc.name, given, cell, resume, None, not no_progress)
             _report(store, run_id, as_json)
 
@@ -203,7 +201,7 @@ def all_(
                 raise ConfigError(f"no runs in group {group} of {store.path}")
         if not as_json:
             click.echo(f"group g{group} ({store.path})")
-        with open_chip(chip_url) as chip, _sigterm_as_interrupt():
+        with open_chip(chip_url) as chip, _interrupts_deferred_during_writes():
             for k, (name, params) in enumerate(ALL_SEQUENCE):
                 rec = existing[k] if k < len(existing) else None
                 if rec is not None and rec.status == "completed":
