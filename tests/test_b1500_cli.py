@@ -111,3 +111,43 @@ def test_serve_with_matrix_and_variation_run(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
+
+
+def test_client_killed_mid_run_resumes_on_the_same_instrument(served, tmp_path):
+    """SIGKILL the characterisation client mid-endurance: every committed point stays, and
+    `--resume` continues against the still-running instrument (whose device kept its state,
+    as a real one does)."""
+    import time
+
+    from neuroflow_hil.characterization.store import RunStore
+
+    _, resource = served
+    db = tmp_path / "runs.db"
+    args = ["characterize", "endurance", "--chip", f"visa://{resource}", "--db", str(db),
+            "--cycles", "1000", "--read-every", "50", "--no-progress"]
+    client = subprocess.Popen([*CLI, *args], cwd=tmp_path, env=ENV,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while True:
+        assert client.poll() is None, client.stderr.read() if client.stderr else ""
+        assert time.monotonic() < deadline, "the run made no progress"
+        if db.exists():
+            with RunStore(db) as store:
+                if store.list_runs() and store.last_step(1) >= 5:
+                    break
+        time.sleep(0.05)
+    client.send_signal(signal.SIGKILL)
+    client.wait(timeout=30)
+    with RunStore(db) as store:
+        kept = len(store.points(1))
+        assert store.get_run(1).display_status == "interrupted"
+        stopped = store.last_step(1)
+    done = _run("characterize", "endurance", "--resume", "1", "--db", str(db), "--no-progress",
+                cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    with RunStore(db) as store:
+        assert store.integrity_check() == "ok"
+        rec = store.get_run(1)
+        assert rec.status == "completed" and "B1500A" in rec.instrument
+        steps = store.points(1).step.tolist()
+    assert len(steps) >= kept and max(steps) == 1000 and stopped + 1 in steps
