@@ -166,14 +166,22 @@ def test_realtime_source_faster_than_processing_drops_oldest(tmp_path: Path) -> 
     assert report.reason == "end-of-source"
 
 
-@pytest.mark.parametrize("fps", [25.0])
-def test_show_without_a_display_falls_back_with_a_message(tmp_path: Path, fps: float,
-                                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("DISPLAY", raising=False)
+@pytest.mark.parametrize(
+    ("display", "why"),
+    [(None, "no display"), (":99", "no GUI (opencv-python-headless)")],
+)
+def test_show_without_a_window_falls_back_with_a_message(
+    tmp_path: Path, display: str | None, why: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The installed OpenCV is the headless wheel: with a DISPLAY set it still cannot open one.
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if display is None:
+        monkeypatch.delenv("DISPLAY", raising=False)
+    else:
+        monkeypatch.setenv("DISPLAY", display)
     said: list[str] = []
     with SimChip() as chip:
         run_live(moving_square(2), CellStep(chip), chip, tmp_path,
-                 LiveOptions(show=True, fps=fps), say=said.append)
-    assert len(said) == 1 and "running headless" in said[0]
+                 LiveOptions(show=True, fps=25.0), say=said.append)
+    assert len(said) == 1 and "running headless" in said[0] and why in said[0]
     assert count_video_frames(tmp_path / "demo.mp4") == 2
