@@ -286,3 +286,52 @@ def test_a_burst_of_steps_keeps_every_step_in_order(tmp_path: Path) -> None:
     # A sweep returns all its points at once: 201 for +-5 V, 401 for +-10 V in 0.1 V steps.
     assert pts.step.tolist() == list(range(201 + 401)) and pts.seq.tolist() == list(range(602))
     assert pts.x[:3].tolist() == pytest.approx([-5.0, -4.9, -4.8]) and pts.x[201] == pytest.approx(-10.0)
+
+
+def _flaky_sim(fail_after: int, exc: BaseException):  # noqa: ANN202
+    """A simulated chip whose transport breaks (or whose user presses Ctrl-C) after a number
+    of reads; it records every return to the safe state."""
+    from neuroflow_hil.backends.sim import SimChip
+
+    class Flaky(SimChip):
+        reads = 0
+        safes = 0
+
+        def _pulse_and_read(self, amps, widths, vds_v, vgs_v):  # noqa: ANN001, ANN202
+            self.reads += 1
+            if self.reads > fail_after:
+                raise exc
+            return super()._pulse_and_read(amps, widths, vds_v, vgs_v)
+
+        def _safe(self) -> None:
+            self.safes += 1
+
+    return Flaky("sim://?seed=2")
+
+
+def test_abort_leaves_chip_safe_and_failure_is_recorded_then_resumed(tmp_path: Path) -> None:
+    from neuroflow_hil.driver.errors import ChipConnectionError
+
+    with RunStore(tmp_path / "r.db") as store:
+        chip = _flaky_sim(7, KeyboardInterrupt())
+        with pytest.raises(KeyboardInterrupt) as info:
+            run_procedure(chip, store, "variation", {"n_pulses": 8}, progress=False, commit_interval_s=0)
+        run = info.value.run_id  # type: ignore[attr-defined]
+        assert chip.safes == 1
+        rec = store.get_run(run)
+        assert (rec.status, rec.error, rec.steps_done) == ("aborted", "interrupted by the user", 7)
+
+        chip = _flaky_sim(3, ChipConnectionError("board stopped answering"))
+        with pytest.raises(ChipConnectionError):
+            run_procedure(chip, store, "pulse-train", {"n_pulses": 4}, progress=False)
+        failed = store.list_runs()[-1]
+        assert failed.status == "failed" and "board stopped answering" in failed.error
+        assert failed.steps_done == 3 and chip.safes == 1
+
+        with open_chip("sim://?seed=2") as good:
+            assert (
+                run_procedure(good, store, "pulse-train", resume=failed.id, progress=False).status
+                == "completed"
+            )
+        rec = store.get_run(failed.id)
+        assert rec.status == "completed" and rec.steps_done == 8 and rec.error == ""
