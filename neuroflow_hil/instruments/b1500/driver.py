@@ -412,14 +412,16 @@ class B1500:
             cmd.spgu_timing(ch, 1, 0.0, width_s, lead, trail),
             cmd.spgu_levels(ch, 1, base_v, peak_v),
             cmd.spgu_run_mode(cmd.SpguRunMode.COUNT, count),
-            cmd.spgu_apply([ch]),
         ]
-        # Trains repeat one pulse shape: send the setup only when it changes.
-        if self._spgu_staged.get(ch) != msgs:
-            self._spgu_staged.pop(ch, None)
-            for m in msgs:
-                self.write(m)
-            self._spgu_staged[ch] = msgs
+        # Trains repeat one pulse shape (or alternate two amplitudes): send only the settings
+        # that changed, then load them with SPUPD.
+        staged = self._spgu_staged.pop(ch, [])
+        changed = [m for k, m in enumerate(msgs) if k >= len(staged) or staged[k] != m]
+        for m in changed:
+            self.write(m)
+        if changed:
+            self.write(cmd.spgu_apply([ch]))
+        self._spgu_staged[ch] = msgs
         self.write(cmd.spgu_run())
         deadline = time.monotonic() + count * period + 5.0
         while self.query(cmd.spgu_busy_query()) != "0":
