@@ -3,6 +3,7 @@
 #   make -C firmware test          core unit tests with -fsanitize=address,undefined
 #   make -C firmware fuzz          libFuzzer on the frame decoder + dispatcher, FUZZ_SECONDS=60
 #   make -C firmware fuzz-smoke    the same for 20 s (part of `make test`)
+#   make -C firmware bench         the core's own cost per frame (JSON, fake hardware layer)
 #   make -C firmware vectors       rewrite vectors/*.json and core/tests/nf_vectors.h
 #   make -C firmware qemu-test     the same core tests on the emulated Cortex-M (ports/qemu-mps2)
 ROOT    := $(abspath ..)
@@ -36,7 +37,7 @@ FUZZ_BIN    := $(BUILD)/fuzz/fuzz_frames
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus
 FUZZ_SEEDS  := $(BUILD)/fuzz/seeds
 
-.PHONY: all host test fuzz fuzz-smoke fuzz-build vectors vectors-check qemu-test clean
+.PHONY: all host test fuzz fuzz-smoke fuzz-build bench vectors vectors-check qemu-test clean
 all: host test
 
 # ----- board header -------------------------------------------------------------------------
@@ -88,8 +89,17 @@ fuzz: $(FUZZ_BIN) $(FUZZ_SEEDS)/.stamp
 fuzz-smoke:
 	$(MAKE) -f $(FW)/Makefile fuzz FUZZ_SECONDS=20
 
+# ----- the core's own cost per frame (optimised, no sanitizers) -----------------------------
+BENCH_BIN := $(BUILD)/bench/bench_core
+$(BENCH_BIN): $(FW)/core/bench/bench_core.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h
+	@mkdir -p $(dir $@)
+	$(CC) -std=c11 -O2 -D_POSIX_C_SOURCE=200809L $(WARN) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
+
+bench: $(BENCH_BIN)
+	@$(BENCH_BIN)
+
 qemu-test:
 	$(MAKE) -C $(FW)/ports/qemu-mps2 test
 
 clean:
-	rm -rf $(BUILD)/tests $(BUILD)/host $(BUILD)/fuzz
+	rm -rf $(BUILD)/tests $(BUILD)/host $(BUILD)/fuzz $(BUILD)/bench

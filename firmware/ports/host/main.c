@@ -136,23 +136,38 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
     bridge_out_len += n;
 }
 
+/* Answers are read in whole chunks and handed out from a buffer: the bridge client asks for
+ * a header, then byte by byte, and one read() per byte would dominate a frame's cost. */
+static uint8_t bridge_in[4096];
+static size_t bridge_in_pos, bridge_in_len;
+
 void nf_bridge_port_read(uint8_t *buf, uint16_t n)
 {
     bridge_flush();
     while (n > 0) {
-        ssize_t r = read(bridge_fd, buf, n);
-        if (r == 0) {
-            fprintf(stderr, "error: the analog bridge closed the connection\n");
-            exit(2);
-        }
-        if (r < 0) {
-            if (errno == EINTR) {
-                continue;
+        if (bridge_in_pos == bridge_in_len) {
+            ssize_t r = read(bridge_fd, bridge_in, sizeof bridge_in);
+            if (r == 0) {
+                fprintf(stderr, "error: the analog bridge closed the connection\n");
+                exit(2);
             }
-            die("analog bridge read");
+            if (r < 0) {
+                if (errno == EINTR) {
+                    continue;
+                }
+                die("analog bridge read");
+            }
+            bridge_in_pos = 0;
+            bridge_in_len = (size_t)r;
         }
-        buf += r;
-        n = (uint16_t)(n - (uint16_t)r);
+        size_t take = bridge_in_len - bridge_in_pos;
+        if (take > n) {
+            take = n;
+        }
+        memcpy(buf, bridge_in + bridge_in_pos, take);
+        bridge_in_pos += take;
+        buf += take;
+        n = (uint16_t)(n - take);
     }
 }
 
