@@ -1,0 +1,1 @@
+"""Bench instruments: controllers over VISA and simulated twins served on local TCP sockets."""
