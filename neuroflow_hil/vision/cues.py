@@ -116,6 +116,9 @@ class CueParams:
     # and then misses large motion (Farneback needs ~128 px for 3 levels of 0.5).
     min_side_px: int = 0
     min_long_side_px: int = 0  # smallest longer side (DIS picks its scales from it)
+    # The tasks look for objects in the tight box plus this margin only: the flow's context
+    # padding is there for the flow engine, and crop borders are where its flow is worst.
+    task_pad_px: int = 8
     tighten: bool = True
     min_level: float = 8.0  # grey levels: the least per-pixel change counted when tightening
     noise_factor: float = 6.0  # ... or this times the common-mode change, if larger
@@ -232,8 +235,8 @@ class CueDetector:
                 roi = self._tighten_grow((r0, c0, r1, c1), change, row_step, level)
             else:
                 roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
+            cores.append(roi.padded(p.task_pad_px, W, H))
             roi = roi.padded(p.pad_px, W, H)
-            cores.append(roi)
             if p.min_side_px:
                 roi = roi.at_least(p.min_side_px, W, H)
             if p.min_long_side_px:

@@ -9,7 +9,7 @@ whole background (camera shake). Everything is drawn from one seed, so a scene r
 |------------|--------------|------------------------------------------------------|
 | vehicle    | 800 x 800    | pedestrian ~200 x 70 px running across, 10-20 px/frame |
 | uav        | 160 x 160    | small drone ~12 px, fast, changing direction          |
-| pingpong   | 480 x 640    | ball r = 9 px on a bouncing parabola, ~18 px/frame      |
+| pingpong   | 480 x 640    | ball r = 9 px on a bouncing parabola, 12-21 px/frame    |
 | grasp      | 480 x 640    | robot arm + gripper carrying a box, 6-10 px/frame       |
 """
 
@@ -173,10 +173,10 @@ class SyntheticScene:
         cv2.circle(m, (r, r), r, 1, -1)
         tex = 235 + 6 * _smooth_noise(rng, 2 * r + 1, 2 * r + 1, (1.0,))
         n, path = self.n_frames, np.empty((self.n_frames, 2), np.int64)
-        x, y, vx, vy = 30.0, 150.0, 18.0, 0.0
+        x, y, vx, vy = 30.0, 150.0, 12.0, 0.0
         for t in range(n):
             path[t] = (round(x), round(y))
-            vy += 2.2
+            vy += 1.0
             x, y = x + vx, y + vy
             if y > 310:
                 y, vy = 310.0, -abs(vy) * 0.92
