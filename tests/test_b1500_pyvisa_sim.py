@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from neuroflow_hil import open_chip
+from neuroflow_hil import LimitError, open_chip
 from neuroflow_hil.instruments.b1500.driver import B1500, SIM_YAML, InstrumentError
 
 URL = "visa://GPIB0::17::INSTR@sim"
@@ -54,3 +54,18 @@ def test_grammar_file_follows_the_qcodes_peer_layout():
     peer = yaml.safe_load(PEER_YAML.read_text())["devices"]["KeysightB1500"]
     assert peer["error"]["error_queue"][0]["default"] == '+0,"No Error."'
     assert peer["eom"] == dev["eom"]
+
+
+def test_driver_reads_the_qcodes_peer_sim_file():
+    """Our driver against QCoDeS's own pyvisa-sim description of a B1500."""
+    b = B1500.open("GPIB::1::INSTR", f"{PEER_YAML}@sim")
+    try:
+        assert b.identity.startswith("Agilent Technologies,B1500A")
+        assert b.modules == {1: "B1511B", 2: "B1517A", 3: "B1520A", 4: "B1511B", 5: "B1517A",
+                             6: "B1530A"}
+        (reading,) = b.read_data("TI 1,-16")  # FMT 1: status N, channel A, current
+        assert (reading.value, reading.status, reading.channel, reading.kind) == (0.0, 0, 1, "I")
+        with pytest.raises(LimitError, match="B1520A"):
+            b.module(3)  # a CMU: no SMU limits known here, so nothing is sent to it
+    finally:
+        b.close()
