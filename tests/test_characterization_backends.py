@@ -1,8 +1,10 @@
 """The characterisation procedures run unchanged through other backends and agree with sim://.
 
 The simulated Keysight B1500A serves the FLEX command set on a local TCP socket, its SMUs and
-SPGU wired to one simulated device; the same device (same seed) measured directly through
-`sim://` must give the same curves within the read noise.
+SPGU wired to one simulated device; the board firmware runs as the host port on a pty and
+under QEMU, its DAC/ADC traffic answered by the simulated chip. The same devices (same seed)
+measured directly through `sim://`, with the same history, must give the same curves within
+noise.
 """
 
 from __future__ import annotations
@@ -87,3 +89,60 @@ def test_characterize_command_through_simulated_b1500(tmp_path: Path, b1500_url:
     assert abs(out["figures"]["memory_window_v"] - 11.2) < 1.0
     res = CliRunner().invoke(cli, ["characterize", "switching", "--chip", b1500_url, "--amplitude-v", "-16"])
     assert res.exit_code == 2 and res.output.startswith("error: switching: gate voltage -16 V exceeds")
+
+
+# ----- the board firmware (host port on a pty, and under QEMU) -----------------------------------
+# One board, one history: the sequence runs on the emulated board and on one sim:// chip.
+BOARD_SEQUENCE = [
+    ("transfer", {}),
+    ("pulse-train", {}),
+    ("switching", {}),
+    ("endurance", {"cycles": 300, "read_every": 50}),
+    ("retention", {"per_decade": 2}),
+    ("variation", {}),
+]
+# The firmware path quantises gate voltages (DAC) and currents (ADC with range switching) and
+# draws the devices' cycle noise in another order, so it agrees less tightly than the analyzer.
+BOARD_RMS_DECADES = 0.08
+BOARD_POINT_DECADES = 0.5
+
+
+@pytest.fixture(scope="module", params=["mcu-pty", "mcu-qemu"])
+def board_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+    from backends import PROVIDERS
+
+    db = tmp_path_factory.mktemp(request.param) / "r.db"
+    pairs = []
+    with RunStore(db) as store, SimChip("sim://?seed=7", seed=7) as direct, PROVIDERS[request.param]() as url:
+        for name, params in BOARD_SEQUENCE:
+            with open_chip(url) as chip:
+                via = run_procedure(chip, store, name, params, progress=False).run_id
+            pairs.append((name, via, run_procedure(direct, store, name, params, progress=False).run_id))
+        yield request.param, store, pairs
+
+
+def test_procedures_through_the_board_firmware_agree_with_sim(board_runs) -> None:  # noqa: ANN001
+    kind, store, pairs = board_runs
+    for name, via, direct in pairs:
+        rec = store.get_run(via)
+        assert rec.status == "completed" and rec.chip_info["backend"] == "mcu", kind
+        assert rec.firmware_version  # the firmware's version is recorded with the run
+        a, b = store.points(via), store.points(direct)
+        assert a.step.tolist() == b.step.tolist() and a.series.tolist() == b.series.tolist()
+        diff = np.abs(np.log10(a.y) - np.log10(b.y))
+        rms = float(np.sqrt(np.mean(diff**2)))
+        assert rms < BOARD_RMS_DECADES and diff.max() < BOARD_POINT_DECADES, (
+            kind,
+            name,
+            rms,
+            float(diff.max()),
+        )
+        fa, fb = extract(rec, a), extract(store.get_run(direct), b)
+        if name == "transfer":
+            assert fa["memory_window_v"] == pytest.approx(fb["memory_window_v"], abs=0.5), kind
+        elif name == "switching":
+            assert fa["delta_ids_a"] == pytest.approx(fb["delta_ids_a"], rel=0.1), kind
+        elif name == "endurance":
+            assert np.log10(fa["on_off_ratio_min"] / fb["on_off_ratio_min"]) == pytest.approx(0, abs=0.2)
+        elif name == "variation":
+            assert fa["spread_cv_mean"] == pytest.approx(fb["spread_cv_mean"], abs=0.05), kind
