@@ -247,3 +247,12 @@ def test_stale_errors_are_drained_at_open_and_adc_setup(served):
         assert sim.smus[2].adc == 1 and sim.smus[2].i_range == -11
     finally:
         b.close()
+
+
+def test_simulator_knows_the_commands_the_driver_and_qcodes_send():
+    understood = set(_sim().understood)
+    needed = {"*RST", "*IDN?", "UNT?", "ERRX?", "*LRN?", "CN", "CL", "DZ", "DV", "DI", "TI",
+              "TV", "MM", "CMM", "XE", "FMT", "AAD", "AIT", "AV", "RI", "RV", "SSR", "WV",
+              "WT", "WM", "PT", "PV", "PA", "SIM", "SPM", "SPT", "SPV", "SPPER", "SPRM",
+              "SPUPD", "SRP", "SPP", "SPST?", "TSR", "FL"}
+    assert needed <= understood

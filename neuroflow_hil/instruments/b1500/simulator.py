@@ -8,7 +8,7 @@ voltage the gate node holds while simulated time passes programs the device thro
 physics as `sim://` — a staircase sweep's hysteresis, a pulsed SMU's or SPGU's pulse, or a
 DC gate bias held during `PA`. Time is the chip model's clock: `PA 600` costs nothing.
 
-The interpreter answers the FLEX commands listed in `COMMANDS`; anything else is queued as an
+The interpreter answers the FLEX commands listed by `understood`; anything else is queued as an
 error that `ERRX?` reports, like the instrument. Compliance shows in the data status (`C` for
 the channel at its limit, `T` for the others) and clamps the measured current.
 """
@@ -151,7 +151,10 @@ class SimulatedB1500:
             "FL": self._ignore, "LMN": self._ignore, "CM": self._ignore,
         }
 
-    COMMANDS = property(lambda self: sorted(self._handlers))
+    @property
+    def understood(self) -> list[str]:
+        """The FLEX command names this simulator answers."""
+        return sorted(self._handlers)
 
     # ----- state ------------------------------------------------------------------------
     def _reset(self) -> None:
@@ -167,7 +170,6 @@ class SimulatedB1500:
         self.pt = (0.0, 1e-3, 0.0)
         self.spgu_period = 1e-6
         self.spgu_run = (1, 1.0)
-        self._spgu_override: float | None = None
 
     def handle(self, line: str) -> str | None:
         """Run one line (commands separated by `;`); return the replies joined, or None."""
@@ -246,8 +248,7 @@ class SimulatedB1500:
         return smu.value if smu.connected and smu.force == "V" else 0.0
 
     def gate_v(self) -> float:
-        if self._spgu_override is not None:
-            return self._spgu_override
+        """The gate line's voltage from the gate SMU (SPGU pulses pass theirs to `_elapse`)."""
         return self._node_v(self.smus[self.gate])
 
     def _elapse(self, seconds: float, gate_v: float | None = None) -> None:
