@@ -52,9 +52,10 @@ $(HOST_BIN): $(HOST_SRC) $(CORE_SRC) $(CORE_HDR) $(wildcard $(HOST_DIR)/*.h $(CO
 	    $(HOST_SRC) $(CORE_SRC) -o $@
 
 # ----- unit tests (fixed test board: core/tests/board.h) -------------------------------------
+$(BUILD)/tests/test_duty: TEST_FLAGS := -DNF_TEST_DUTY_PPM=500000u
 $(BUILD)/tests/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h)
 	@mkdir -p $(dir $@)
-	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
+	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) $(TEST_FLAGS) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
 
 test: vectors-check $(TEST_BINS)
 	@fail=0; for t in $(TEST_BINS); do \

@@ -62,7 +62,7 @@ def test_core_unit_tests_pass_under_asan_and_ubsan() -> None:
     assert res.returncode == 0, out[-3000:]
     assert "-fsanitize=address,undefined" in out or "up to date" not in out
     results = re.findall(r"(\d+) checks, (\d+) failed", out)
-    assert len(results) >= 4, out[-2000:]  # codec, dispatch, retry, watchdog
+    assert len(results) >= 5, out[-2000:]  # codec, dispatch, duty, retry, watchdog
     assert all(int(failed) == 0 and int(checks) > 0 for checks, failed in results)
 
 

@@ -18,4 +18,7 @@ uint64_t nf_duty_available(struct nf_duty *d, uint64_t now_ns);
 /* Charge on_ns if the budget covers it; false (and nothing charged) otherwise. */
 bool nf_duty_charge(struct nf_duty *d, uint64_t on_ns, uint64_t now_ns);
 
+/* Give back on-time that was charged but not used (a pulse cut short), up to the capacity. */
+void nf_duty_refund(struct nf_duty *d, uint64_t unused_ns);
+
 #endif /* NF_DUTY_H */

@@ -418,6 +418,13 @@ static void sweep_advance(void)
 /* Stop whatever runs, gates (and with `all` the drain) to 0 V, answer the stopped request. */
 static void abort_op(bool all)
 {
+    if (core.op.kind == OP_PULSE || core.op.kind == OP_PULSE_READ) {
+        /* the budget pays for on-time the gates really had, not for the planned width */
+        uint64_t now = hal_time_ns();
+        if (core.op.end_ns > now) {
+            nf_duty_refund(&core.duty, core.op.end_ns - now);
+        }
+    }
     if (core.op.kind != OP_NONE) {
         uint8_t type = core.op.req_type;
         uint16_t seq = core.op.seq;

@@ -36,3 +36,11 @@ bool nf_duty_charge(struct nf_duty *d, uint64_t on_ns, uint64_t now_ns)
     d->tokens_ns -= on_ns;
     return true;
 }
+
+void nf_duty_refund(struct nf_duty *d, uint64_t unused_ns)
+{
+    d->tokens_ns += unused_ns;
+    if (d->tokens_ns > capacity(d)) {
+        d->tokens_ns = capacity(d);
+    }
+}

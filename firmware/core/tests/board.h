@@ -32,7 +32,11 @@
 #define NF_LIMIT_COMPLIANCE_A 0.001
 #define NF_LIMIT_COMPLIANCE_PA 1000000000ull
 #define NF_LIMIT_DUTY_CYCLE_MAX 1.0
-#define NF_LIMIT_DUTY_CYCLE_MAX_PPM 1000000u
+/* a test program may build the core with a lower duty cycle (test_duty: 50 %) */
+#ifndef NF_TEST_DUTY_PPM
+#define NF_TEST_DUTY_PPM 1000000u
+#endif
+#define NF_LIMIT_DUTY_CYCLE_MAX_PPM NF_TEST_DUTY_PPM
 #define NF_LIMIT_WATCHDOG_TIMEOUT_S 0.5
 #define NF_LIMIT_WATCHDOG_TIMEOUT_MS 500u
 #define NF_HEARTBEAT_MS 100u
