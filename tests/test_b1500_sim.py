@@ -256,3 +256,21 @@ def test_simulator_knows_the_commands_the_driver_and_qcodes_send():
               "WT", "WM", "PT", "PV", "PA", "SIM", "SPM", "SPT", "SPV", "SPPER", "SPRM",
               "SPUPD", "SRP", "SPP", "SPST?", "TSR", "FL"}
     assert needed <= understood
+
+
+def test_sweep_abort_at_compliance_like_the_instrument(served):
+    """WM 2: the sweep stops at the first compliance; the rest come back as dummy data."""
+    sim, resource = served
+    b = B1500.open(resource)
+    try:
+        b.setup(21)
+        b.connect([1, 2])
+        b.force_voltage(2, 1.0, compliance_a=1e-7)
+        got = b.staircase_sweep(1, -5.0, 5.0, 21, [2], compliance_a=1e-3, delay_s=1e-3,
+                                abort_at_compliance=True)
+        first = next(n for n, r in enumerate(got) if r.compliance)
+        assert 0 < first < 20 and got[first].value == pytest.approx(1e-7)
+        assert all(r.status & 1 and r.value > 1e100 for r in got[first + 1:])
+        assert all(not r.status for r in got[:first])
+    finally:
+        b.close()
