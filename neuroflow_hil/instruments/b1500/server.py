@@ -15,6 +15,9 @@ from types import TracebackType
 from typing import Protocol
 
 
+MAX_LINE = 1 << 20
+
+
 class LineInstrument(Protocol):
     """A simulated instrument: one command line in, the reply (or None) out."""
 
@@ -51,6 +54,8 @@ class _Handler(socketserver.BaseRequestHandler):
             if not chunk:
                 return
             pending += chunk
+            if len(pending) > MAX_LINE and b"\n" not in pending:
+                return  # no instrument takes a megabyte without a terminator: drop the client
             while b"\n" in pending:
                 raw, pending = pending.split(b"\n", 1)
                 line = raw.decode("ascii", errors="replace").strip()
@@ -99,10 +104,11 @@ class B1500Server:
         self._server.server_close()
 
     def stop(self) -> None:
-        self._server.shutdown()
-        self._server.server_close()
-        if self._thread is not None:
+        if self._thread is not None:  # shutdown() waits for a serve_forever that is running
+            self._server.shutdown()
             self._thread.join(timeout=5)
+            self._thread = None
+        self._server.server_close()
 
     def __enter__(self) -> B1500Server:
         return self.start()
