@@ -14,7 +14,6 @@ import threading
 from types import TracebackType
 from typing import Protocol
 
-
 MAX_LINE = 1 << 20
 
 
