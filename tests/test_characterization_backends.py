@@ -146,3 +146,23 @@ def test_procedures_through_the_board_firmware_agree_with_sim(board_runs) -> Non
             assert np.log10(fa["on_off_ratio_min"] / fb["on_off_ratio_min"]) == pytest.approx(0, abs=0.2)
         elif name == "variation":
             assert fa["spread_cv_mean"] == pytest.approx(fb["spread_cv_mean"], abs=0.05), kind
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [("width", {}), ("switching", {}), ("pulse-train", {"width_s": 2e-4})],
+    ids=["width-10us", "switching-100us", "train-200us"],
+)
+def test_instrument_limits_refuse_before_any_command(tmp_path: Path, name: str, params: dict) -> None:
+    """Without an SPGU the gate pulses come from a pulsed SMU (0.5 ms..2 s): short pulses are
+    within the board's limits but not the instrument's, and must be refused before sending."""
+    from neuroflow_hil.driver.errors import LimitError
+
+    instrument = SimulatedB1500(_device())
+    with B1500Server(instrument) as server, open_chip(f"visa://{server.resource}?spgu=0") as chip:
+        sent = len(instrument.commands)
+        with RunStore(tmp_path / "r.db") as store:
+            with pytest.raises(LimitError, match=r"outside the B15\d\dA range 0.0005..2 s; nothing was sent"):
+                run_procedure(chip, store, name, params, progress=False)
+            assert store.list_runs() == []
+        assert len(instrument.commands) == sent

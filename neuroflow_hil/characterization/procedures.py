@@ -553,6 +553,58 @@ def get_procedure(name: str) -> Procedure:
         raise ConfigError(f"unknown procedure {name!r}; known: {', '.join(PROCEDURES)}, all") from None
 
 
+# ----- dry run: every command of the procedure checked before the first one is sent ----------
+class _DryRun(Chip):
+    """Stands in for the real chip while the whole procedure is rehearsed: the base class
+    checks every call against the real chip's limits, and a backend's own instrument check
+    (`_check_instrument_pulse(amplitude, width)`, e.g. a B1500A pulse module's width range)
+    is applied to every pulse; nothing reaches the hardware."""
+
+    def __init__(self, real: Chip) -> None:
+        super().__init__(real.url, real.board)
+        self.shape, self.limits = real.shape, real.limits
+        self._instrument_check = getattr(real, "_check_instrument_pulse", None)
+        self._zeros = np.full(real.shape, 1e-9)
+
+    @classmethod
+    def from_url(cls, url: str) -> Chip:  # pragma: no cover - never opened by URL
+        raise NotImplementedError
+
+    def _info(self) -> ChipInfo:  # pragma: no cover - procedures do not ask
+        raise NotImplementedError
+
+    def _apply_pulses(self, amps: F64, widths: F64) -> None:
+        if self._instrument_check is not None:
+            for idx in zip(*np.nonzero(amps), strict=True):
+                self._instrument_check(float(amps[idx]), float(widths[idx]))
+
+    def _read_currents(self, vds_v: float, vgs_v: float) -> F64:
+        return self._zeros.copy()
+
+    def _pulse_and_read(self, amps: F64, widths: F64, vds_v: float, vgs_v: float) -> F64:
+        self._apply_pulses(amps, widths)
+        return self._zeros.copy()
+
+    def _sweep_transfer(self, cell: tuple[int, int], vgs: F64, vds_v: float, dwell_s: float) -> F64:
+        return np.full(vgs.size, 1e-9)
+
+    def _wait(self, seconds: float) -> None:
+        pass
+
+    def _safe(self) -> None:
+        pass
+
+
+def rehearse(chip: Chip, proc: Procedure, params: dict[str, Any], cell: tuple[int, int]) -> None:
+    """Run the whole procedure against `_DryRun`; a LimitError names the procedure."""
+    dry = _DryRun(chip)
+    try:
+        for block in proc.plan(params, cell):
+            block.run(dry, lambda index, record: None, 0)
+    except LimitError as exc:
+        raise LimitError(f"{proc.name}: {exc}; nothing was sent") from None
+
+
 # ----- running -----------------------------------------------------------------------------
 class _Tap(Chip):
     """Passes every call to the real chip and keeps the full-array currents it returns."""
@@ -690,6 +742,7 @@ def run_procedure(
 
     check_cell(cell, chip.shape)
     check_budget(proc, params, chip.limits)
+    rehearse(chip, proc, params, cell)
     blocks = proc.plan(params, cell)
     total = sum(b.size for b in blocks)
 
