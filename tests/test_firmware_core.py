@@ -60,7 +60,9 @@ def test_core_unit_tests_pass_under_asan_and_ubsan() -> None:
     res = _make("test")
     out = res.stdout + res.stderr
     assert res.returncode == 0, out[-3000:]
-    assert "-fsanitize=address,undefined" in out or "up to date" not in out
+    for exe in (FIRMWARE / "build" / "tests").glob("test_*"):  # really built with both
+        libs = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
+        assert "libasan" in libs and "libubsan" in libs, exe
     results = re.findall(r"(\d+) checks, (\d+) failed", out)
     assert len(results) >= 5, out[-2000:]  # codec, dispatch, duty, retry, watchdog
     assert all(int(failed) == 0 and int(checks) > 0 for checks, failed in results)
