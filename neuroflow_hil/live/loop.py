@@ -64,9 +64,10 @@ class _StopFlag:
     def __init__(self) -> None:
         self.reason: str | None = None
         self.signal_name: str | None = None
+        self.cleaning = False  # once the clean-up runs, nothing may break out of it
 
     def handler(self, signum: int, _frame: object) -> None:
-        if self.reason is not None and signum == signal.SIGINT:
+        if self.reason is not None and signum == signal.SIGINT and not self.cleaning:
             # A second Ctrl-C: the loop is stuck in a call; break out of it (the cleanup
             # still runs).
             raise KeyboardInterrupt
@@ -133,8 +134,8 @@ def run_live(
     chip_label = f"{chip.scheme}://"
     processed = 0
     t_start = time.perf_counter_ns()
-    try:
-        with _Signals(flag):
+    with _Signals(flag):
+        try:
             capture.start()
             while True:
                 if flag.reason:
@@ -164,45 +165,66 @@ def run_live(
                 )
                 processed += 1
                 bar.update(1)
-    except BaseException as exc:
-        # Anything unexpected still ends with a safe chip and valid files; then it propagates.
-        if isinstance(exc, KeyboardInterrupt):
+        except KeyboardInterrupt:
+            # the second Ctrl-C (or one before the handlers were in place)
             reason, detail = "interrupted", "interrupted twice: the current frame was abandoned"
-        else:
+            flag.signal_name = flag.signal_name or "SIGINT"
+        except BaseException as exc:
+            # Anything unexpected still ends with a safe chip and valid files, then propagates.
             reason, detail = "error", f"{type(exc).__name__}: {exc}"
-        raise
-    finally:
-        capture.stop()
-        chip_state = _make_safe(chip)
-        output.finish()
-        capture.join(timeout=2.0)
-        bar.close()
-        if display is not None:
-            display.close()
-        summary = output.acc.summary(queue.drops)
-        summary.update(
-            {
-                "stop_reason": reason,
-                "stop_detail": detail,
-                "signal": flag.signal_name,
-                "chip_url": chip.url,
-                "chip_backend": chip.scheme,
-                "chip_state": chip_state,
-                "realtime": opts.realtime,
-                "source_fps": opts.fps,
-                "captured": capture.captured,
-                "video": str(recorder.video_path),
-                "video_frames": recorder.frames_written,
-                "wall_s": (time.perf_counter_ns() - t_start) / 1e9,
-                "stages": list(STAGES),
-                **(run_info() if run_info else {}),
-            }
-        )
-        if output.error is not None:
-            summary["output_error"] = str(output.error)
-        recorder.close(summary)
+            raise
+        finally:
+            flag.cleaning = True
+            summary = _finish(chip, capture, output, queue, recorder, display, bar, opts)
+            summary.update(
+                {
+                    "stop_reason": reason,
+                    "stop_detail": detail,
+                    "signal": flag.signal_name,
+                    "wall_s": (time.perf_counter_ns() - t_start) / 1e9,
+                    **(run_info() if run_info else {}),
+                }
+            )
+            recorder.close(summary)
     message = _message(reason, detail, flag, summary, recorder.out_dir)
     return LiveReport(summary, reason, message)
+
+
+def _finish(
+    chip: Chip,
+    capture: CaptureThread,
+    output: Output,
+    queue: DropOldestQueue[CapturedFrame],
+    recorder: Recorder,
+    display: Display | None,
+    bar: tqdm,
+    opts: LiveOptions,
+) -> dict[str, Any]:
+    """Stop everything in the order that keeps the hardware and the files safe; the summary."""
+    capture.stop()
+    chip_state = _make_safe(chip)  # gates first: the files can wait a moment, the chip not
+    output.finish()
+    capture.join(timeout=2.0)
+    bar.close()
+    if display is not None:
+        display.close()
+    summary = output.acc.summary(queue.drops)
+    summary.update(
+        {
+            "chip_url": chip.url,
+            "chip_backend": chip.scheme,
+            "chip_state": chip_state,
+            "realtime": opts.realtime,
+            "source_fps": opts.fps,
+            "captured": capture.captured,
+            "video": str(recorder.video_path),
+            "video_frames": recorder.frames_written,
+            "stages": list(STAGES),
+        }
+    )
+    if output.error is not None:
+        summary["output_error"] = str(output.error)
+    return summary
 
 
 def _why_capture_ended(capture: CaptureThread, opts: LiveOptions) -> tuple[str, str]:
