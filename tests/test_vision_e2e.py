@@ -114,6 +114,39 @@ def test_image_folder_with_mask_truth(tmp_path):
         assert e[mode]["epe_moving"] is None  # masks only, no flow truth
 
 
+def test_video_with_mask_truth(tmp_path):
+    video, masks_dir = tmp_path / "clip.avi", tmp_path / "masks"
+    masks_dir.mkdir()
+    writer = None
+    for f in open_source("synthetic:uav?frames=8&seed=6"):
+        if writer is None:
+            writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0,
+                                     (f.shape[1], f.shape[0]), isColor=False)
+        writer.write(f.image)
+        cv2.imwrite(str(masks_dir / f"{f.index:04d}.png"), f.gt.mask.astype(np.uint8) * 255)
+    writer.release()
+    res = CliRunner().invoke(cli, ["bench", "--source", str(video), "--gt", str(masks_dir),
+                                   "--flow", "farneback", "--frames", "8", "--json"])
+    assert res.exit_code == 0, res.output
+    e = json.loads(res.output)["engines"]["farneback"]
+    assert e["recall"] >= 0.99 and e["conventional"]["pa"] > 0.9
+    assert e["neuromorphic"]["iou"] is not None and e["conventional"]["epe_moving"] is None
+    bad = CliRunner().invoke(cli, ["bench", "--source", str(video), "--gt", str(video)])
+    assert bad.exit_code == 2 and bad.output.startswith("error:")
+
+
+def test_contrib_engines_need_opencv_contrib():
+    from neuroflow_hil.vision.flow import available_engines, contrib_available
+
+    if contrib_available():
+        assert {"tvl1", "deepflow"} <= set(available_engines())
+        assert make_engine("tvl1").name == "tvl1"
+    else:
+        assert "tvl1" not in available_engines()
+        res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--flow", "tvl1"])
+        assert res.exit_code == 2 and "opencv-contrib" in res.output
+
+
 def test_bench_json_contract_on_synthetic():
     res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:pingpong?seed=1",
                                    "--frames", "6", "--flow", "dis-ultrafast,farneback",

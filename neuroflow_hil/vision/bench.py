@@ -2,7 +2,9 @@
 
 Both modes see the same frames, one after the other per frame (so load on the machine hits them
 alike), with the same engine, settings and OpenCV thread count; the conventional mode is the
-plain full-frame call. Times are medians in ms over the frames after the warm-up; the ratios
+plain full-frame call. `cue_ms` is the cue stage inside the loop (after the flow engine and
+the tasks of the previous frame have had the caches); `cue_only_ms` the same stage run frame
+after frame on its own. Times are medians in ms over the frames after the warm-up; the ratios
 are medians of per-frame ratios (flow cost is linear in area, so the inference ratio should
 equal the median ROI area fraction; ratios of summed times are reported too); accuracies are
 means; a metric without ground truth is None.
@@ -62,6 +64,18 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     return out
 
 
+def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str, reps: int = 3) -> float:
+    """Median cue-stage time with nothing else running between frames (no flow engine
+    evicting the caches): the cost of the front end itself."""
+    times = []
+    with open_chip(chip_url) as chip:
+        pipe = Pipeline(make_engine(engine_name), chip=chip)
+        for _ in range(reps):
+            for prev, cur in zip(frames[:-1], frames[1:], strict=True):
+                times.append(pipe.cues(prev.image, cur.image).cue_ms)
+    return float(statistics.median(times))
+
+
 def bench_engine(
     frames: list[Frame],
     engine_name: str,
@@ -86,6 +100,7 @@ def bench_engine(
             if on_frame:
                 on_frame()
     neuro_engine.close()
+    hot = _cue_only_ms(frames, engine_name, chip_url)
     if not neuro_res:
         raise ConfigError("no frames left to measure after the warm-up")
     sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
@@ -108,6 +123,7 @@ def bench_engine(
     return {
         "cue_ms": _median([r.cue_ms for r in neuro_res]),
         "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
+        "cue_only_ms": hot,
         "roi_fraction": float(sum(fractions) / len(fractions)),
         "roi_fraction_median": _median(fractions),
         "recall": _mean(recalls),

@@ -83,6 +83,19 @@ class FrameResult:
         return self.cue_ms + self.inference_ms + self.tasks_ms
 
 
+@dataclass
+class CueResult:
+    rois: list[Roi]
+    task_rois: list[Roi]
+    chip: ChipStep
+    pulses: NDArray[np.float64]
+    timings_ms: dict[str, float]
+
+    @property
+    def cue_ms(self) -> float:
+        return sum(self.timings_ms.values())
+
+
 class Pipeline:
     """The per-frame loop. Keeps the previous frame; `step` is called once per frame."""
 
@@ -139,6 +152,26 @@ class Pipeline:
         if self._encoder is None:
             self._setup(shape)
 
+    def cues(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> CueResult:
+        """The cue stage alone on two grey frames (frame -> grid -> Eq. 1-3 -> chip step ->
+        Eq. 4 -> ROIs), timed; `step` calls it, the benchmark also times it on its own."""
+        if self.mode != "neuromorphic":
+            raise ConfigError("the conventional mode has no cue stage")
+        if self._encoder is None:
+            self._setup(prev.shape[:2])
+        assert self._encoder and self._array and self._cues
+        t0 = perf_counter()
+        enc = self._encoder.encode(prev, cur)
+        t1 = perf_counter()
+        step = self._array.step(enc.pulses)
+        t2 = perf_counter()
+        rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.row_step,
+                                                   enc.common_mode)
+        t3 = perf_counter()
+        timings = {"grid_encode": (t1 - t0) * 1e3, "chip": (t2 - t1) * 1e3,
+                   "cues": (t3 - t2) * 1e3}
+        return CueResult(rois, cores, step, enc.pulses, timings)
+
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
         self._prev = None
@@ -159,17 +192,10 @@ class Pipeline:
         rois: list[Roi] | None = None
         cores: list[Roi] | None = None
         if self.mode == "neuromorphic":
-            assert self._encoder and self._array and self._cues
-            t0 = perf_counter()
-            enc = self._encoder.encode(a, b)
-            t1 = perf_counter()
-            step = self._array.step(enc.pulses)
-            t2 = perf_counter()
-            rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.row_step,
-                                                         enc.common_mode)
-            t3 = perf_counter()
-            t["grid_encode"], t["chip"], t["cues"] = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
-            res.chip, res.pulses, res.rois, res.task_rois = step, enc.pulses, rois, cores
+            cue = self.cues(a, b)
+            t.update(cue.timings_ms)
+            rois, cores = cue.rois, cue.task_rois
+            res.chip, res.pulses, res.rois, res.task_rois = cue.chip, cue.pulses, rois, cores
             res.roi_fraction = roi_fraction(rois, frame.shape)
             t0 = perf_counter()
             flow = self.engine.calc_rois(a, b, rois)

@@ -8,8 +8,9 @@ Specs:
 - a folder of images, taken in sorted name order. A Middlebury-style folder (`frame10.png`,
   `frame11.png`, `flow10.flo`) gets its `.flo` ground truth attached to the matching frame.
 
-`gt` adds ground truth to a file/folder source: a folder of PNG masks (nonzero = moving)
-aligned with the frames in sorted order, or one `.flo` file for the first frame.
+`gt` adds ground truth to a video or folder source: a folder of PNG masks (nonzero = moving)
+aligned with the frames in sorted order, or (image folders) one `.flo` file for the first
+frame.
 
     with open_source("synthetic:vehicle?frames=30") as src:
         for frame in src:          # Frame: .image (grey uint8), .color, .gt, .index
@@ -78,8 +79,10 @@ class VideoSource(FrameSource):
     """A video file or a camera through OpenCV's VideoCapture."""
 
     def __init__(self, target: str | int, name: str, max_frames: int | None = None,
-                 settings: dict[int, float] | None = None) -> None:
+                 settings: dict[int, float] | None = None,
+                 masks: list[Path] | None = None) -> None:
         self.name = name
+        self._masks = masks or []  # ground-truth masks aligned with the frames
         self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
             what = f"camera {target}" if isinstance(target, int) else f"video {target}"
@@ -100,7 +103,12 @@ class VideoSource(FrameSource):
             if not ok:
                 return
             grey, color = _grey(img)
-            yield Frame(index=n, image=grey, color=color, time_s=n / self.fps)
+            gt = None
+            if n < len(self._masks):
+                gt = GroundTruth()
+                gt.mask = _read_mask(self._masks[n], grey.shape)
+                gt.boxes = _mask_boxes(gt.mask)
+            yield Frame(index=n, image=grey, color=color, gt=gt, time_s=n / self.fps)
             n += 1
 
     def __len__(self) -> int:
@@ -140,9 +148,7 @@ class FolderSource(FrameSource):
                     raise ConfigError(f"ground-truth flow file not found: {g}")
                 self._flo = {0: g}
             elif g.is_dir():
-                self._masks = sorted(p for p in g.iterdir() if p.suffix.lower() == ".png")
-                if not self._masks:
-                    raise ConfigError(f"no PNG masks in ground-truth folder {g}")
+                self._masks = _mask_files(g)
             else:
                 raise ConfigError(f"ground truth must be a .flo file or a folder of PNG masks: {g}")
 
@@ -165,15 +171,26 @@ class FolderSource(FrameSource):
                                   f"the frame is {shape[1]}x{shape[0]}")
             gt.flow, gt.flow_valid, known = flow, valid, True
         if i < len(self._masks):
-            m = cv2.imread(str(self._masks[i]), cv2.IMREAD_GRAYSCALE)
-            if m is None or m.shape != shape[:2]:
-                raise ConfigError(f"mask {self._masks[i]} is unreadable or not frame-sized")
-            gt.mask, known = m > 0, True
+            gt.mask, known = _read_mask(self._masks[i], shape), True
             gt.boxes = _mask_boxes(gt.mask)
         return gt if known else None
 
     def __len__(self) -> int:
         return len(self.files)
+
+
+def _mask_files(folder: Path) -> list[Path]:
+    masks = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".png")
+    if not masks:
+        raise ConfigError(f"no PNG masks in ground-truth folder {folder}")
+    return masks
+
+
+def _read_mask(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if m is None or m.shape != shape[:2]:
+        raise ConfigError(f"mask {path} is unreadable or not frame-sized ({shape[1]}x{shape[0]})")
+    return m > 0
 
 
 def _mask_boxes(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
@@ -252,8 +269,12 @@ def open_source(spec: str, gt: str | None = None, max_frames: int | None = None)
     if path.is_dir():
         return FolderSource(path, gt, max_frames)
     if path.is_file():
+        masks = None
         if gt:
-            raise ConfigError("--gt applies to image folders (masks or .flo), not to videos")
-        return VideoSource(str(path), spec, max_frames)
+            g = Path(gt).expanduser()
+            if not g.is_dir():
+                raise ConfigError(f"ground truth for a video must be a folder of PNG masks: {g}")
+            masks = _mask_files(g)
+        return VideoSource(str(path), spec, max_frames, masks=masks)
     raise ConfigError(f"frame source not found: {spec!r} (a video, an image folder, camera:N "
                       f"or synthetic:{'|'.join(KINDS)})")
