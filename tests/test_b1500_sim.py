@@ -274,3 +274,21 @@ def test_sweep_abort_at_compliance_like_the_instrument(served):
         assert all(not r.status for r in got[:first])
     finally:
         b.close()
+
+
+def test_switching_retention_endurance_through_instrument_agree_with_sim():
+    """Fig. 2e, 2h and 2g on sim:// and through the simulated B1500A (same device)."""
+
+    def measure(chip) -> tuple[float, float, float, float]:
+        sw = protocols.switching(chip).delta_a
+        ret = protocols.retention(chip, "high", times_s=[1.0, 1e2, 1e4]).current_a[:, 0, 0]
+        end = protocols.endurance(chip, cycles=400, read_every=100)
+        return sw, float(ret[-1] / ret[0]), float(end.high_a[-1].item()), float(end.low_a[-1].item())
+
+    ref = measure(SimChip("sim://?rows=1&cols=1", rows=1, cols=1, seed=5))
+    with B1500Server(_sim(seed=5)) as srv, open_chip(f"visa://{srv.resource}") as chip:
+        via = measure(chip)
+    assert via[0] == pytest.approx(ref[0], rel=0.15)  # switching step, ~60 uA
+    assert via[1] == pytest.approx(ref[1], rel=0.1)  # retained fraction after 1e4 s
+    assert via[2] == pytest.approx(ref[2], rel=0.3) and via[3] == pytest.approx(ref[3], rel=0.5)
+    assert via[2] > 1e3 * via[3]  # both endurance states kept far apart
