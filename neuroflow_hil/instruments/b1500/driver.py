@@ -153,7 +153,8 @@ class B1500:
     def _drain_errors(self) -> None:
         """Errors a previous session left in the queue are not ours: read them away."""
         for _ in range(ERROR_QUEUE_DEPTH):
-            if self._io(self.resource.query, cmd.error_query()).strip().startswith(("+0", "0")):
+            reply = self._io(self.resource.query, cmd.error_query())
+            if re.match(r"^\s*[+-]?0+\s*,", reply):
                 return
         raise InstrumentError("the B1500 error queue does not empty")
 
@@ -230,6 +231,9 @@ class B1500:
     def _timeout(self, seconds: float) -> Iterator[None]:
         """Long instrument operations (sweeps, PA) need a VISA timeout beyond their length."""
         old = self.resource.timeout
+        if old is None:  # already waits forever
+            yield
+            return
         self.resource.timeout = max(old, int((seconds + 10.0) * 1000))
         try:
             yield
