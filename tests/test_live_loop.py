@@ -185,3 +185,35 @@ def test_show_without_a_window_falls_back_with_a_message(
                  LiveOptions(show=True, fps=25.0), say=said.append)
     assert len(said) == 1 and "running headless" in said[0] and why in said[0]
     assert count_video_frames(tmp_path / "demo.mp4") == 2
+
+
+def test_second_ctrl_c_breaks_out_of_a_stuck_step(tmp_path: Path) -> None:
+    import os
+    import signal
+    import threading
+
+    class StuckOnFourth(CellStep):
+        def __call__(self, frame: np.ndarray) -> StepView:
+            if self.calls == 3:
+                time.sleep(300)  # a chip call that never returns
+            self.calls += 1
+            return super().__call__(frame)
+
+    def interrupt_twice() -> None:
+        log = tmp_path / "frames.jsonl"
+        while not log.exists() or len(log.read_text().splitlines()) < 3:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)  # first: "stop after this frame"
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGINT)  # second: "now"
+
+    with SimChip() as chip:
+        step = StuckOnFourth(chip)
+        step.calls = 0
+        t = threading.Thread(target=interrupt_twice, daemon=True)
+        t.start()
+        report = run_live(moving_square(10), step, chip, tmp_path, say=lambda s: None)
+        t.join()
+    assert report.reason == "interrupted" and "twice" in report.summary["stop_detail"]
+    assert count_video_frames(tmp_path / "demo.mp4") == 3 == len(_log(tmp_path))
+    assert _summary(tmp_path)["chip_state"] == "safe"
