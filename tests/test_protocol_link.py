@@ -44,8 +44,8 @@ def test_frames_survive_garbage_between_them(pty_pair):
     os.write(master, b"\x05\x01\x00" + b"\x09\x01\x02\x00")
     for b in bodies:
         os.write(master, encode_frame(b))
-    got = [ch.recv(1.0) for _ in bodies]
-    assert got == bodies
+    got = [ch.recv(1.0) for _ in range(len(bodies) + 2)]
+    assert got == [b"", b""] + bodies  # each damaged frame is reported, then skipped
     assert ch.bad_frames == 2
     assert ch.recv(0.01) is None
 
@@ -55,7 +55,7 @@ def test_lost_delimiter_costs_one_frame_not_the_stream(pty_pair):
     ch = FrameChannel(link, gap_s=0.01)
     broken = encode_frame(b"first")[:-1]  # its delimiter is lost
     os.write(master, broken)
-    assert ch.recv(1.0) is None  # the silence inside the frame gives it up
+    assert ch.recv(1.0) == b""  # the silence inside the frame gives it up
     os.write(master, encode_frame(b"second"))
     assert ch.recv(1.0) == b"second"
 
@@ -64,7 +64,7 @@ def test_endless_garbage_does_not_grow_buffer(pty_pair):
     master, link = pty_pair
     ch = FrameChannel(link, max_encoded=512, gap_s=0.05)
     os.write(master, b"\x07" * 3000)
-    assert ch.recv(0.5) is None
+    assert ch.recv(0.5) == b""
     assert ch.bad_frames >= 1
     assert len(ch._buf) == 0
     os.write(master, encode_frame(b"ok"))

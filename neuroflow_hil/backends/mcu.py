@@ -34,6 +34,7 @@ from neuroflow_hil.driver.registry import query_params
 from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.client import ProtocolClient
 from neuroflow_hil.protocol.codec import Hello, Info, MsgType
+from neuroflow_hil.protocol.errors import AbortedError
 from neuroflow_hil.protocol.framing import FrameChannel
 from neuroflow_hil.protocol.link import ByteLink, open_serial_link
 
@@ -120,10 +121,12 @@ class McuChip(Chip):
         if retries < 0:
             raise ConfigError(f"retries must be 0 or more, got {retries!r}")
         self.link = link
-        self.channel = FrameChannel(link)
+        # A lost delimiter shows as silence inside a frame; give that up well before the timeout.
+        self.channel = FrameChannel(link, gap_s=min(0.02, timeout_s / 2))
         self.client = ProtocolClient(self.channel, timeout_s, retries, name=link.name)
         self._hb_thread: threading.Thread | None = None
         self._hb_stop = threading.Event()
+        self._unconfirmed = 0  # pulse frames whose request failed: applied or not, unknown
         try:
             self.hello = self._hello()
             self.fw_info = codec.parse_info(self.client.request(MsgType.INFO).payload)
@@ -262,16 +265,27 @@ class McuChip(Chip):
         return float(active.max()) if active.size else 0.0
 
     def _account(self, frames_applied: int, pulses: int) -> None:
-        expected = (self.frames_applied + pulses) & 0xFFFFFFFF
+        delta = (frames_applied - self.frames_applied) & 0xFFFFFFFF
         self.frames_applied = frames_applied
-        if frames_applied != expected:
+        # A request that raised may still have been applied (e.g. only its reply was lost);
+        # the caller was told, so those frames may show up here without being an error.
+        if not pulses <= delta <= pulses + self._unconfirmed:
+            self._unconfirmed = 0
             raise FrameAccountingError(
-                f"the board's applied-frame counter is {frames_applied}, expected {expected}: "
-                "a pulse frame was lost or applied twice"
+                f"the board's applied-frame counter moved by {delta} for {pulses} pulse "
+                "frame(s): a pulse frame was lost or applied twice"
             )
+        self._unconfirmed = 0
+
+    def _pulse_request(self, type_: int, payload: bytes, op_time_s: float) -> codec.Frame:
+        try:
+            return self.client.request(type_, payload, op_time_s)
+        except (ChipConnectionError, AbortedError):
+            self._unconfirmed += 1
+            raise
 
     def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None:
-        reply = self.client.request(
+        reply = self._pulse_request(
             MsgType.PULSE, self._pulse_payload(amps, widths), self._longest(amps, widths)
         )
         self._account(codec.parse_pulse_reply(reply.payload).frames_applied, 1)
@@ -291,7 +305,7 @@ class McuChip(Chip):
         payload = codec.read_bias(
             int(codec.volts_to_mv(vds_v)), int(codec.volts_to_mv(vgs_v))
         ) + self._pulse_payload(amps, widths)
-        reply = self.client.request(MsgType.PULSE_READ, payload, self._longest(amps, widths))
+        reply = self._pulse_request(MsgType.PULSE_READ, payload, self._longest(amps, widths))
         return self._readout(reply.payload, 1)
 
     def _sweep_transfer(

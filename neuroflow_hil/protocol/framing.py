@@ -46,11 +46,13 @@ class FrameChannel:
         self.link.write(data)
 
     def discard(self) -> None:
+        """Forget everything received so far (before a new session)."""
         self._buf.clear()
         self.link.discard_input()
 
     def recv(self, timeout_s: float) -> bytes | None:
-        """The next well-formed COBS frame body, or None when nothing complete arrived in time."""
+        """The next frame body; b"" for a damaged one (invalid COBS, overlong, or cut short by
+        silence), so the caller can ask again at once; None when nothing arrived in time."""
         buf = self._buf
         deadline = monotonic() + timeout_s
         while True:
@@ -63,10 +65,12 @@ class FrameChannel:
                         return cobs.decode(encoded)
                     except cobs.DecodeError:
                         self.bad_frames += 1
+                        return b""
                 end = buf.find(0)
             if len(buf) > self.max_encoded:
                 buf.clear()
                 self.bad_frames += 1
+                return b""
             left = deadline - monotonic()
             if left <= 0:
                 return None
@@ -77,4 +81,4 @@ class FrameChannel:
                 # Silence in the middle of a frame: its delimiter was lost on the way.
                 buf.clear()
                 self.bad_frames += 1
-                return None
+                return b""

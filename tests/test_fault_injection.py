@@ -1,0 +1,115 @@
+"""The driver against the host-port firmware on a real pty, through a fault-injecting port.
+
+Checks the Must-show claim: over 10,000 pulse-and-read frames at 1 % byte corruption (both
+directions) the driver recovers every time, no pulse frame is applied twice or lost — counted
+by the firmware's applied-frame counter *and* by the analog bridge, which sees every physical
+pulse — and whatever failure reaches the caller is a clear `ChipError`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import serial
+
+from neuroflow_hil.backends.mcu import McuChip
+from neuroflow_hil.driver.errors import ChipConnectionError, ChipError
+from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.protocol.faults import FaultRates, FaultyPort
+from neuroflow_hil.protocol.link import PortLink
+
+
+@pytest.fixture(scope="module")
+def board():
+    with emulation(kind="host", seed=3) as em:
+        yield em
+
+
+def _faulty_chip(em, rates: FaultRates, seed: int, retries: int, timeout_s: float = 0.01):
+    port = serial.serial_for_url(em.url, timeout=0.002)
+    faulty = FaultyPort(port, rates, seed=seed)
+    chip = McuChip.open_link(
+        PortLink(faulty, name=em.url), f"serial://{em.url}",
+        {"retries": retries, "timeout": timeout_s, "heartbeat": 0},
+    )
+    return chip, faulty
+
+
+def _pulses(shape, n: int) -> np.ndarray:
+    """Alternating small +/- frames: every frame moves the devices a little, none saturates."""
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    return sign[:, None, None] * np.full((n, *shape), 2.0)
+
+
+def test_10000_frames_at_1_percent_corruption(board):
+    model = board.bridge.board_model
+    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=11, retries=200)
+    try:
+        n = 10_000
+        start_fw = chip.status().frames_applied
+        start_phys = model.pulse_count
+        for amps in _pulses(chip.shape, n):
+            cur = chip.pulse_and_read(amps, 1e-5)
+            assert cur.shape == chip.shape and np.all(np.isfinite(cur))
+        faulty.enabled = False
+        st = chip.status()
+        assert st.frames_applied - start_fw == n
+        assert model.pulse_count - start_phys == n
+        stats = chip.client.stats
+        # the faults really happened and really were recovered from
+        assert faulty.counts.corrupted > 0.005 * faulty.counts.bytes_seen
+        assert stats.sends > 1.5 * stats.requests
+        assert st.rx_crc_errors + st.rx_framing_errors > 0
+        assert st.retries_served > 0  # re-sent frames the firmware answered from its cache
+        print(
+            f"\n{n} frames: {stats.sends} sends, {stats.timeouts} timeouts, "
+            f"{stats.garbled_replies} garbled replies, {stats.garbled_requests} garbled requests, "
+            f"{st.retries_served} served from the retry cache, {faulty.counts}"
+        )
+    finally:
+        chip.close()
+
+
+def test_drops_duplicates_and_delays(board):
+    model = board.bridge.board_model
+    rates = FaultRates(corrupt=0.002, drop=0.002, duplicate=0.002, delay=0.01, delay_s=0.004)
+    chip, faulty = _faulty_chip(board, rates, seed=5, retries=30)
+    try:
+        n = 1000
+        start_phys = model.pulse_count
+        start_fw = chip.frames_applied
+        for amps in _pulses(chip.shape, n):
+            chip.pulse_and_read(amps, 1e-5)
+        faulty.enabled = False
+        assert chip.status().frames_applied - start_fw == n
+        assert model.pulse_count - start_phys == n
+        c = faulty.counts
+        assert c.dropped and c.duplicated and c.delayed and c.corrupted
+    finally:
+        chip.close()
+
+
+def test_failures_the_caller_sees_are_clear_and_accounted(board):
+    """Too few retries for the fault rate: some calls fail, each with a `ChipConnectionError`;
+    the frames that did reach the devices are exactly the successes plus some of the failures."""
+    model = board.bridge.board_model
+    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=2, retries=0)
+    ok = failed = 0
+    try:
+        start_phys = model.pulse_count
+        for amps in _pulses(chip.shape, 300):
+            try:
+                chip.pulse_and_read(amps, 1e-5)
+                ok += 1
+            except ChipError as exc:
+                assert isinstance(exc, ChipConnectionError), repr(exc)
+                assert "did not answer PULSE_READ" in str(exc)
+                failed += 1
+        faulty.enabled = False
+        applied = model.pulse_count - start_phys
+        assert ok > 0 and failed > 0
+        assert ok <= applied <= ok + failed
+        # the driver's own count catches up with the board's at the next good reply
+        assert chip.status().frames_applied - chip.frames_applied in range(0, failed + 1)
+    finally:
+        chip.close()
