@@ -64,7 +64,7 @@ def test_core_unit_tests_pass_under_asan_and_ubsan() -> None:
         libs = subprocess.run(["ldd", str(exe)], capture_output=True, text=True).stdout
         assert "libasan" in libs and "libubsan" in libs, exe
     results = re.findall(r"(\d+) checks, (\d+) failed", out)
-    assert len(results) >= 5, out[-2000:]  # codec, dispatch, duty, retry, watchdog
+    assert len(results) >= 6, out[-2000:]  # codec, dispatch, duty, faults, retry, watchdog
     assert all(int(failed) == 0 and int(checks) > 0 for checks, failed in results)
 
 
