@@ -254,12 +254,27 @@ class _Firmware:
 
     def send(self, op: int, dev: int, payload: bytes = b"", dt_ns: int = 0) -> None:
         self.t_ns += dt_ns
-        self.sock.sendall(struct.pack("<BBHQ", op, dev, len(payload), self.t_ns) + payload)
+        varint, dt = b"", dt_ns
+        while True:
+            b, dt = dt & 0x7F, dt >> 7
+            varint += bytes([b | (0x80 if dt else 0)])
+            if not dt:
+                break
+        self.sock.sendall(bytes([op << 4 | dev, len(payload)]) + varint + payload)
 
     def reply(self) -> bytes:
-        head = self._exact(4)
-        _, _, n = struct.unpack("<BBH", head)
+        _, n = self._exact(2)
         return self._exact(n)
+
+    def hello(self) -> bytes:
+        self.send(0, 0, b"NFAB\x02\x00")
+        return self.reply()
+
+    def spans(self) -> None:
+        """SoftSpan +-15 V on the gate DAC, +-10 V on the bias DAC (power-on is 0..5 V)."""
+        for ch in range(16):
+            self.send(1, 0, bytes([0x10 + ch, 0, 4]))
+        self.send(1, 1, bytes([0x10, 0, 3]))
 
     def _exact(self, n: int) -> bytes:
         buf = b""
@@ -285,8 +300,8 @@ def test_bridge_answers_datasheet_words_with_the_sim_physics() -> None:
     board = load_board("neuroflow-r1")  # serpentine channel map: cell != channel
     with BridgeServer(board, seed=5) as bridge:
         fw = _Firmware(bridge.port)
-        fw.send(0, 0, b"NFAB\x01\x00")
-        assert fw.reply() == b"NFAB\x01\x00\x10"
+        assert fw.hello() == b"NFAB\x02\x00\x10"
+        fw.spans()
         for ch in range(16):
             fw.dac(0, ch, -7.5 if ch == 4 else 0.0, -15.0, 15.0)
         fw.dac(1, 0, 1.0, -10.0, 10.0)
@@ -328,8 +343,8 @@ def test_bridge_answers_datasheet_words_with_the_sim_physics() -> None:
 def test_bridge_reuses_a_reading_while_the_firmware_autoranges() -> None:
     with BridgeServer(load_board("qemu-mps2"), seed=2) as bridge:
         fw = _Firmware(bridge.port)
-        fw.send(0, 0, b"NFAB\x01\x00")
-        fw.reply()
+        fw.hello()
+        fw.spans()
         fw.dac(1, 0, 1.0, -10.0, 10.0)
         per_gain = []
         for g in range(4):
@@ -350,6 +365,7 @@ def test_bridge_reuses_a_reading_while_the_firmware_autoranges() -> None:
 def test_bridge_rejects_a_malformed_frame_with_a_clear_error() -> None:
     with BridgeServer(load_board("qemu-mps2"), seed=0) as bridge:
         fw = _Firmware(bridge.port)
+        fw.hello()
         fw.send(1, 0, b"\x40\x00")  # LTC2688 frames are 3 bytes
         assert fw.sock.recv(1) == b""  # the bridge hangs up
     assert bridge.errors and "3 bytes" in bridge.errors[0]

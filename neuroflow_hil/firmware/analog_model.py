@@ -43,10 +43,11 @@ class AppliedPulse:
 class Ltc2688:
     """Register state of one LTC2688 (16 channels, input and DAC registers, SoftSpan)."""
 
-    def __init__(self, span: int = 4) -> None:
-        self.input = [0x8000] * 16
-        self.dac = [0x8000] * 16
-        self.setting = [span] * 16
+    def __init__(self) -> None:
+        # power-on state per datasheet: span 0..5 V, code 0 (0 V); firmware must set the span
+        self.input = [0] * 16
+        self.dac = [0] * 16
+        self.setting = [0] * 16
         self.regs: dict[int, int] = {}
         self._readback = b"\x00\x00\x00"
 
@@ -112,8 +113,8 @@ class AnalogBoard:
         cells = hw.cell_of_channel()
         self._cell_rows = np.array([cells[ch][0] for ch in range(self.n)])
         self._cell_cols = np.array([cells[ch][1] for ch in range(self.n)])
-        self.gate_dac = Ltc2688(hw.gate_dac.span_code)
-        self.bias_dac = Ltc2688(hw.bias_dac.span_code)
+        self.gate_dac = Ltc2688()
+        self.bias_dac = Ltc2688()
         self.switch_word = 0
         self.gain_index = [0] * self.n
         self._gains = np.array(hw.tia.gains_v_per_a)

@@ -33,22 +33,55 @@ from neuroflow_hil.physics.fgt import FloatingGateArray
 log = logging.getLogger(__name__)
 
 OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP = range(6)
-REPLY = 0x80
 MAGIC = b"NFAB"
-VERSION = 1
-MAX_PAYLOAD = 1024
-_HEADER = struct.Struct("<BBHQ")
-_REPLY_HEADER = struct.Struct("<BBH")
+VERSION = 2
 
 
-def _recv_exact(sock: socket.socket, n: int) -> bytes | None:
-    buf = bytearray()
-    while len(buf) < n:
-        chunk = sock.recv(n - len(buf))
+class _Reader:
+    """Buffered reads from the firmware: one recv() serves many small frames."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.buf = bytearray()
+        self.pos = 0
+
+    def _fill(self) -> bool:
+        if self.pos:
+            del self.buf[: self.pos]
+            self.pos = 0
+        chunk = self.sock.recv(65536)
         if not chunk:
-            return None
-        buf += chunk
-    return bytes(buf)
+            return False
+        self.buf += chunk
+        return True
+
+    def byte(self) -> int | None:
+        while self.pos >= len(self.buf):
+            if not self._fill():
+                return None
+        self.pos += 1
+        return self.buf[self.pos - 1]
+
+    def take(self, n: int) -> bytes | None:
+        while len(self.buf) - self.pos < n:
+            if not self._fill():
+                return None
+        out = bytes(self.buf[self.pos : self.pos + n])
+        self.pos += n
+        return out
+
+    def varint(self) -> int | None:
+        value = shift = 0
+        while True:
+            b = self.byte()
+            if b is None:
+                return None
+            value |= (b & 0x7F) << shift
+            if not b & 0x80:
+                return value
+            shift += 7
+            if shift > 63:
+                raise BridgeProtocolError("time delta varint longer than 64 bits")
 
 
 class BridgeServer:
@@ -107,9 +140,9 @@ class BridgeServer:
             self.connections += 1
             try:
                 self.serve_connection(conn)
-            except (BridgeProtocolError, OSError) as exc:
+            except Exception as exc:  # noqa: BLE001 - the thread must not die silently
                 if not self._stop.is_set():
-                    self.errors.append(str(exc))
+                    self.errors.append(f"{type(exc).__name__}: {exc}")
                     log.error("analog bridge: %s", exc)
             finally:
                 conn.close()
@@ -118,26 +151,31 @@ class BridgeServer:
     def serve_connection(self, conn: socket.socket) -> None:
         """Answer frames until the firmware hangs up."""
         board = self.board_model
+        rd = _Reader(conn)
+        t_ns = 0
         while True:
-            head = _recv_exact(conn, _HEADER.size)
+            head = rd.take(2)
             if head is None:
                 return
-            op, dev, n, t_ns = _HEADER.unpack(head)
-            if n > MAX_PAYLOAD:
-                raise BridgeProtocolError(f"frame payload of {n} bytes exceeds {MAX_PAYLOAD}")
-            payload = _recv_exact(conn, n) if n else b""
+            dt = rd.varint()
+            if dt is None:
+                return
+            tag, n = head
+            op, dev = tag >> 4, tag & 0x0F
+            payload = rd.take(n) if n else b""
             if payload is None:
                 return
+            t_ns += dt
             if op == OP_SPI_WRITE:
                 board.spi(dev, payload, t_ns)
             elif op == OP_SPI_XFER:
-                self._reply(conn, op, dev, board.spi(dev, payload, t_ns))
+                self._reply(conn, tag, board.spi(dev, payload, t_ns))
             elif op == OP_GPIO_SET:
                 if n != 1:
                     raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
                 board.gpio_set(dev, payload[0], t_ns)
             elif op == OP_GPIO_GET:
-                self._reply(conn, op, dev, bytes([board.gpio_get(dev, t_ns)]))
+                self._reply(conn, tag, bytes([board.gpio_get(dev, t_ns)]))
             elif op == OP_SKIP:
                 if n != 8:
                     raise BridgeProtocolError("SKIP payload must be 8 bytes")
@@ -145,15 +183,19 @@ class BridgeServer:
             elif op == OP_HELLO:
                 if payload[:4] != MAGIC:
                     raise BridgeProtocolError(f"HELLO without magic: {payload!r}")
+                version = int.from_bytes(payload[4:6], "little")
+                if version != VERSION:
+                    raise BridgeProtocolError(
+                        f"firmware speaks bridge version {version}, this bridge {VERSION}"
+                    )
                 board.hello(t_ns)
-                answer = MAGIC + struct.pack("<HB", VERSION, board.n)
-                self._reply(conn, op, dev, answer)
+                self._reply(conn, tag, MAGIC + struct.pack("<HB", VERSION, board.n))
             else:
-                raise BridgeProtocolError(f"unknown bridge op 0x{op:02x}")
+                raise BridgeProtocolError(f"unknown bridge op {op}")
 
     @staticmethod
-    def _reply(conn: socket.socket, op: int, dev: int, data: bytes) -> None:
-        conn.sendall(_REPLY_HEADER.pack(op | REPLY, dev, len(data)) + data)
+    def _reply(conn: socket.socket, tag: int, data: bytes) -> None:
+        conn.sendall(bytes([tag, len(data)]) + data)
 
 
 @click.command()

@@ -184,6 +184,7 @@ def _qemu(bridge: BridgeServer, cpu: str, timeout_s: float) -> Iterator[tuple[st
                 return
             err = _stderr_tail(proc)
             if "in use" not in err:
+                err = "; ".join(filter(None, [err, *bridge.errors[-2:]]))
                 raise ChipConnectionError(
                     f"firmware under QEMU did not answer HELLO within {timeout_s:g} s"
                     + (f": {err}" if err else "")
@@ -234,7 +235,7 @@ def _host(bridge: BridgeServer, timeout_s: float) -> Iterator[tuple[str, int]]:
         if not _hello_over(read_some, lambda b: os.write(slave, b), time.monotonic() + timeout_s):
             raise ChipConnectionError(
                 f"host-port firmware did not answer HELLO within {timeout_s:g} s"
-                + (f": {_stderr_tail(proc)}" if proc.poll() is not None else "")
+                + "".join(f": {e}" for e in [_stderr_tail(proc), *bridge.errors[-2:]] if e)
             )
         # the slave stays open here so the pty never hangs up between users
         yield path, proc.pid

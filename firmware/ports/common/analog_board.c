@@ -8,6 +8,9 @@
 static const uint8_t channel_of_cell[NF_BOARD_ROWS * NF_BOARD_COLS] = NF_CHANNEL_OF_CELL;
 static const float tia_gain[NF_TIA_GAIN_COUNT] = NF_TIA_GAINS_V_PER_A;
 static uint32_t switch_mask;
+/* Last code written to each gate DAC channel (-1: unknown, write it). The DAC holds its code,
+ * so rewriting an unchanged one only costs SPI time (and bridge bytes on emulated boards). */
+static int32_t gate_code[NF_BOARD_CHANNELS];
 
 #define ADC_PER NF_ADC_CHANNELS_PER_DEVICE
 #define ADC_BUSY_POLLS 1000u
@@ -28,7 +31,11 @@ int nf_board_set_gate_mv(uint8_t channel, int32_t mv)
     if (channel >= NF_BOARD_CHANNELS || mv > NF_LIMIT_VGS_MAX_ABS_MV || mv < -NF_LIMIT_VGS_MAX_ABS_MV) {
         return -1;
     }
-    nf_ltc2688_write(NF_DEV_GATE_DAC, channel, nf_ltc2688_code(mv, NF_DAC_SPAN_MIN_MV, NF_DAC_SPAN_MAX_MV), 1);
+    uint16_t code = nf_ltc2688_code(mv, NF_DAC_SPAN_MIN_MV, NF_DAC_SPAN_MAX_MV);
+    if (gate_code[channel] != (int32_t)code) {
+        nf_ltc2688_write(NF_DEV_GATE_DAC, channel, code, 1);
+        gate_code[channel] = code;
+    }
     return 0;
 }
 
@@ -44,8 +51,12 @@ int nf_board_set_vds_mv(int32_t mv)
 
 void nf_board_safe(void)
 {
-    /* Switches first: the gates go to 0 V at once, whatever the DACs still hold. */
+    /* Switches first: the gates go to 0 V at once, whatever the DACs still hold. And every
+     * DAC code is written again, not trusted from the cache: this is the path of last resort. */
     nf_board_set_switches(0);
+    for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
+        gate_code[ch] = -1;
+    }
     for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         nf_board_set_gate_mv(ch, 0);
     }
@@ -94,6 +105,9 @@ uint8_t nf_board_channel_of_cell(uint8_t row, uint8_t col)
 
 void nf_board_init(void)
 {
+    for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
+        gate_code[ch] = -1;
+    }
     for (uint8_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         nf_ltc2688_set_span(NF_DEV_GATE_DAC, ch, NF_DAC_SPAN_CODE);
     }

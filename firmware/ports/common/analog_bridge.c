@@ -6,6 +6,8 @@
 
 static uint32_t bridge_errors;
 
+static uint64_t last_t_ns;
+
 static void put_le(uint8_t *p, uint64_t v, int n)
 {
     for (int i = 0; i < n; i++) {
@@ -13,28 +15,34 @@ static void put_le(uint8_t *p, uint64_t v, int n)
     }
 }
 
-static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint16_t n)
+static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n)
 {
-    uint8_t head[12];
-    head[0] = op;
-    head[1] = dev;
-    put_le(&head[2], n, 2);
-    put_le(&head[4], nf_bridge_port_time_ns(), 8);
-    nf_bridge_port_write(head, sizeof head);
+    uint8_t head[2 + 10];
+    uint64_t now = nf_bridge_port_time_ns();
+    uint64_t dt = now > last_t_ns ? now - last_t_ns : 0; /* never backwards */
+    last_t_ns += dt;
+    uint16_t k = 0;
+    head[k++] = (uint8_t)((op << 4) | (dev & 0x0Fu));
+    head[k++] = n;
+    do { /* LEB128 */
+        uint8_t b = (uint8_t)(dt & 0x7Fu);
+        dt >>= 7;
+        head[k++] = dt ? (uint8_t)(b | 0x80u) : b;
+    } while (dt);
+    nf_bridge_port_write(head, k);
     if (n) {
         nf_bridge_port_write(payload, n);
     }
 }
 
-/* Reads the answer to `op` into rx (n bytes); a mismatching answer counts an error and
+/* Reads the answer to (op, dev) into rx (n bytes); a mismatching answer counts an error and
  * leaves zeros, so a confused bridge reads as "no current", never as a gate command. */
-static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint16_t n)
+static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint8_t n)
 {
-    uint8_t head[4];
+    uint8_t head[2];
     nf_bridge_port_read(head, sizeof head);
-    uint16_t len = (uint16_t)(head[2] | (head[3] << 8));
-    int ok = head[0] == (op | NF_BRIDGE_REPLY) && head[1] == dev && len == n;
-    for (uint16_t i = 0; i < len; i++) {
+    int ok = head[0] == (uint8_t)((op << 4) | (dev & 0x0Fu)) && head[1] == n;
+    for (uint16_t i = 0; i < head[1]; i++) {
         uint8_t b;
         nf_bridge_port_read(&b, 1);
         if (ok) {
@@ -53,13 +61,24 @@ static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint16_t n)
 
 void nf_spi_write(uint8_t dev, const uint8_t *tx, uint16_t n)
 {
-    send_frame(NF_BRIDGE_OP_SPI_WRITE, dev, tx, n);
+    if (n <= NF_BRIDGE_MAX_PAYLOAD) {
+        send_frame(NF_BRIDGE_OP_SPI_WRITE, dev, tx, (uint8_t)n);
+    } else {
+        bridge_errors++; /* no analog part takes a frame this long */
+    }
 }
 
 void nf_spi_xfer(uint8_t dev, const uint8_t *tx, uint8_t *rx, uint16_t n)
 {
-    send_frame(NF_BRIDGE_OP_SPI_XFER, dev, tx, n);
-    recv_reply(NF_BRIDGE_OP_SPI_XFER, dev, rx, n);
+    if (n > NF_BRIDGE_MAX_PAYLOAD) {
+        bridge_errors++;
+        for (uint16_t i = 0; i < n; i++) {
+            rx[i] = 0;
+        }
+        return;
+    }
+    send_frame(NF_BRIDGE_OP_SPI_XFER, dev, tx, (uint8_t)n);
+    recv_reply(NF_BRIDGE_OP_SPI_XFER, dev, rx, (uint8_t)n);
 }
 
 void nf_gpio_set(uint8_t line, int level)
@@ -80,6 +99,7 @@ int nf_bridge_hello(uint8_t *channels)
 {
     static const uint8_t hello[6] = {'N', 'F', 'A', 'B', NF_BRIDGE_VERSION, 0};
     uint8_t ans[7];
+    last_t_ns = 0; /* a new connection counts time from the firmware's clock 0 */
     send_frame(NF_BRIDGE_OP_HELLO, 0, hello, sizeof hello);
     if (recv_reply(NF_BRIDGE_OP_HELLO, 0, ans, sizeof ans) != 0) {
         return -1;

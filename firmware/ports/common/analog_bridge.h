@@ -11,9 +11,8 @@
 #define NF_BRIDGE_OP_GPIO_SET 0x03u
 #define NF_BRIDGE_OP_GPIO_GET 0x04u
 #define NF_BRIDGE_OP_SKIP 0x05u
-#define NF_BRIDGE_REPLY 0x80u
-#define NF_BRIDGE_VERSION 1u
-#define NF_BRIDGE_MAX_PAYLOAD 1024u
+#define NF_BRIDGE_VERSION 2u
+#define NF_BRIDGE_MAX_PAYLOAD 255u
 
 /* supplied by the port */
 void nf_bridge_port_write(const uint8_t *buf, uint16_t n);

@@ -7,9 +7,21 @@
 #include "hal.h"
 
 static bool gate_fault;
+static bool board_ready;
+
+/* The first analog call sets up the parts (spans, gains, everything at 0 V): the core's own
+ * init reaches the hardware only through these functions, so no port can forget it. */
+static void ready(void)
+{
+    if (!board_ready) {
+        board_ready = true;
+        nf_board_init();
+    }
+}
 
 void hal_gate_set_mv(uint16_t channel, int32_t mv)
 {
+    ready();
     if (mv != 0) {
         nf_port_hold_clock(); /* the core takes the pulse start time after staging the DACs */
     }
@@ -31,6 +43,7 @@ __attribute__((weak)) void nf_port_hold_clock(void)
 
 void hal_switch_set(const uint8_t *closed)
 {
+    ready();
     uint32_t mask = 0;
     for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS && ch < 32; ch++) {
         if (closed[ch / 8] >> (ch % 8) & 1u) {
@@ -45,6 +58,7 @@ void hal_switch_set(const uint8_t *closed)
 
 void hal_bias_set_mv(int32_t mv)
 {
+    ready();
     if (nf_board_set_vds_mv(mv) != 0) {
         gate_fault = true;
         nf_board_set_vds_mv(0);
@@ -53,11 +67,13 @@ void hal_bias_set_mv(int32_t mv)
 
 void hal_tia_set_gains(const uint8_t *gain_index)
 {
+    ready();
     nf_board_set_gains(gain_index);
 }
 
 bool hal_adc_convert(int32_t *codes)
 {
+    ready();
     int16_t raw[NF_BOARD_CHANNELS];
     if (nf_board_convert(raw) != 0) {
         return false;

@@ -150,7 +150,7 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
 
 void nf_bridge_port_read(uint8_t *buf, uint16_t n)
 {
-    nf_uart_read_blocking(NF_UART1_BASE, buf, n);
+    nf_uart1_read_blocking(buf, n);
 }
 
 uint64_t nf_bridge_port_time_ns(void)
@@ -175,7 +175,7 @@ static void clocks_init(void)
 
 int main(void)
 {
-    nf_uart_init(NF_UART1_BASE, -1);
+    nf_uart_init(NF_UART1_BASE, NF_IRQ_UART1_RX);
     clocks_init();
     uint8_t channels = 0;
     while (nf_bridge_hello(&channels) != 0) {

@@ -7,6 +7,9 @@
 #define RING_SIZE 4096u
 static volatile uint8_t ring[RING_SIZE];
 static volatile uint32_t ring_head, ring_tail;
+#define BRIDGE_RING 2048u
+static volatile uint8_t bring[BRIDGE_RING];
+static volatile uint32_t bring_head, bring_tail;
 
 void nf_uart_init(uint32_t base, int rx_irq)
 {
@@ -26,13 +29,39 @@ void nf_uart_write(uint32_t base, const uint8_t *buf, size_t n)
     }
 }
 
-void nf_uart_read_blocking(uint32_t base, uint8_t *buf, size_t n)
+void nf_uart1_rx_handler(void)
 {
-    for (size_t i = 0; i < n; i++) {
-        while (!(NF_UART_STATE(base) & NF_UART_STATE_RXFULL)) {
+    NF_UART_INT(NF_UART1_BASE) = NF_UART_INT_RX; /* clear first, then drain (see UART0) */
+    while (NF_UART_STATE(NF_UART1_BASE) & NF_UART_STATE_RXFULL) {
+        uint8_t b = (uint8_t)NF_UART_DATA(NF_UART1_BASE);
+        uint32_t next = (bring_head + 1u) % BRIDGE_RING;
+        if (next != bring_tail) {
+            bring[bring_head] = b;
+            bring_head = next;
         }
-        buf[i] = (uint8_t)NF_UART_DATA(base);
     }
+}
+
+void nf_uart1_read_blocking(uint8_t *buf, size_t n)
+{
+    /* Sleep until the interrupt has put the answer's bytes in the ring: a vCPU that spins
+     * (on the UART's status register or on RAM) keeps QEMU's I/O thread from delivering them. */
+    for (size_t i = 0; i < n; i++) {
+        nf_uart_wait_ring(&bring_head, &bring_tail);
+        buf[i] = bring[bring_tail];
+        bring_tail = (bring_tail + 1u) % BRIDGE_RING;
+    }
+}
+
+void nf_uart_wait_ring(volatile uint32_t *head, volatile uint32_t *tail)
+{
+    nf_irq_disable();
+    while (*head == *tail) {
+        nf_wfi();
+        nf_irq_enable();
+        nf_irq_disable();
+    }
+    nf_irq_enable();
 }
 
 void nf_uart0_rx_handler(void)
