@@ -21,7 +21,8 @@ _EXIT = {"interrupted": 128 + signal.SIGINT, "terminated": 128 + signal.SIGTERM,
               help="Frames: synthetic:vehicle|uav|pingpong|grasp, a video, an image folder, camera:N.")
 @click.option("--chip", "chip_url", default="sim://", show_default=True, help=CHIP_OPTION_HELP)
 @click.option("--out", "out_dir", default="out/demo", show_default=True, help="Output folder.")
-@click.option("--frames", default=20, show_default=True, type=click.IntRange(2, None))
+@click.option("--frames", default=None, type=click.IntRange(2, None),
+              help="Frames to process [default: 20; a camera runs until Ctrl-C].")
 @click.option("--flow", "engine", default="farneback", show_default=True, help="Flow engine.")
 @click.option("--task", default="all", show_default=True, type=click.Choice(TASK_CHOICES),
               help="Task run on the ROI flow.")
@@ -34,12 +35,14 @@ _EXIT = {"interrupted": 128 + signal.SIGINT, "terminated": 128 + signal.SIGTERM,
               help="Score each frame against ground truth where the source has it.")
 @click.option("--snapshot", type=click.IntRange(0, None), default=None,
               help="Also save annotated frame N as frame_NNNNN.png in --out.")
-def demo(source: str, chip_url: str, out_dir: str, frames: int, engine: str, task: str,
+def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
          realtime: bool, fps: float | None, show: bool, score: bool,
          snapshot: int | None) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
     log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly."""
     make_engine(engine).close()  # a bad engine name fails before any work
+    if frames is None and not source.startswith("camera:"):
+        frames = 20
     report = run_session(
         SessionConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
