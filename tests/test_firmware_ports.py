@@ -456,6 +456,20 @@ def test_emulated_firmware_drives_the_simulated_chip_once_per_frame(kind: str) -
     assert _wait_gone(pid)
 
 
+def test_bridge_in_its_own_process_serves_the_firmware_and_is_stopped() -> None:
+    with emulation("host", seed=3, bridge_process=True) as em:
+        assert em.bridge is None and em.bridge_pid and _alive(em.bridge_pid)
+        link = _connect(em.url)
+        try:
+            for name in ("hello_request", "set_vds_request", "pulse_request", "read_request"):
+                link.sendall(_wire(name))
+                assert _recv_frame(link)[1] == VECTORS[name]["type"] | 0x80
+        finally:
+            link.close()
+        pids = (em.pid, em.bridge_pid)
+    assert all(_wait_gone(p) for p in pids)
+
+
 # ----- launcher cleanup ----------------------------------------------------------------------
 def _alive(pid: int) -> bool:
     try:

@@ -24,6 +24,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import tty
 import zlib
@@ -169,7 +170,7 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
 
 
 @contextlib.contextmanager
-def _qemu(bridge: BridgeServer, cpu: str, timeout_s: float) -> Iterator[tuple[str, int]]:
+def _qemu(bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float) -> Iterator[tuple[str, int]]:
     if cpu not in CPUS:
         raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
     elf = build("qemu-mps2", cpu)
@@ -219,7 +220,7 @@ def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool
 
 
 @contextlib.contextmanager
-def _host(bridge: BridgeServer, timeout_s: float) -> Iterator[tuple[str, int]]:
+def _host(bridge: BridgeServer | _BridgeProcess, timeout_s: float) -> Iterator[tuple[str, int]]:
     exe = build("host")
     master, slave = os.openpty()
     tty.setraw(slave)
@@ -245,14 +246,59 @@ def _host(bridge: BridgeServer, timeout_s: float) -> Iterator[tuple[str, int]]:
         os.close(slave)
 
 
+class _BridgeProcess:
+    """The bridge in a Python process of its own, so its CPU time and GIL are not the
+    caller's (for benchmarks); no `board_model` to inspect."""
+
+    board_model = None
+
+    def __init__(self, board: str, seed: int, calibration: str | Path | None) -> None:
+        args = [sys.executable, "-m", "neuroflow_hil.firmware.bridge", "--board", board,
+                "--seed", str(seed)]
+        if calibration:
+            args += ["--calibration", str(calibration)]
+        self._log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed in stop()
+        self.proc, self._guard = _start(args, stdout=subprocess.PIPE, stderr=self._log,
+                                        text=True)
+        line = self.proc.stdout.readline().strip() if self.proc.stdout else ""
+        if not line.startswith("bridge listening on "):
+            self.stop()
+            raise ChipConnectionError(f"analog bridge did not start: {self._tail() or line}")
+        self.port = int(line.rsplit(":", 1)[1])
+
+    def _tail(self) -> str:
+        self._log.seek(0)
+        return " | ".join(self._log.read().strip().splitlines()[-2:])
+
+    @property
+    def errors(self) -> list[str]:
+        tail = self._tail()
+        return [tail] if tail else []
+
+    def stop(self) -> None:
+        _kill_group(self.proc)
+        self._guard.release()
+        self._log.close()
+
+    def __enter__(self) -> _BridgeProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
 @dataclass(frozen=True)
 class Emulation:
-    """A running emulated board: the chip URL, its analog bridge and the firmware's pid."""
+    """A running emulated board: the chip URL, its analog bridge and the firmware's pid.
+
+    `bridge` is the in-process `BridgeServer` (its `board_model` holds the pulse history and
+    the largest gate voltage seen), or None when the bridge runs in its own process."""
 
     url: str
-    bridge: BridgeServer
+    bridge: BridgeServer | None
     pid: int
     kind: str
+    bridge_pid: int | None = None
 
 
 @contextlib.contextmanager
@@ -263,14 +309,26 @@ def emulation(
     board: str = "qemu-mps2",
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
+    bridge_process: bool = False,
 ) -> Iterator[Emulation]:
-    """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid)."""
+    """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid).
+
+    `bridge_process=True` runs the analog bridge in its own process (benchmarks: the caller's
+    CPU time then counts only the caller)."""
     if kind not in KINDS:
         raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
-    with BridgeServer(load_board(board), seed=seed, calibration_path=calibration) as bridge:
+    if bridge_process:
+        load_board(board)  # a bad board name is the caller's one-line error, not the child's
+        bridge_cm = _BridgeProcess(board, seed, calibration)
+    else:
+        bridge_cm = BridgeServer(load_board(board), seed=seed, calibration_path=calibration)
+    with bridge_cm as bridge:
         runner = _qemu(bridge, cpu, timeout_s) if kind == "qemu" else _host(bridge, timeout_s)
         with runner as (url, pid):
-            yield Emulation(url, bridge, pid, kind)
+            if isinstance(bridge, _BridgeProcess):
+                yield Emulation(url, None, pid, kind, bridge.proc.pid)
+            else:
+                yield Emulation(url, bridge, pid, kind)
 
 
 @contextlib.contextmanager
@@ -281,13 +339,15 @@ def emulated_board(
     board: str = "qemu-mps2",
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
+    bridge_process: bool = False,
 ) -> Iterator[str]:
     """Start the firmware (`kind` "qemu" or "host") with its analog bridge; yield its chip URL.
 
     `seed` and `calibration` choose the simulated chip exactly as in `sim://`; `board` names the
     board file whose analog parts the bridge emulates; `cpu` picks the QEMU machine
     (cortex-m3 = mps2-an385, cortex-m4 = mps2-an386). Everything started is stopped on exit.
-    Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|).
+    Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|);
+    `bridge_process=True` runs the bridge in its own process.
     """
-    with emulation(kind, seed, calibration, board, cpu, timeout_s) as em:
+    with emulation(kind, seed, calibration, board, cpu, timeout_s, bridge_process) as em:
         yield em.url
