@@ -114,6 +114,9 @@ def board_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPath
     db = tmp_path_factory.mktemp(request.param) / "r.db"
     pairs = []
     with RunStore(db) as store, SimChip("sim://?seed=7", seed=7) as direct, PROVIDERS[request.param]() as url:
+        # A loaded CI machine can stall the emulator for longer than the link's default
+        # per-try timeout; the firmware's retry cache makes the longer wait safe.
+        url += ("&" if "?" in url else "?") + "timeout=0.5"
         for name, params in BOARD_SEQUENCE:
             with open_chip(url) as chip:
                 via = run_procedure(chip, store, name, params, progress=False).run_id
