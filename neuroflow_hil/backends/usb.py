@@ -33,7 +33,12 @@ def parse_usb_url(url: str) -> tuple[int, int, str | None]:
     return int(m["vid"], 16), int(m["pid"], 16), m["serial"]
 
 
+LIBUSB_ERROR_NO_DEVICE = -4
+
+
 def _is_gone(exc: BaseException) -> bool:
+    if getattr(exc, "backend_error_code", None) == LIBUSB_ERROR_NO_DEVICE:
+        return True
     return getattr(exc, "errno", None) in (errno.ENODEV, errno.ENOENT, errno.EPIPE, errno.EIO)
 
 
