@@ -27,6 +27,7 @@ from neuroflow_hil.live.output import Output, Processed
 from neuroflow_hil.live.overlay import FlowColoriser
 from neuroflow_hil.live.recorder import Recorder
 from neuroflow_hil.live.step import Step
+from neuroflow_hil.live.timed_chip import LINKLESS_SCHEMES
 
 # How often the loop wakes while waiting for a frame, to notice a stop request.
 _POLL_S = 0.05
@@ -95,7 +96,7 @@ class _Signals:
 
 def _link_ms(chip: Chip, timings: dict[str, float]) -> float | None:
     """Time the chip step spent on the link of a hardware backend; the simulator has none."""
-    if chip.scheme == "sim":
+    if chip.scheme in LINKLESS_SCHEMES:
         return None
     parts = [timings[k] for k in ("pulses", "read", "chip") if k in timings]
     return float(sum(parts)) if parts else None
