@@ -151,3 +151,24 @@ def test_client_killed_mid_run_resumes_on_the_same_instrument(served, tmp_path):
         assert rec.status == "completed" and "B1500A" in rec.instrument
         steps = store.points(1).step.tolist()
     assert len(steps) >= kept and max(steps) == 1000 and stopped + 1 in steps
+
+
+def test_serve_log_shows_commands_and_replies(tmp_path):
+    proc = subprocess.Popen(
+        [*CLI, "instrument", "serve", "b1500", "--port", "0", "--log"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,
+    )
+    try:
+        assert proc.stdout is not None
+        resource = proc.stdout.readline().strip()
+        import pyvisa
+
+        res = pyvisa.ResourceManager("@py").open_resource(
+            resource, read_termination="\r\n", write_termination="\r\n", timeout=5000)
+        res.write("CN 2")
+        assert res.query("ERRX?") == '+0,"No Error."'
+        res.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    assert "B1500A << CN 2\nB1500A << ERRX?\nB1500A >> +0,\"No Error.\"" in err

@@ -46,9 +46,11 @@ def instrument() -> None:
 @click.option("--matrix", "matrix_port", type=click.IntRange(0, 65535), default=None,
               help="Also serve a B2201A switch matrix on this port (0 = any free port) that "
                    "routes every device of the chip to the analyzer; --cell is then unused.")
+@click.option("--log", "log_commands", is_flag=True,
+              help="Print every command received and its reply on stderr.")
 def serve(
     kind: str, port: int, host: str, chip_url: str, cell: str, no_spgu: bool,
-    matrix_port: int | None,
+    matrix_port: int | None, log_commands: bool,
 ) -> None:
     """Serve a simulated instrument until stopped."""
     from neuroflow_hil.instruments.b1500.server import B1500Server
@@ -65,9 +67,16 @@ def serve(
     modules = tuple(m for m in DEFAULT_MODULES if not (no_spgu and m == "B1525A"))
     sim = SimulatedB1500(chip, wired, modules, spgu=None if no_spgu else 501)
     matrix = SimulatedB2201(sim) if matrix_port is not None else None
+    def _logger(name: str):  # noqa: ANN202 - a small closure
+        def log(line: str, reply: str | None) -> None:
+            click.echo(f"{name} << {line}" + (f"\n{name} >> {reply}" if reply is not None else ""),
+                       err=True)
+        return log if log_commands else None
+
     try:
-        server = B1500Server(sim, host, port)
-        mserver = B1500Server(matrix, host, matrix_port or 0) if matrix is not None else None
+        server = B1500Server(sim, host, port, _logger("B1500A"))
+        mserver = (B1500Server(matrix, host, matrix_port or 0, _logger("B2201A"))
+                   if matrix is not None else None)
     except OSError as exc:
         raise ConfigError(f"cannot listen on {host}: {exc.strerror or exc}") from None
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import socket
 import socketserver
 import threading
+from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol
 
@@ -61,6 +62,8 @@ class _Handler(socketserver.BaseRequestHandler):
                 if not line:
                     continue
                 reply = instrument.handle(line)
+                if self.server.log is not None:
+                    self.server.log(line, reply)
                 if reply is not None:
                     sock.sendall(reply.encode("ascii") + instrument.reply_end)
 
@@ -69,17 +72,25 @@ class _Server(socketserver.ThreadingTCPServer):
     daemon_threads = True
     allow_reuse_address = True
 
-    def __init__(self, addr: tuple[str, int], instrument: LineInstrument) -> None:
+    def __init__(
+        self, addr: tuple[str, int], instrument: LineInstrument,
+        log: Callable[[str, str | None], None] | None,
+    ) -> None:
         self.instrument = instrument
+        self.log = log
         super().__init__(addr, _Handler)
 
 
 class B1500Server:
     """A running simulated instrument: `with B1500Server(sim) as srv: open(srv.resource)`."""
 
-    def __init__(self, instrument: LineInstrument, host: str = "127.0.0.1", port: int = 0):
+    def __init__(
+        self, instrument: LineInstrument, host: str = "127.0.0.1", port: int = 0,
+        log: Callable[[str, str | None], None] | None = None,
+    ):
+        """`log(command, reply)` is called for every command line served."""
         self.instrument = instrument
-        self._server = _Server((host, port), instrument)
+        self._server = _Server((host, port), instrument, log)
         self.host, self.port = self._server.server_address[:2]
         self._thread: threading.Thread | None = None
 
