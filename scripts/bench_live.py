@@ -79,6 +79,7 @@ def main() -> None:
     ap.add_argument("--no-qemu", action="store_true")
     args = ap.parse_args()
     runs: dict[str, Any] = {}
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         for engine in ("dis-fast", "farneback"):
@@ -113,6 +114,8 @@ def main() -> None:
         "task": args.task,
         "frames": args.frames,
         "cpus": os.cpu_count(),
+        # other work on the machine slows every figure here; the 1-minute load says how much
+        "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "runs": runs,
         "targets": TARGETS,
         "met": checks,
