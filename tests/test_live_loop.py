@@ -217,3 +217,10 @@ def test_second_ctrl_c_breaks_out_of_a_stuck_step(tmp_path: Path) -> None:
     assert report.reason == "interrupted" and "twice" in report.summary["stop_detail"]
     assert count_video_frames(tmp_path / "demo.mp4") == 3 == len(_log(tmp_path))
     assert _summary(tmp_path)["chip_state"] == "safe"
+
+
+def test_live_source_reaching_the_frame_limit_is_not_a_lost_camera(tmp_path: Path) -> None:
+    with SimChip() as chip:
+        report = run_live(moving_square(5), CellStep(chip), chip, tmp_path,
+                          LiveOptions(live_source=True, max_frames=5), say=lambda s: None)
+    assert report.reason == "frame-limit" and not report.failed

@@ -151,19 +151,17 @@ def pipeline_step(pipe: Pipeline, chip: TimedChip, stats: PipelineStats | None =
     return step
 
 
-def _frames(src: FrameSource, pipe: Pipeline, live: bool, preload: bool) -> Iterator[Frame]:
-    """Set the pipeline up on the first frame's size before the clock starts."""
+def _frames(src: FrameSource, pipe: Pipeline, preload: bool) -> Iterator[Frame]:
+    """Set the pipeline up (chip calibration included) on the first frame's size before the
+    clock starts; the first frame then goes through the loop like every other."""
     it = iter(src)
     try:
         first = next(it)
     except StopIteration:
         raise ConfigError(f"frame source {src.name!r} has no frames") from None
     pipe.prepare(first.shape)
-    # A camera's first frame is stale by now; a file's is just the first frame.
-    rest: Iterator[Frame] = it if live else itertools.chain([first], it)
-    if preload:
-        return iter(list(rest))
-    return rest
+    frames = itertools.chain([first], it)
+    return iter(list(frames)) if preload else frames
 
 
 def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveReport:
@@ -176,9 +174,8 @@ def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveR
             timed = TimedChip(chip)
             pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score)
             stats = PipelineStats()
-            frames = _frames(src, pipe, live, cfg.preload)
+            frames = _frames(src, pipe, cfg.preload)
             fps = cfg.fps or src.fps or 25.0
-            total = len(src) - (1 if live else 0) if len(src) else None
             opts = LiveOptions(
                 realtime=cfg.realtime,
                 fps=fps,
@@ -186,9 +183,10 @@ def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveR
                 live_source=live,
                 show=cfg.show,
                 progress=cfg.progress,
-                total_hint=total,
+                total_hint=len(src) or None,
                 snapshot=cfg.snapshot,
             )
+
             def info() -> dict[str, Any]:
                 return {"source": cfg.source, "engine": cfg.engine, "tasks": list(tasks),
                         **stats.summary()}
