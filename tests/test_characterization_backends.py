@@ -169,3 +169,22 @@ def test_instrument_limits_refuse_before_any_command(tmp_path: Path, name: str, 
                 run_procedure(chip, store, name, params, progress=False)
             assert store.list_runs() == []
         assert len(instrument.commands) == sent
+
+
+@pytest.mark.slow
+def test_all_through_simulated_b1500_and_switch_matrix_meets_every_target(tmp_path: Path) -> None:
+    """The whole Fig. 2 set through the FLEX path, the B2201A matrix routing the 4x4 array."""
+    from backends import PROVIDERS
+
+    with PROVIDERS["visa-b1500-matrix"]() as url:
+        res = CliRunner().invoke(
+            cli, ["characterize", "all", "--chip", url, "--db", str(tmp_path / "r.db"), "--no-progress"]
+        )
+    assert res.exit_code == 0, res.output
+    assert "all targets met: yes" in res.output and " FAIL " not in res.output
+    passed = {
+        ln.split()[1] for ln in res.output.splitlines() if ln.strip().startswith("Fig.") and "PASS" in ln
+    }
+    assert passed == {"2b", "S4", "2c", "2d", "2e", "2f", "2g", "2h", "2l"}
+    with RunStore(tmp_path / "r.db") as store:
+        assert {r.chip_info["backend"] for r in store.list_runs()} == {"visa"}
