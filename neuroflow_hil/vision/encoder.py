@@ -35,9 +35,12 @@ F64 = NDArray[np.float64]
 @dataclass(frozen=True)
 class EncoderParams:
     a: float = 1.0  # V per grey level of change
-    vth: float = 2.0  # V: above it a change is "strong"
+    # V: above it a change is "strong". Measured on the synthetic scenes: drift, noise and
+    # background sway alone stay below 0.7 V per cell, a 19 px ball split over four 160 x 120
+    # cells still gives 1.45 V in one of them.
+    vth: float = 1.0
     plus1: float = -1.0
-    bia1: float = -10.0  # strong branch: V~ = -(V^ + 10) V, i.e. -12 V at threshold
+    bia1: float = -12.0  # strong branch: V~ = -(V^ + 12) V, i.e. -13 V at threshold
     plus2: float = -0.5
     bia2: float = 30.0  # mild branch: V~ = 15 - V^/2 V, a full depress
     width_s: float = 1e-4  # pulse width

@@ -1,0 +1,80 @@
+"""The conventional-vs-neuromorphic benchmark over the four synthetic scenes, with the targets.
+
+Runs `neuroflow-hil bench` (the same code) on synthetic:vehicle, uav, pingpong and grasp for
+each flow engine, plus each scene without its moving object (lighting drift, noise and sway
+only) to count false ROIs, and prints one JSON document: the per-scene results and a summary
+of the numbers the targets are about.
+
+    .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.bench import run_bench
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.pipeline import Pipeline
+from neuroflow_hil.vision.sources import open_source
+from neuroflow_hil.vision.synthetic import KINDS
+
+
+def false_roi_frames(kind: str, frames: int, chip_url: str) -> int:
+    """Frames (after the first two) with any ROI in the scene without its moving object."""
+    n = 0
+    with open_chip(chip_url) as chip, \
+            open_source(f"synthetic:{kind}?objects=0&frames={frames}") as src:
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=chip, tasks=(), score=False)
+        for frame in src:
+            res = pipe.step(frame)
+            n += bool(frame.index >= 2 and res.rois)
+    return n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--flow", default="farneback,dis-ultrafast,dis-fast,dis-medium")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--chip", default="sim://")
+    args = ap.parse_args()
+    engines = args.flow.split(",")
+    scenes = {}
+    for kind in KINDS:
+        scenes[kind] = run_bench(f"synthetic:{kind}", engines, chip_url=args.chip,
+                                 frames=args.frames, threads=args.threads, progress=False)
+        scenes[kind]["false_roi_frames_without_object"] = false_roi_frames(
+            kind, args.frames, args.chip)
+    rows = [(k, name, e) for k, r in scenes.items() for name, e in r["engines"].items()]
+
+    def mean(xs: list[float]) -> float:
+        return float(statistics.fmean(xs))
+
+    veh_fb = scenes["vehicle"]["engines"].get("farneback")
+    summary = {
+        "load_average_1min": os.getloadavg()[0],
+        "cue_ms_median_vehicle": veh_fb["cue_ms"] if veh_fb else None,
+        "cue_only_ms_median_vehicle": veh_fb["cue_only_ms"] if veh_fb else None,
+        "vehicle_farneback_inference_ratio": veh_fb["inference_ratio"] if veh_fb else None,
+        "vehicle_farneback_epe_ratio": veh_fb["epe_ratio"] if veh_fb else None,
+        "mean_processing_ratio": mean([e["processing_ratio"] for _, _, e in rows]),
+        "mean_inference_ratio": mean([e["inference_ratio"] for _, _, e in rows]),
+        "inference_ratio_minus_roi_fraction": {
+            f"{k}/{n}": round(e["inference_ratio"] - e["roi_fraction_median"], 3)
+            for k, n, e in rows},
+        "min_recall_after_two_frames": min(e["recall_min"] for _, _, e in rows),
+        "false_roi_frames_without_object": {
+            k: r["false_roi_frames_without_object"] for k, r in scenes.items()},
+    }
+    for mode in ("conventional", "neuromorphic"):
+        for key in ("pa", "iou", "ssim", "epe_moving"):
+            summary[f"mean_{key}_{mode}"] = mean([e[mode][key] for _, _, e in rows])
+    print(json.dumps({"summary": summary, "scenes": scenes}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
