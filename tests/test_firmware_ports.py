@@ -235,13 +235,22 @@ def test_semihosting_returns_the_exit_code(tmp_path: Path) -> None:
     assert res.returncode == 3 and res.stdout.strip() == "x"
 
 
-def test_core_unit_tests_pass_on_emulated_cortex_m3() -> None:
-    res = subprocess.run(["make", "-C", str(FW / "ports" / "qemu-mps2"), "test"],
-                         capture_output=True, text=True, timeout=600)
+@pytest.mark.parametrize("cpu", ["cortex-m3", "cortex-m4"])
+def test_core_unit_tests_pass_on_emulated_cortex_m(cpu: str) -> None:
+    """`neuroflow-hil firmware test --target qemu`: every core test image under semihosting."""
+    res = subprocess.run(
+        [sys.executable, "-m", "neuroflow_hil.cli", "firmware", "test", "--target", "qemu",
+         "--cpu", cpu],
+        capture_output=True, text=True, timeout=600,
+    )
     print(res.stdout[-3000:])
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
     runs = re.findall(r"(\d+) checks, (\d+) failed", res.stdout)
-    assert runs and all(int(f) == 0 and int(c) > 0 for c, f in runs)
+    images = re.findall(r"== (test_\w+)\.elf on (mps2-an38[56])", res.stdout)
+    tests = sorted(p.stem for p in (FW / "core" / "tests").glob("test_*.c"))
+    assert sorted(name for name, _ in images) == tests  # every test image ran ...
+    assert {m for _, m in images} == {"mps2-an385" if cpu == "cortex-m3" else "mps2-an386"}
+    assert len(runs) == len(tests) and all(int(f) == 0 and int(c) > 0 for c, f in runs)
 
 
 # ----- analog bridge -------------------------------------------------------------------------
@@ -454,6 +463,46 @@ def test_emulated_firmware_drives_the_simulated_chip_once_per_frame(kind: str) -
         assert em.bridge.errors == []
         pid = em.pid
     assert _wait_gone(pid)
+
+
+def test_qemu_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> None:
+    """The port's clock (TIMER1 + SysTick wake-ups) drives the core's host watchdog."""
+    with emulation("qemu", seed=3) as em:
+        link = _connect(em.url)
+        try:
+            for name in ("hello_request", "set_vds_request"):
+                link.sendall(_wire(name))
+                _recv_frame(link)
+            dac = em.bridge.board_model.bias_dac
+            assert dac.volts(0) == pytest.approx(1.0, abs=1e-3)
+            # silence: wait (bounded) for the firmware to drop the bias on its own
+            end = time.monotonic() + 30
+            while dac.volts(0) != 0.0 and time.monotonic() < end:
+                time.sleep(0.02)
+            assert dac.volts(0) == 0.0
+            assert em.bridge.board_model.switch_word == 0
+        finally:
+            link.close()
+
+
+def test_qemu_realtime_timer_build_times_pulses_with_timer0() -> None:
+    pulse = VECTORS["pulse_request"]["fields"]
+    with emulation("qemu", seed=3, realtime_timer=True) as em:
+        link = _connect(em.url)
+        try:
+            for name in ("hello_request", "set_vds_request", "pulse_request"):
+                link.sendall(_wire(name))
+                reply = _recv_frame(link)
+        finally:
+            link.close()
+        assert reply[1] == 0x84
+        applied = em.bridge.board_model.pulses[0]
+    widths = np.array(pulse["width_us"], dtype=float).reshape(4, 4) * 1e-6
+    amps = np.array(pulse["amp_mv"], dtype=float).reshape(4, 4)
+    on = (amps != 0) & (widths > 0)
+    # emulated real time: never shorter than asked, and the 1 s pulse is the longest
+    assert (applied.widths_s[on] >= widths[on] * 0.999).all()
+    assert applied.widths_s.max() == applied.widths_s[widths == widths.max()].max()
 
 
 def test_bridge_in_its_own_process_serves_the_firmware_and_is_stopped() -> None:

@@ -62,16 +62,26 @@ def firmware_dir() -> Path:
     return FIRMWARE
 
 
-def build(port: str = "qemu-mps2", cpu: str = "cortex-m3", quiet: bool = True) -> Path:
-    """Build a port's firmware image with make (a no-op when up to date); returns its path."""
+def build(
+    port: str = "qemu-mps2", cpu: str = "cortex-m3", quiet: bool = True,
+    realtime_timer: bool = False,
+) -> Path:
+    """Build a port's firmware image with make (a no-op when up to date); returns its path.
+
+    `realtime_timer` builds the qemu-mps2 image whose pulse timer is the CMSDK TIMER0 in real
+    (emulated) time instead of virtual time."""
     fw = firmware_dir()
-    port_dir = fw / "ports" / port
-    args = ["make", "-C", str(port_dir)]
-    if port == "qemu-mps2":
-        args.append(f"CPU={cpu}")
-    out = fw / "build" / (f"qemu-mps2-{cpu}/firmware.elf" if port == "qemu-mps2" else "host/nf_host")
     if port == "host":
         args = ["make", "-C", str(fw), "host"]
+        out = fw / "build" / "host" / "nf_host"
+    else:
+        name = f"qemu-mps2-{cpu}" + ("-rt" if realtime_timer else "")
+        args = ["make", "-C", str(fw / "ports" / port)]
+        out = fw / "build" / (name if port == "qemu-mps2" else port) / "firmware.elf"
+        if port == "qemu-mps2":
+            args += [f"CPU={cpu}", f"BUILD={out.parent}"]
+            if realtime_timer:
+                args.append("EXTRA_CFLAGS=-DNF_QEMU_REALTIME_TIMER")
     res = subprocess.run(args, capture_output=quiet, text=True)
     if res.returncode != 0:
         tail = (res.stderr or res.stdout or "").strip().splitlines()[-5:] if quiet else []
@@ -170,10 +180,12 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
 
 
 @contextlib.contextmanager
-def _qemu(bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float) -> Iterator[tuple[str, int]]:
+def _qemu(
+    bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float, realtime_timer: bool
+) -> Iterator[tuple[str, int]]:
     if cpu not in CPUS:
         raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
-    elf = build("qemu-mps2", cpu)
+    elf = build("qemu-mps2", cpu, realtime_timer=realtime_timer)
     for _attempt in range(5):
         port = free_port()
         proc, guard = _start(_qemu_cmd(elf, CPUS[cpu], port, bridge.port),
@@ -310,11 +322,14 @@ def emulation(
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
     bridge_process: bool = False,
+    realtime_timer: bool = False,
 ) -> Iterator[Emulation]:
     """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid).
 
     `bridge_process=True` runs the analog bridge in its own process (benchmarks: the caller's
-    CPU time then counts only the caller)."""
+    CPU time then counts only the caller). `realtime_timer=True` (QEMU only) times pulses with
+    the CMSDK TIMER0 in emulated real time instead of virtual time: widths then carry the
+    emulator's latency."""
     if kind not in KINDS:
         raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
     if bridge_process:
@@ -323,7 +338,10 @@ def emulation(
     else:
         bridge_cm = BridgeServer(load_board(board), seed=seed, calibration_path=calibration)
     with bridge_cm as bridge:
-        runner = _qemu(bridge, cpu, timeout_s) if kind == "qemu" else _host(bridge, timeout_s)
+        runner = (
+            _qemu(bridge, cpu, timeout_s, realtime_timer) if kind == "qemu"
+            else _host(bridge, timeout_s)
+        )
         with runner as (url, pid):
             if isinstance(bridge, _BridgeProcess):
                 yield Emulation(url, None, pid, kind, bridge.proc.pid)

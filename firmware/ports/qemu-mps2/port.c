@@ -28,7 +28,9 @@ static uint64_t base_ns;    /* clock value at hw_at_base (or the value while fro
 static uint64_t hw_at_base;
 static bool frozen;        /* a gate is on: only virtual jumps move the clock */
 static volatile bool timer_due;
+#ifndef NF_QEMU_REALTIME_TIMER
 static uint64_t timer_deadline;
+#endif
 
 /* ----- time ------------------------------------------------------------------------------ */
 static uint64_t hw_ns(void)
@@ -107,8 +109,9 @@ void hal_timer_start_ns(uint64_t ns)
     NF_TIMER_CTRL(NF_TIMER0_BASE) = 0;
     NF_TIMER_INT(NF_TIMER0_BASE) = 1u;
     timer_due = false;
-    NF_TIMER_VALUE(NF_TIMER0_BASE) = ticks > 0xFFFFFFFFull ? 0xFFFFFFFFu : (ticks ? (uint32_t)ticks : 1u);
+    /* RELOAD first: writing it also loads VALUE */
     NF_TIMER_RELOAD(NF_TIMER0_BASE) = 0xFFFFFFFFu;
+    NF_TIMER_VALUE(NF_TIMER0_BASE) = ticks > 0xFFFFFFFFull ? 0xFFFFFFFFu : (ticks ? (uint32_t)ticks : 1u);
     NF_TIMER_CTRL(NF_TIMER0_BASE) = NF_TIMER_CTRL_EN | NF_TIMER_CTRL_IRQEN;
 }
 
