@@ -105,7 +105,7 @@ def test_requests_beyond_limits_refused_before_sending(served):
         sent = len(sim.commands)
         with pytest.raises(LimitError, match="board limit"):
             chip.apply_pulses([[-20.0]], 1e-3)  # board: |V_gs| <= 15 V
-        with pytest.raises(LimitError, match="B1517A"):
+        with pytest.raises(LimitError, match="0.0005"):
             chip.apply_pulses([[-10.0]], 1e-4)  # SMU pulses need >= 0.5 ms, no SPGU wired
         with pytest.raises(LimitError):
             chip.read_currents(vds_v=5.0)
@@ -292,3 +292,27 @@ def test_switching_retention_endurance_through_instrument_agree_with_sim():
     assert via[1] == pytest.approx(ref[1], rel=0.1)  # retained fraction after 1e4 s
     assert via[2] == pytest.approx(ref[2], rel=0.3) and via[3] == pytest.approx(ref[3], rel=0.5)
     assert via[2] > 1e3 * via[3]  # both endurance states kept far apart
+
+
+def test_instrument_limits_narrow_the_chip_limits_and_procedures_refuse_up_front(served, tmp_path):
+    """Without an SPGU the gate SMU's 0.5 ms pulse minimum is part of `chip.limits`, so the
+    switching procedure (100 us pulse) refuses before its first command."""
+    from click.testing import CliRunner
+
+    from neuroflow_hil.cli import cli
+
+    sim, resource = served
+    with open_chip(f"visa://{resource}?spgu=0") as chip:
+        assert chip.limits.pulse_width_min_s == 5e-4
+        assert chip.info.limits.pulse_width_min_s == 5e-4
+    with open_chip(f"visa://{resource}") as chip:  # the SPGU reaches the board's minimum
+        assert chip.limits.pulse_width_min_s == 1e-6
+    sent = len(sim.commands)
+    result = CliRunner().invoke(cli, [
+        "characterize", "switching", "--chip", f"visa://{resource}?spgu=0",
+        "--db", str(tmp_path / "runs.db"), "--no-progress",
+    ])
+    assert result.exit_code == 2, result.output
+    assert "nothing was sent" in result.output
+    pulses = [c for c in sim.commands[sent:] if c.split(" ")[0] in ("PT", "PV", "SPV", "SRP", "XE")]
+    assert pulses == []

@@ -24,12 +24,13 @@ or `GPIB0::17::INSTR@sim` (pyvisa-sim with the bundled grammar file, no device p
 
 from __future__ import annotations
 
+from dataclasses import replace
 from urllib.parse import unquote
 
 import numpy as np
 from numpy.typing import NDArray
 
-from neuroflow_hil.driver.boards import Board, load_board
+from neuroflow_hil.driver.boards import Board, Limits, load_board
 from neuroflow_hil.driver.chip import Chip, ChipInfo
 from neuroflow_hil.driver.errors import ConfigError, LimitError
 from neuroflow_hil.driver.registry import query_params
@@ -71,7 +72,8 @@ class VisaChip(Chip):
         matrix: SwitchMatrix | None = None,
     ) -> None:
         rows, cols = (matrix.wiring.rows, matrix.wiring.cols) if matrix else (1, 1)
-        super().__init__(url, Board(board.name, board.description, rows, cols, board.limits,
+        limits = instrument_limits(board.limits, instrument, gate, drain, spgu)
+        super().__init__(url, Board(board.name, board.description, rows, cols, limits,
                                     board.path, board.raw))
         self.b1500 = instrument
         self.matrix = matrix
@@ -246,6 +248,26 @@ class VisaChip(Chip):
                 self.matrix.close()
         finally:
             self.b1500.close()
+
+
+def instrument_limits(
+    board: Limits, instrument: B1500, gate: int, drain: int, spgu: int | None
+) -> Limits:
+    """The board limits narrowed to what the wired modules can do, so that every check made
+    against `chip.limits` (the driver's and a procedure's up-front budget) also refuses what
+    the analyzer cannot do — before anything is sent."""
+    pulser = instrument.module(spgu or gate)
+    gate_smu, drain_smu = instrument.module(gate), instrument.module(drain)
+    return replace(
+        board,
+        vgs_max_abs_v=min(board.vgs_max_abs_v, pulser.v_max, gate_smu.v_max),
+        read_vgs_max_abs_v=min(board.read_vgs_max_abs_v, gate_smu.v_max),
+        pulse_width_min_s=max(board.pulse_width_min_s, pulser.pulse_width_min_s),
+        pulse_width_max_s=min(board.pulse_width_max_s, pulser.pulse_width_max_s),
+        vds_min_v=max(board.vds_min_v, -drain_smu.v_max),
+        vds_max_v=min(board.vds_max_v, drain_smu.v_max),
+        compliance_a=min(board.compliance_a, drain_smu.i_max, gate_smu.i_max),
+    )
 
 
 def _segments(v: NDArray[np.float64]) -> list[tuple[float, float, int, bool]]:
