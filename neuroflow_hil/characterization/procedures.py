@@ -1,14 +1,16 @@
 """Characterisation procedures: the Fig. 2 sequences of `protocols`, streamed into a run store.
 
 A procedure is a list of *blocks*, each one call of a `protocols` function. Every point the
-protocol reports (its `on_point` callback) becomes one *step*, committed to the store in its
-own transaction together with the per-cell currents the chip returned for it. Resuming a run
-skips complete blocks; a block that was cut short is measured again from its start (its
-partial points are kept, marked superseded), except `endurance`, which continues at the cycle
-where it stopped.
+protocol reports (its `on_point` callback) becomes one *step*, committed to the store as it
+arrives together with the per-cell currents the chip returned for it (only sub-millisecond
+bursts share a transaction). Resuming a run skips complete blocks; a block that was cut short
+is measured again from its start (its partial points are kept, marked superseded), except
+`endurance`, which continues at the cycle where it stopped.
 
 Before anything reaches the chip, every voltage, width and bias the whole procedure will use
-is checked against the chip's limits, so a request beyond them refuses with nothing sent.
+is checked against the chip's limits, and the whole procedure is rehearsed on a stand-in that
+applies the chip's (and its instrument's) checks to every command, so a request beyond them
+refuses with nothing sent.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from neuroflow_hil.driver.chip import Chip, ChipInfo
 from neuroflow_hil.driver.errors import ConfigError, LimitError
 
 F64 = NDArray[np.float64]
+MAX_SWEEP_POINTS = 200_000
 
 
 # ----- parameters ---------------------------------------------------------------------------
@@ -107,9 +110,29 @@ class Procedure:
         for p in self.params:
             raw = given.get(p.name)
             out[p.name] = p.parse(p.default if raw is None else raw)
-        for name in ("n_pulses", "cycles", "read_every", "reads_before", "reads_after", "pulses"):
+        for name in (
+            "n_pulses",
+            "cycles",
+            "read_every",
+            "reads_before",
+            "reads_after",
+            "pulses",
+            "per_decade",
+        ):
             if name in out and out[name] < 1:
                 raise ConfigError(f"parameter {name} must be at least 1, got {out[name]}")
+        for name in ("step_v", "t_min_s", "t_max_s"):
+            if name in out and not out[name] > 0:
+                raise ConfigError(f"parameter {name} must be positive, got {out[name]:g}")
+        if "t_max_s" in out and out["t_max_s"] < out["t_min_s"]:
+            raise ConfigError(f"t_max_s ({out['t_max_s']:g}) must not be below t_min_s ({out['t_min_s']:g})")
+        if "step_v" in out:
+            points = sum(2 * abs(vm) / out["step_v"] for vm in out["v_max"])
+            if points > MAX_SWEEP_POINTS:
+                raise ConfigError(
+                    f"the sweeps would have {points:.0f} points (at most {MAX_SWEEP_POINTS});"
+                    " use a larger step_v"
+                )
         return out
 
 
