@@ -74,6 +74,9 @@ def test_run_to_the_end_records_every_frame(tmp_path: Path) -> None:
     assert [r["frame"] for r in log] == list(range(12))
     assert set(log[3]["stages_ms"]) >= {"capture", "grid", "pulses", "read", "draw"}
     assert all(r["latency_ms"] > 0 for r in log)
+    for r in log:  # the timestamps and the latency tell one story
+        assert r["t_capture_s"] <= r["t_begin_s"] <= r["t_result_s"]
+        assert abs((r["t_result_s"] - r["t_capture_s"]) * 1e3 - r["latency_ms"]) < 1e-3
     assert log[0]["rois"] == [] and log[3]["rois"]
     s = _summary(tmp_path)
     assert set(s) >= SUMMARY_KEYS

@@ -125,7 +125,10 @@ class Output:
         record = {
             "frame": p.number,
             "source_index": item.index,
+            # perf_counter clock: capture done, taken by the loop, task result ready
             "t_capture_s": item.t_capture_ns / 1e9,
+            "t_begin_s": p.t_begin_ns / 1e9,
+            "t_result_s": p.t_result_ns / 1e9,
             "queue_ms": (p.t_begin_ns - item.t_capture_ns) / 1e6,
             "stages_ms": stages,
             "latency_ms": latency_ms,
