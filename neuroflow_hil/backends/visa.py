@@ -78,7 +78,7 @@ class VisaChip(Chip):
         self.b1500 = instrument
         self.matrix = matrix
         self.gate, self.drain, self.spgu = gate, drain, spgu
-        self.compliance_a = compliance_a or board.limits.compliance_a
+        self.compliance_a = compliance_a or limits.compliance_a
         self._forced: dict[int, float] = {}
         instrument.reset()
         instrument.setup(fmt=21)
