@@ -316,3 +316,24 @@ def test_instrument_limits_narrow_the_chip_limits_and_procedures_refuse_up_front
     assert "nothing was sent" in result.output
     pulses = [c for c in sim.commands[sent:] if c.split(" ")[0] in ("PT", "PV", "SPV", "SRP", "XE")]
     assert pulses == []
+
+
+def test_module_ranges_hpsmu_200v_and_compliance():
+    """A high-power SMU forces up to 200 V and 1 A compliance; the others 100 V / 100 mA."""
+    sim = _sim(modules=("B1517A", "B1517A", "B1510A"), spgu=None)
+    with B1500Server(sim) as srv:
+        b = B1500.open(srv.resource)  # no board guard on spare SMUs
+        try:
+            b.connect([2, 3])
+            b.force_voltage(3, 150.0, compliance_a=0.5)
+            assert sim.smus[3].value == 150.0 and not sim.errors
+            sent = len(sim.commands)
+            with pytest.raises(LimitError, match="B1510A SMU range of \\+-200 V"):
+                b.force_voltage(3, 250.0)
+            with pytest.raises(LimitError, match="B1517A SMU range of \\+-100 V"):
+                b.force_voltage(2, 150.0)
+            with pytest.raises(LimitError, match="compliance 0.5 A is outside the B1517A"):
+                b.force_voltage(2, 1.0, compliance_a=0.5)
+            assert len(sim.commands) == sent
+        finally:
+            b.close()
