@@ -84,8 +84,9 @@ def test_traffic_video_end_to_end(shared_data, tmp_path):
 @pytest.mark.parametrize("seq", ["RubberWhale", "Urban2"])
 def test_middlebury_folder_bench_with_flo_truth(shared_data, seq):
     folder = shared_data / "middlebury" / seq
+    gt = ["--gt", str(folder / "flow10.flo")] if seq == "Urban2" else []  # explicit or found
     res = CliRunner().invoke(cli, ["bench", "--source", str(folder), "--flow", "dis-fast",
-                                   "--json"])
+                                   "--json", *gt])
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)
     assert data["frames"] == 2

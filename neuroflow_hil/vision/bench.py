@@ -193,5 +193,6 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{_fmt(m['ssim']):>7}{_fmt(m['pa']):>7}{_fmt(m['iou']):>7}"
             )
         lines.append(f"{'':<14}ratio neuromorphic/conventional: inference "
-                     f"{_fmt(e['inference_ratio'])}, processing {_fmt(e['processing_ratio'])}")
+                     f"{_fmt(e['inference_ratio'])}, processing {_fmt(e['processing_ratio'])}; "
+                     f"cue stage alone {_fmt(e['cue_only_ms'])} ms")
     return "\n".join(lines)
