@@ -140,6 +140,16 @@ class Link:
         return t, p
 
 
+def eventually(predicate, timeout: float = 10.0) -> bool:
+    """The bridge serves the firmware on its own thread: wait until it has caught up."""
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def pulse_read(amps_mv: list[int], widths_us: list[int], vds: int = 1000) -> bytes:
     return struct.pack("<hh", vds, 0) + ref.pulse_frame(amps_mv, widths_us)
 
@@ -242,15 +252,16 @@ def test_watchdog_returns_drain_to_zero_when_the_host_is_silent(host_fw) -> None
     t, p = link.call(T["STATUS"], 50)
     trips = struct.unpack_from("<I", p, 12)[0]
     link.call(T["SET_VDS"], 51, struct.pack("<h", 1500))
+    # a read needs an ADC answer from the bridge, so the bias write before it has landed
+    link.call(T["READ"], 52, struct.pack("<hh", 1500, 0))
     assert model.bias_dac.volts(load_board("qemu-mps2").raw["bias_dac"]["channel"]) == pytest.approx(
         1.5, abs=1e-3
     )
     time.sleep(3 * 0.5)  # three watchdog timeouts of silence
-    t, p = link.call(T["STATUS"], 52)
+    t, p = link.call(T["STATUS"], 53)
     assert struct.unpack_from("<I", p, 12)[0] == trips + 1
     assert struct.unpack_from("<h", p, 28)[0] == 0
-    assert model.bias_dac.volts(0) == pytest.approx(0.0, abs=1e-3)
-    assert model.switch_word == 0
+    assert eventually(lambda: abs(model.bias_dac.volts(0)) < 1e-3 and model.switch_word == 0)
 
 
 def _bridge_and_fw(args: list[str], **popen) -> Iterator[tuple[BridgeServer, subprocess.Popen]]:
@@ -284,7 +295,7 @@ def test_own_pty_mode_prints_its_path_and_serves_it() -> None:
             assert t == T["HELLO"] | 0x80
         proc.terminate()
         assert proc.wait(timeout=10) == 0
-        assert bridge.board_model.switch_word == 0
+        assert eventually(lambda: bridge.board_model.switch_word == 0)
     finally:
         gen.close()
 
@@ -294,12 +305,13 @@ def test_stdin_eof_ends_the_firmware_in_the_safe_state() -> None:
     bridge, proc = next(gen)
     try:
         assert proc.stdin and proc.stdout
-        proc.stdin.write(b"\x00" + ref.wire(ref.frame(T["SET_VDS"], 1, struct.pack("<h", 1000))))
+        proc.stdin.write(b"\x00" + ref.wire(ref.frame(T["READ"], 1, struct.pack("<hh", 1000, 0))))
         proc.stdin.flush()
-        assert proc.stdout.read(1)
+        assert proc.stdout.read(1)  # the reply: the bridge has applied the 1 V drain bias
+        assert bridge.board_model.bias_dac.volts(0) == pytest.approx(1.0, abs=1e-3)
         proc.stdin.close()
         assert proc.wait(timeout=10) == 0
-        assert bridge.board_model.bias_dac.volts(0) == pytest.approx(0.0, abs=1e-3)
+        assert eventually(lambda: abs(bridge.board_model.bias_dac.volts(0)) < 1e-3)
     finally:
         gen.close()
 

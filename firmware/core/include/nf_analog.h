@@ -14,7 +14,11 @@
 void nf_analog_safe(void);
 /* Gates only: every switch open and every gate DAC at 0 V (drain bias kept). */
 void nf_analog_gates_off(void);
+/* Gate DAC of one cell (written only if it changes); false, and nothing written, beyond the
+ * |V_gs| limit. */
 bool nf_analog_set_gate(uint16_t cell, int32_t mv);
+/* True while some gate DAC holds a non-zero value (behind its switch or not). */
+bool nf_analog_dacs_nonzero(void);
 /* Close (true) or open the switch of one cell; call nf_analog_latch() to apply. */
 void nf_analog_stage_switch(uint16_t cell, bool closed);
 void nf_analog_latch(void);

@@ -9,6 +9,9 @@ static const float gain_ohm[NF_TIA_GAIN_COUNT] = NF_TIA_GAINS_V_PER_A;
 static const uint32_t settle_ns[NF_TIA_GAIN_COUNT] = NF_TIA_SETTLE_NS;
 
 static uint8_t switches[NF_SWITCH_BYTES];
+/* Last value written to each gate DAC: a frame rewrites only the channels that change. */
+static int32_t dac_mv[NF_BOARD_CHANNELS];
+static bool dacs_nonzero;
 static uint8_t gains[NF_BOARD_CHANNELS];
 static int32_t bias_mv;
 
@@ -25,7 +28,14 @@ void nf_analog_gates_off(void)
     hal_switch_set(switches);
     for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         hal_gate_set_mv(ch, 0);
+        dac_mv[ch] = 0;
     }
+    dacs_nonzero = false;
+}
+
+bool nf_analog_dacs_nonzero(void)
+{
+    return dacs_nonzero;
 }
 
 void nf_analog_safe(void)
@@ -48,7 +58,12 @@ bool nf_analog_set_gate(uint16_t cell, int32_t mv)
     if (cell >= NF_CELLS || mv > NF_LIMIT_VGS_MAX_ABS_MV || mv < -NF_LIMIT_VGS_MAX_ABS_MV) {
         return false;
     }
-    hal_gate_set_mv(channel_of_cell[cell], mv);
+    uint8_t ch = channel_of_cell[cell];
+    if (dac_mv[ch] != mv) {
+        hal_gate_set_mv(ch, mv);
+        dac_mv[ch] = mv;
+    }
+    dacs_nonzero = dacs_nonzero || mv != 0;
     return true;
 }
 

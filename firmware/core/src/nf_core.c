@@ -16,6 +16,7 @@
 #define NS_PER_MS 1000000ull
 #define WATCHDOG_NS ((uint64_t)NF_LIMIT_WATCHDOG_TIMEOUT_MS * NS_PER_MS)
 #define PULSE_READ_HEAD 4u
+#define DAC_IDLE_NS (10ull * NS_PER_MS) /* a pause this long returns every gate DAC to 0 V */
 
 _Static_assert(NF_CELLS <= 0xFFFFu, "cell index must fit the u16 error index");
 _Static_assert(NF_TIA_GAIN_COUNT >= 1 && NF_TIA_GAIN_COUNT <= 8, "1..8 TIA ranges");
@@ -284,17 +285,6 @@ static void read_and_reply(uint8_t req_type, uint16_t seq, uint32_t crc, int16_t
     send_reply((uint8_t)(req_type | NF_REPLY_BIT), seq, put_readout(), true, crc);
 }
 
-/* Gate DACs of the last pulse frame back to 0 V (their switches are already open). */
-static void zero_idle_dacs(void)
-{
-    for (uint16_t i = 0; i < NF_CELLS; i++) {
-        if (core.op.amp_mv[i] != 0) {
-            nf_analog_set_gate(i, 0);
-            core.op.amp_mv[i] = 0;
-        }
-    }
-}
-
 /* Open the switches of pulses that have ended; arm the timer for the next end. */
 static void pulse_advance(void)
 {
@@ -313,9 +303,9 @@ static void pulse_advance(void)
         }
     }
     if (changed) {
-        /* The switch makes the falling edge. The DAC outputs of ended pulses are zeroed once
-         * the reply is out (zero_idle_dacs): behind an open switch they reach no gate, and
-         * the host's next frame need not wait for them. */
+        /* The switch makes the falling edge. The DAC keeps the amplitude behind the open
+         * switch, where it reaches no gate, so a stream of frames rewrites only the channels
+         * that change; nf_core_poll() zeroes every DAC once the host pauses (DAC_IDLE_NS). */
         nf_analog_latch();
         for (uint16_t i = 0; i < NF_CELLS; i++) {
             if (core.op.amp_mv[i] != 0 && core.op.width_us[i] != 0 &&
@@ -340,7 +330,6 @@ static void pulse_advance(void)
             nf_put_u32(payload_out + 4, longest);
             send_reply((uint8_t)(type | NF_REPLY_BIT), seq, 8, true, crc);
         }
-        zero_idle_dacs();
         return;
     }
     core.op.done_us = next;
@@ -794,6 +783,10 @@ void nf_core_poll(void)
     uint64_t since = core.op.kind != OP_NONE && core.op.end_ns > core.last_activity_ns
                          ? core.op.end_ns
                          : core.last_activity_ns;
+    if (core.op.kind == OP_NONE && nf_analog_dacs_nonzero() && now > core.last_activity_ns &&
+        now - core.last_activity_ns > DAC_IDLE_NS) {
+        nf_analog_gates_off();
+    }
     if (!core.host_silent && now > since && now - since > WATCHDOG_NS) {
         abort_op(true);
         core.host_silent = true;

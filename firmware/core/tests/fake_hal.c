@@ -84,6 +84,7 @@ void hal_gate_set_mv(uint16_t channel, int32_t mv)
         return;
     }
     fake.gate_mv[channel] = mv;
+    fake.gate_writes++;
     note_gate(channel);
 }
 

@@ -20,6 +20,7 @@ struct fake_hal {
     uint8_t out[FAKE_OUT_CAP];
     size_t out_len;
     int32_t gate_mv[NF_BOARD_CHANNELS];
+    uint32_t gate_writes;
     bool closed[NF_BOARD_CHANNELS];
     uint64_t closed_since_ns[NF_BOARD_CHANNELS];
     uint32_t pulses[NF_BOARD_CHANNELS];     /* switch closed->open transitions */

@@ -71,9 +71,43 @@ static void test_request_vectors_reach_hardware(void)
                 NF_CHECK_EQ(fake.last_width_ns[ch], (uint64_t)w * 1000u);
             }
             NF_CHECK(!fake.closed[ch]);
+        }
+        /* the DACs keep the amplitudes behind the open switches while frames stream, and
+         * return to 0 V once the host pauses */
+        fake_advance(20000000u);
+        for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
             NF_CHECK_EQ(fake.gate_mv[ch], 0);
         }
     }
+}
+
+static void test_unchanged_amplitudes_are_not_rewritten(void)
+{
+    fake_boot();
+    uint8_t p[6 * NF_CELLS];
+    int16_t amps[NF_CELLS];
+    uint32_t widths[NF_CELLS];
+    for (uint16_t c = 0; c < NF_CELLS; c++) {
+        amps[c] = -7500;
+        widths[c] = 100;
+    }
+    pulse_payload(p, amps, widths);
+    fake_send(NF_MSG_PULSE, 1, p, sizeof p);
+    fake_run();
+    uint32_t writes = fake.gate_writes;
+    fake_send(NF_MSG_PULSE, 2, p, sizeof p);
+    fake_run();
+    NF_CHECK_EQ(fake.gate_writes, writes); /* same amplitudes: only the switches move */
+    for (uint16_t c = 0; c < NF_CELLS; c++) {
+        NF_CHECK_EQ(fake.pulses[fake_channel(c)], 2);
+        NF_CHECK_EQ(fake.last_pulse_mv[fake_channel(c)], -7500);
+    }
+    amps[3] = 5000;
+    pulse_payload(p, amps, widths);
+    fake_send(NF_MSG_PULSE, 3, p, sizeof p);
+    fake_run();
+    NF_CHECK_EQ(fake.gate_writes, writes + 1);
+    NF_CHECK_EQ(fake.last_pulse_mv[fake_channel(3)], 5000);
 }
 
 static void test_hello_info(void)
@@ -328,6 +362,7 @@ int main(void)
 {
     NF_RUN(test_error_vectors);
     NF_RUN(test_request_vectors_reach_hardware);
+    NF_RUN(test_unchanged_amplitudes_are_not_rewritten);
     NF_RUN(test_hello_info);
     NF_RUN(test_set_vds_and_read);
     NF_RUN(test_under_and_over_range);
