@@ -5,6 +5,9 @@ need=()
 command -v arm-none-eabi-gcc >/dev/null 2>&1 || need+=(gcc-arm-none-eabi)
 [ -e /usr/lib/arm-none-eabi/newlib ] || [ -e /usr/lib/arm-none-eabi/lib ] || need+=(libnewlib-arm-none-eabi)
 command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)
+# the host compiler and C headers: host-port firmware, board-header compile test
+command -v gcc >/dev/null 2>&1 || need+=(gcc)
+[ -e /usr/include/stdio.h ] || need+=(libc6-dev)
 command -v clang >/dev/null 2>&1 || need+=(clang)
 # libFuzzer's runtime is only a Recommends of clang: check that a fuzz target links.
 fuzz_probe="$(mktemp -d)"
