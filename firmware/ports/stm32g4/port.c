@@ -90,8 +90,9 @@ static void spi_init(void)
 
 static void spi_begin(uint8_t dev)
 {
-    /* master, software NSS, fPCLK/8 = 21 MHz (below every part's limit), per-part mode */
-    SPI_CR1(SPI1_BASE) = (1u << 2) | (2u << 3) | (1u << 8) | (1u << 9) | spi_mode[dev];
+    /* master, software NSS, fPCLK/16 = 10.6 MHz (within the 74HC595's limit at 3.3 V, the
+     * slowest part on the bus), per-part mode; mode bits change only while SPE = 0 */
+    SPI_CR1(SPI1_BASE) = (1u << 2) | (3u << 3) | (1u << 8) | (1u << 9) | spi_mode[dev];
     SPI_CR1(SPI1_BASE) |= 1u << 6;
     pin_write(GPIOB_BASE, dev, 0);
 }
