@@ -62,6 +62,7 @@ class Tasks:
         self.p = params or TaskParams()
         self._k_seg = np.ones((self.p.kernel, self.p.kernel), np.uint8)
         self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.open_kernel,) * 2)
+        self._grid_cache: NDArray[np.float32] | None = None
 
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> NDArray[np.bool_]:
         mask = np.zeros(flow.shape[:2], np.uint8)
@@ -86,6 +87,13 @@ class Tasks:
         keep = cv2.dnn.NMSBoxes(boxes, scores, 0.0, self.p.nms_iou)
         return [tuple(boxes[int(i)]) for i in np.asarray(keep).ravel()]  # type: ignore[misc]
 
+    def _grid(self, h: int, w: int) -> NDArray[np.float32]:
+        """Pixel coordinates (x, y) of an h x w frame, kept between frames."""
+        if self._grid_cache is None or self._grid_cache.shape[:2] != (h, w):
+            gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+            self._grid_cache = np.dstack([gx, gy])
+        return self._grid_cache
+
     def predict(
         self, prev: NDArray[np.uint8], flow: NDArray[np.float32], rois: Sequence[Roi] | None
     ) -> NDArray[np.uint8]:
@@ -97,19 +105,19 @@ class Tasks:
         """
         out = prev.copy()
         H, W = prev.shape[:2]
+        grid = self._grid(H, W)
         for ys, xs in _regions((H, W), rois):
             f = flow[ys, xs]
             h, w = f.shape[:2]
             back = f.copy()
-            mag2 = f[..., 0] ** 2 + f[..., 1] ** 2
-            yy, xx = np.nonzero(mag2 >= 0.25)
+            mag2 = cv2.magnitude(f[..., 0], f[..., 1])
+            yy, xx = np.nonzero(mag2 >= 0.5)
             if yy.size:
                 fu, fv = f[yy, xx, 0], f[yy, xx, 1]
-                tx = np.clip(np.rint(xx + fu).astype(np.int64), 0, w - 1)
-                ty = np.clip(np.rint(yy + fv).astype(np.int64), 0, h - 1)
-                back[ty, tx, 0], back[ty, tx, 1] = fu, fv
-            gx, gy = np.meshgrid(np.arange(w, dtype=np.float32) + xs.start,
-                                 np.arange(h, dtype=np.float32) + ys.start)
-            out[ys, xs] = cv2.remap(prev, gx - back[..., 0], gy - back[..., 1],
-                                    cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
+                tx = np.clip(np.rint(xx + fu).astype(np.intp), 0, w - 1)
+                ty = np.clip(np.rint(yy + fv).astype(np.intp), 0, h - 1)
+                back[ty, tx] = f[yy, xx]
+            # One two-channel map (absolute source coordinates) for the whole region.
+            out[ys, xs] = cv2.remap(prev, grid[ys, xs] - back, None, cv2.INTER_LANCZOS4,
+                                    borderMode=cv2.BORDER_REPLICATE)
         return out
