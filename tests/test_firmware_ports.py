@@ -215,6 +215,23 @@ def test_arm_port_builds_and_fits(port: str, args: list[str], elf: str, flash: i
         assert sym in nm
 
 
+def test_cli_builds_the_board_image_and_reports_its_size(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "neuroflow_hil.cli", "firmware", "build", "--port", "stm32g4"],
+        capture_output=True, text=True,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert re.search(r"text\s+data\s+bss", res.stdout)  # arm-none-eabi-size's report
+    assert "stm32g4/firmware.elf" in res.stdout
+    out = tmp_path / "board.h"
+    res = subprocess.run(
+        [sys.executable, "-m", "neuroflow_hil.cli", "firmware", "header", "neuroflow-r1",
+         "-o", str(out)],
+        capture_output=True, text=True, check=True,
+    )
+    assert out.read_text() == boardgen.render_header(load_board("neuroflow-r1"))
+
+
 # ----- core tests on the emulated Cortex-M ---------------------------------------------------
 def test_semihosting_returns_the_exit_code(tmp_path: Path) -> None:
     """The runner's verdict is trustworthy: a program returning 3 makes QEMU exit with 3."""

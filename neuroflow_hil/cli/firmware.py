@@ -28,11 +28,12 @@ def firmware() -> None:
 def build_cmd(ports: tuple[str, ...], cpu: str) -> None:
     """Build firmware images and print their sizes."""
     for port in ports or ("qemu-mps2", "stm32g4"):
-        if port == "stm32g4":
-            _make(["make", "-C", str(firmware_dir() / "ports" / "stm32g4")])
-            click.echo(f"stm32g4: {firmware_dir() / 'build' / 'stm32g4' / 'firmware.elf'}")
-        else:
-            click.echo(f"{port}: {build(port, cpu, quiet=False)}")
+        elf = build(port, cpu, quiet=False)
+        click.echo(f"{port}: {elf}")
+        if port != "host":
+            size = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True,
+                                  text=True)
+            click.echo(size.stdout.rstrip())
 
 
 def _make(args: list[str]) -> None:
