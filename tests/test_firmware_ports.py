@@ -211,7 +211,7 @@ def test_arm_port_builds_and_fits(port: str, args: list[str], elf: str, flash: i
     nm = subprocess.run(["arm-none-eabi-nm", str(FW / "build" / elf)], capture_output=True,
                         text=True, check=True).stdout
     # the datasheet drivers and the core are linked in, not stubbed out
-    for sym in ("nf_ltc2688_write", "nf_adg1414_set", "nf_ad7606_read", "nf_core_rx"):
+    for sym in ("nf_ltc2688_write", "nf_adg1414_set", "nf_ad7606_sample", "nf_core_rx"):
         assert sym in nm
 
 

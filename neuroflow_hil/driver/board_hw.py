@@ -204,7 +204,7 @@ def parse_hardware(data: dict[str, Any], where: str, rows: int, cols: int, limit
     at = _Table(data, "adc", where)
     adc = Adc(
         part=at.string("part"),
-        devices=at.integer("devices", 1, 8),
+        devices=at.integer("devices", 1, 2),  # two AD7606 chip selects on the board
         channels_per_device=at.integer("channels_per_device", 1, 16),
         bits=at.integer("bits", 12, 24),
         range_v=at.number("range_v", 1.0, 10.0),

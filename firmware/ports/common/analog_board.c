@@ -13,7 +13,8 @@ static uint32_t switch_mask;
 static int32_t gate_code[NF_BOARD_CHANNELS];
 
 #define ADC_PER NF_ADC_CHANNELS_PER_DEVICE
-#define ADC_BUSY_POLLS 1000u
+#define ADC_BUSY_TRIES 100u
+_Static_assert(NF_ADC_DEVICES >= 1 && NF_ADC_DEVICES <= 2, "the board has chip selects for two AD7606");
 
 void nf_board_set_switches(uint32_t mask)
 {
@@ -76,14 +77,14 @@ void nf_board_set_gains(const uint8_t gain_index[NF_BOARD_CHANNELS])
 
 int nf_board_convert(int16_t codes[NF_BOARD_CHANNELS])
 {
-    if (nf_ad7606_convert(ADC_BUSY_POLLS) != 0) {
+    static const uint8_t devs[2] = {NF_DEV_ADC0, NF_DEV_ADC1};
+    int16_t out[2][8];
+    if (nf_ad7606_sample(devs, NF_ADC_DEVICES, out, ADC_BUSY_TRIES) != 0) {
         return -1;
     }
-    for (uint8_t d = 0; d < NF_ADC_DEVICES && d * ADC_PER < NF_BOARD_CHANNELS; d++) {
-        int16_t out[8];
-        nf_ad7606_read((uint8_t)(NF_DEV_ADC0 + d), out);
+    for (uint8_t d = 0; d < NF_ADC_DEVICES; d++) {
         for (uint8_t i = 0; i < ADC_PER && d * ADC_PER + i < NF_BOARD_CHANNELS; i++) {
-            codes[d * ADC_PER + i] = out[i];
+            codes[d * ADC_PER + i] = out[d][i];
         }
     }
     return 0;

@@ -95,6 +95,34 @@ int nf_gpio_get(uint8_t line)
     return v != 0;
 }
 
+void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
+{
+    static const uint8_t zeros[NF_BRIDGE_MAX_PAYLOAD];
+    for (uint8_t i = 0; i < count; i++) {
+        const struct nf_bus_op *op = &ops[i];
+        if (op->kind == NF_BUS_GPIO_GET) {
+            send_frame(NF_BRIDGE_OP_GPIO_GET, op->dev, 0, 0);
+        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
+            send_frame(NF_BRIDGE_OP_SPI_XFER, op->dev, op->tx ? op->tx : zeros, (uint8_t)op->n);
+        }
+    }
+    for (uint8_t i = 0; i < count; i++) {
+        const struct nf_bus_op *op = &ops[i];
+        if (op->kind == NF_BUS_GPIO_GET) {
+            uint8_t v = 0;
+            recv_reply(NF_BRIDGE_OP_GPIO_GET, op->dev, &v, 1);
+            op->rx[0] = v != 0;
+        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
+            recv_reply(NF_BRIDGE_OP_SPI_XFER, op->dev, op->rx, (uint8_t)op->n);
+        } else {
+            bridge_errors++;
+            for (uint16_t k = 0; k < op->n; k++) {
+                op->rx[k] = 0;
+            }
+        }
+    }
+}
+
 int nf_bridge_hello(uint8_t *channels)
 {
     static const uint8_t hello[6] = {'N', 'F', 'A', 'B', NF_BRIDGE_VERSION, 0};

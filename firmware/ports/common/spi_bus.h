@@ -28,4 +28,17 @@ void nf_spi_xfer(uint8_t dev, const uint8_t *tx, uint8_t *rx, uint16_t n);
 void nf_gpio_set(uint8_t line, int level);
 int nf_gpio_get(uint8_t line);
 
+/* Reads that may be issued together. A real bus runs them one after another, in order; the
+ * bridge client sends every request before it waits, so a whole readout costs one round trip
+ * to the simulated chip instead of one per read. */
+enum nf_bus_kind { NF_BUS_XFER = 0, NF_BUS_GPIO_GET = 1 };
+struct nf_bus_op {
+    uint8_t kind;      /* enum nf_bus_kind */
+    uint8_t dev;       /* SPI device or GPIO line */
+    const uint8_t *tx; /* XFER: n bytes out (NULL: zeros) */
+    uint8_t *rx;       /* XFER: n bytes in; GPIO_GET: rx[0] = level */
+    uint16_t n;
+};
+void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count);
+
 #endif

@@ -151,6 +151,19 @@ int nf_gpio_get(uint8_t line)
     return line == NF_GPIO_BUSY ? (int)((GPIO_IDR(GPIOB_BASE) >> PIN_BUSY) & 1u) : 0;
 }
 
+void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
+{
+    static const uint8_t zeros[32];
+    for (uint8_t i = 0; i < count; i++) {
+        const struct nf_bus_op *op = &ops[i];
+        if (op->kind == NF_BUS_GPIO_GET) {
+            op->rx[0] = (uint8_t)nf_gpio_get(op->dev);
+        } else if (op->tx || op->n <= sizeof zeros) {
+            nf_spi_xfer(op->dev, op->tx ? op->tx : zeros, op->rx, op->n);
+        }
+    }
+}
+
 /* ----- time ------------------------------------------------------------------------------ */
 static uint64_t ticks_hi;
 static uint32_t ticks_last;
