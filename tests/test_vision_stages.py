@@ -10,7 +10,7 @@ from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision import metrics
 from neuroflow_hil.vision.colorwheel import flow_to_color, make_colorwheel
 from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, merge_rois
-from neuroflow_hil.vision.decoder import decode
+from neuroflow_hil.vision.decoder import current_for_level, decode, decode_float
 from neuroflow_hil.vision.encoder import BlockGrid, Encoder, EncoderParams
 from neuroflow_hil.vision.flow import FarnebackEngine, make_engine
 from neuroflow_hil.vision.middlebury import read_flo, write_flo
@@ -83,6 +83,8 @@ def test_pulses_follow_eq3_piecewise():
 def test_decoder_known_values():
     i = np.array([1e-11, 1e-9, 1e-7, 1e-6, 1e-5, 0.0, 1e-13])
     np.testing.assert_array_equal(decode(i), [0, 68, 175, 255, 255, 0, 0])
+    levels = np.array([1.0, 68.0, 174.857, 254.0])
+    np.testing.assert_allclose(decode_float(current_for_level(levels)), levels, rtol=1e-9)
 
 
 # ----- chip step ---------------------------------------------------------------------------
@@ -96,6 +98,7 @@ def test_readout_flags_strong_cells_and_forgets_them():
         pulses[2, 1] = enc.pulses_for(np.array([8.0]))[0]
         step = arr.step(pulses)
         assert step.active[2, 1] and step.active.sum() == 1
+        assert step.temporal[2, 1] > cal.threshold[2, 1] > np.median(step.temporal)
         assert step.currents[2, 1] > 100 * np.median(step.currents)
         quiet = arr.step(enc.pulses_for(np.zeros(chip.shape)))
         assert not quiet.active.any()  # the next quiet frame forgets the motion

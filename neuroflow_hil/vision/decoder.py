@@ -26,3 +26,9 @@ def decode_float(currents_a: ArrayLike) -> NDArray[np.float64]:
 def decode(currents_a: ArrayLike) -> NDArray[np.uint8]:
     """Eq. 4 as the paper uses it: an 8-bit image, one pixel per cell."""
     return np.rint(decode_float(currents_a)).astype(np.uint8)
+
+
+def current_for_level(level: ArrayLike) -> NDArray[np.float64]:
+    """The inverse of Eq. 4 inside 0..255: the current (A) that decodes to `level`."""
+    s = np.asarray(level, dtype=np.float64)
+    return 10.0 ** (SCALE / (s - OFFSET))

@@ -10,13 +10,14 @@ chip therefore keeps working without touching any current value here.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.chip import Chip
 from neuroflow_hil.driver.errors import ConfigError
-from neuroflow_hil.vision.decoder import decode_float
+from neuroflow_hil.vision.decoder import current_for_level, decode, decode_float
 from neuroflow_hil.vision.encoder import Encoder
 
 #: Pulses used to put every cell in a known state before measuring (V, s, count).
@@ -44,8 +45,12 @@ class ChipCalibration:
 @dataclass
 class ChipStep:
     currents: NDArray[np.float64]  # A
-    temporal: NDArray[np.uint8]  # Eq. 4
     active: NDArray[np.bool_]  # cells above the calibrated threshold
+
+    @cached_property
+    def temporal(self) -> NDArray[np.uint8]:
+        """Eq. 4 of the currents (decoded when asked: the threshold works on currents)."""
+        return decode(self.currents)
 
 
 class TemporalArray:
@@ -91,6 +96,9 @@ class TemporalArray:
                 f"pulses or larger amplitudes"
             )
         self.calibration = cal
+        # Eq. 4 rises monotonically with the current, so the threshold on the decoded value
+        # is a threshold on the current itself: one comparison per frame.
+        self._threshold_a = current_for_level(cal.threshold)
         return cal
 
     def step(self, pulses: NDArray[np.float64]) -> ChipStep:
@@ -99,5 +107,4 @@ class TemporalArray:
             self.calibrate()
         assert self.calibration is not None
         cur = self.chip.pulse_and_read(pulses, self.width_s, vds_v=self.vds_v)
-        s = decode_float(cur)
-        return ChipStep(cur, np.rint(s).astype(np.uint8), s > self.calibration.threshold)
+        return ChipStep(cur, cur > self._threshold_a)
