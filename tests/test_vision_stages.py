@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
@@ -292,3 +294,42 @@ def test_colorwheel_coding():
     assert (img[1, 1] == 255).all()  # at rest: white
     assert tuple(img[0, 0]) == (255, 0, 0)  # rightward motion is red in Baker et al.
     assert img[0, 1, 0] < 64 and img[0, 1, 2] == 255  # leftward: blue-cyan
+
+
+# ----- properties ----------------------------------------------------------------------------
+rects = st.tuples(st.integers(0, 300), st.integers(0, 300), st.integers(1, 200),
+                  st.integers(1, 200)).map(lambda t: Roi(t[0], t[1], t[0] + t[2], t[1] + t[3]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(rects, max_size=8))
+def test_merged_rois_never_overlap_and_cover_the_inputs(rois):
+    merged = merge_rois(rois)
+    assert all(not a.overlaps(b) for i, a in enumerate(merged) for b in merged[i + 1 :])
+    for r in rois:
+        assert any(m.x0 <= r.x0 and m.y0 <= r.y0 and m.x1 >= r.x1 and m.y1 >= r.y1
+                   for m in merged)
+
+
+@settings(max_examples=150, deadline=None)
+@given(rects, st.integers(1, 400), st.integers(1, 600), st.integers(1, 600))
+def test_grown_rois_stay_in_the_frame(r, side, width, height):
+    r = Roi(min(r.x0, width - 1), min(r.y0, height - 1), min(r.x1, width), min(r.y1, height))
+    g = r.at_least(side, width, height)
+    assert 0 <= g.x0 <= r.x0 and r.x1 <= g.x1 <= width and 0 <= g.y0 <= r.y0
+    assert r.y1 <= g.y1 <= height
+    assert g.width >= min(side, width) and g.height >= min(side, height)
+    lg = r.long_side_at_least(side, width, height)
+    assert lg.x0 >= 0 and lg.x1 <= width and lg.y0 >= 0 and lg.y1 <= height
+    assert max(lg.width, lg.height) >= min(side, max(width, height))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 100.0), st.floats(-50.0, 50.0))
+def test_encoder_pulses_stay_within_the_board_limit(seed, a, bia1):
+    rng = np.random.default_rng(seed)
+    prev = rng.integers(0, 256, (64, 64), dtype=np.uint8)
+    cur = rng.integers(0, 256, (64, 64), dtype=np.uint8)
+    enc = Encoder(prev.shape, (4, 4), EncoderParams(a=a, bia1=bia1), vmax_abs=15.0)
+    pulses = enc.encode(prev, cur).pulses
+    assert np.all(np.isfinite(pulses)) and np.abs(pulses).max() <= 15.0

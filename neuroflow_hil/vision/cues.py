@@ -63,7 +63,15 @@ class Roi:
         """Grow the longer side (centred, inside the frame) to at least `side` px."""
         if max(self.width, self.height) >= side:
             return self
-        if (self.width >= self.height and width >= side) or height < side:
+        # Along the ROI's longer axis if the frame holds `side` there, else along the other;
+        # a frame too small both ways gives its longer extent.
+        if width >= side and height >= side:
+            along_x = self.width >= self.height
+        elif width >= side or height >= side:
+            along_x = width >= side
+        else:
+            along_x = width >= height
+        if along_x:
             x0, x1 = _grow_span(self.x0, self.x1, side, width)
             return Roi(x0, self.y0, x1, self.y1)
         y0, y1 = _grow_span(self.y0, self.y1, side, height)
