@@ -335,3 +335,32 @@ def test_abort_leaves_chip_safe_and_failure_is_recorded_then_resumed(tmp_path: P
             )
         rec = store.get_run(failed.id)
         assert rec.status == "completed" and rec.steps_done == 8 and rec.error == ""
+
+
+def test_two_processes_write_one_database_at_once(tmp_path: Path) -> None:
+    db = tmp_path / "shared.db"
+    RunStore(db).close()  # create the schema first, as the first run on a bench would
+    procs = [
+        _cli(
+            "characterize",
+            "endurance",
+            "--chip",
+            f"sim://?seed={k}",
+            "--db",
+            str(db),
+            "--cycles",
+            "3000",
+            "--read-every",
+            "10",
+            "--no-progress",
+        )
+        for k in (1, 2)
+    ]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    with RunStore(db) as store:
+        runs = store.list_runs()
+        assert [r.status for r in runs] == ["completed", "completed"]
+        assert [r.n_points for r in runs] == [301 * 2 * 16] * 2
+        assert store.integrity_check() == "ok"
