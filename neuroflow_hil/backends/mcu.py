@@ -139,6 +139,7 @@ class McuChip(Chip):
             limits = check_limits(self.fw_info, host_board)
             super().__init__(url, replace(host_board, limits=limits))
             self._n = self.hello.rows * self.hello.cols
+            self._readout_len = 4 + 5 * self._n
             self.client.cols = self.hello.cols
             self.frames_applied = self.status().frames_applied
         except BaseException:
@@ -231,7 +232,7 @@ class McuChip(Chip):
     def set_vds(self, vds_v: float) -> None:
         self._check_open()
         self._check_vds(vds_v)
-        self.client.request(MsgType.SET_VDS, codec.set_vds(int(codec.volts_to_mv(vds_v))))
+        self.client.request(MsgType.SET_VDS, codec.set_vds(codec.mv(vds_v)))
 
     # ----- hooks --------------------------------------------------------------------------
     def _info(self) -> ChipInfo:
@@ -256,13 +257,10 @@ class McuChip(Chip):
             },
         )
 
-    def _pulse_payload(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> bytes:
-        return codec.pulse_frame(codec.volts_to_mv(amps), codec.seconds_to_us(widths))
-
-    @staticmethod
-    def _longest(amps: NDArray[np.float64], widths: NDArray[np.float64]) -> float:
-        active = widths[amps != 0]
-        return float(active.max()) if active.size else 0.0
+    def _longest(self, widths: NDArray[np.float64]) -> float:
+        """An upper bound of the frame's duration, for the reply timeout (cells without a
+        pulse may carry any width; the board limit bounds the real ones)."""
+        return min(float(widths.max()), self.limits.pulse_width_max_s)
 
     def _account(self, frames_applied: int, pulses: int) -> None:
         delta = (frames_applied - self.frames_applied) & 0xFFFFFFFF
@@ -277,16 +275,18 @@ class McuChip(Chip):
             )
         self._unconfirmed = 0
 
-    def _pulse_request(self, type_: int, payload: bytes, op_time_s: float) -> codec.Frame:
+    def _pulse_request(
+        self, type_: int, payload: bytes, op_time_s: float, reply_len: int
+    ) -> codec.Frame:
         try:
-            return self.client.request(type_, payload, op_time_s)
+            return self.client.request(type_, payload, op_time_s, reply_len)
         except (ChipConnectionError, AbortedError):
             self._unconfirmed += 1
             raise
 
     def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None:
         reply = self._pulse_request(
-            MsgType.PULSE, self._pulse_payload(amps, widths), self._longest(amps, widths)
+            MsgType.PULSE, codec.pulse_frame_si(amps, widths), self._longest(widths), 8
         )
         self._account(codec.parse_pulse_reply(reply.payload).frames_applied, 1)
 
@@ -296,23 +296,26 @@ class McuChip(Chip):
         return r.current_a.reshape(self.shape)
 
     def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]:
-        bias = codec.read_bias(int(codec.volts_to_mv(vds_v)), int(codec.volts_to_mv(vgs_v)))
-        return self._readout(self.client.request(MsgType.READ, bias).payload, 0)
+        bias = codec.read_bias(codec.mv(vds_v), codec.mv(vgs_v))
+        reply = self.client.request(MsgType.READ, bias, reply_len=self._readout_len)
+        return self._readout(reply.payload, 0)
 
     def _pulse_and_read(
         self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
     ) -> NDArray[np.float64]:
-        payload = codec.read_bias(
-            int(codec.volts_to_mv(vds_v)), int(codec.volts_to_mv(vgs_v))
-        ) + self._pulse_payload(amps, widths)
-        reply = self._pulse_request(MsgType.PULSE_READ, payload, self._longest(amps, widths))
+        payload = codec.read_bias(codec.mv(vds_v), codec.mv(vgs_v)) + codec.pulse_frame_si(
+            amps, widths
+        )
+        reply = self._pulse_request(
+            MsgType.PULSE_READ, payload, self._longest(widths), self._readout_len
+        )
         return self._readout(reply.payload, 1)
 
     def _sweep_transfer(
         self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float
     ) -> NDArray[np.float64]:
         mv = codec.volts_to_mv(vgs)
-        vds_mv = int(codec.volts_to_mv(vds_v))
+        vds_mv = codec.mv(vds_v)
         dwell_us = int(codec.seconds_to_us(dwell_s))
         out = np.empty(mv.size)
         step = self.max_sweep_points

@@ -97,7 +97,7 @@ class UsbLink:
         except self._usb_core.USBError as exc:
             raise self._lost(exc) from None
 
-    def read_some(self, timeout_s: float) -> bytes:
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
         try:
             data = self._ep_in.read(self._chunk, max(1, int(timeout_s * 1000 + 0.999)))
         except self._usb_core.USBTimeoutError:

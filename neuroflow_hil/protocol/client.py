@@ -57,10 +57,13 @@ class ProtocolClient:
         self._seq = random.randrange(codec.SEQ_MODULO)
 
     def request(
-        self, type_: int, payload: bytes = b"", op_time_s: float = 0.0
+        self, type_: int, payload: bytes = b"", op_time_s: float = 0.0, reply_len: int = 0
     ) -> codec.Frame:
         """Send one request and return its OK reply; raise a `FirmwareError` for an ERROR reply
-        and `ChipConnectionError` when no valid reply comes after every retry."""
+        and `ChipConnectionError` when no valid reply comes after every retry.
+
+        `reply_len` (the OK reply's payload size, when known) lets the link gather the reply
+        in one wake-up."""
         with self.lock:
             seq = self._seq
             self._seq = codec.next_seq(seq)
@@ -72,6 +75,8 @@ class ProtocolClient:
             wait_s = self.timeout_s + op_time_s
             channel = self.channel
             tries = self.retries + 1
+            # decoded size + COBS code byte + delimiter: a lower bound of the wire size
+            expect = codec.OVERHEAD + reply_len + 2 if reply_len else 0
             attempt = 0
             while attempt < tries:
                 attempt += 1
@@ -79,7 +84,7 @@ class ProtocolClient:
                 stats.sends += 1
                 deadline = time.monotonic() + wait_s
                 while True:
-                    body = channel.recv(deadline - time.monotonic())
+                    body = channel.recv(deadline - time.monotonic(), expect)
                     if body is None:
                         stats.timeouts += 1
                         break

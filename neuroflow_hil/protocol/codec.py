@@ -129,8 +129,24 @@ def pulse_frame(amp_mv: NDArray[np.int64], width_us: NDArray[np.int64]) -> bytes
     return amp.astype("<i2").tobytes() + width.astype("<u4").tobytes()
 
 
+def pulse_frame_si(amps_v: NDArray[np.float64], widths_s: NDArray[np.float64]) -> bytes:
+    """`pulse_frame` from volts and seconds (checked against the limits by the caller)."""
+    mv = np.rint(amps_v * 1e3).astype("<i2")
+    us = np.rint(widths_s * 1e6).astype("<u4")
+    us[mv == 0] = 0
+    return mv.tobytes() + us.tobytes()
+
+
+def mv(volts: float) -> int:
+    """One voltage in wire units (round half to even, like `volts_to_mv`)."""
+    return int(round(volts * 1e3))
+
+
+_BIAS = struct.Struct("<hh")
+
+
 def read_bias(vds_mv: int, vgs_mv: int) -> bytes:
-    return struct.pack("<hh", vds_mv, vgs_mv)
+    return _BIAS.pack(vds_mv, vgs_mv)
 
 
 def set_vds(vds_mv: int) -> bytes:
@@ -222,10 +238,11 @@ class Readout:
 def parse_readout(p: bytes, n: int) -> Readout:
     if len(p) != 4 + 5 * n:
         raise FrameError(f"readout of {len(p)} bytes, expected {4 + 5 * n} for {n} cells")
-    frames = int.from_bytes(p[:4], "little")
-    cur = np.frombuffer(p, dtype="<f4", count=n, offset=4).astype(np.float64)
-    rng = np.frombuffer(p, dtype=np.uint8, count=n, offset=4 + 4 * n).copy()
-    return Readout(frames, cur, rng)
+    return Readout(
+        int.from_bytes(p[:4], "little"),
+        np.frombuffer(p, dtype="<f4", count=n, offset=4).astype(np.float64),
+        np.frombuffer(p, dtype=np.uint8, count=n, offset=4 + 4 * n),
+    )
 
 
 @dataclass(frozen=True)

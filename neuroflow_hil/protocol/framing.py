@@ -11,6 +11,9 @@ from cobs import cobs
 from neuroflow_hil.protocol.link import ByteLink
 
 DELIMITER = b"\x00"
+# The shortest frame a board sends: an ERROR reply (10-byte header+CRC, 10-byte payload),
+# COBS-encoded (+1) with its delimiter (+1).
+MIN_REPLY_WIRE = 22
 
 
 def encode_frame(body: bytes) -> bytes:
@@ -50,9 +53,13 @@ class FrameChannel:
         self._buf.clear()
         self.link.discard_input()
 
-    def recv(self, timeout_s: float) -> bytes | None:
+    def recv(self, timeout_s: float, expect: int = 0) -> bytes | None:
         """The next frame body; b"" for a damaged one (invalid COBS, overlong, or cut short by
-        silence), so the caller can ask again at once; None when nothing arrived in time."""
+        silence), so the caller can ask again at once; None when nothing arrived in time.
+
+        `expect` (optional) is the encoded size of the reply the caller hopes for; the link
+        may then wait for that many bytes at once (a shorter frame, such as an error reply of
+        `MIN_REPLY_WIRE` bytes, still comes through)."""
         buf = self._buf
         deadline = monotonic() + timeout_s
         while True:
@@ -74,7 +81,11 @@ class FrameChannel:
             left = deadline - monotonic()
             if left <= 0:
                 return None
-            chunk = self.link.read_some(min(left, self.gap_s) if buf else left)
+            if buf:
+                want = max(1, expect - len(buf))
+                chunk = self.link.read_some(min(left, self.gap_s), want)
+            else:
+                chunk = self.link.read_some(left, min(expect, MIN_REPLY_WIRE) or 1)
             if chunk:
                 buf += chunk
             elif buf:

@@ -29,8 +29,11 @@ class ByteLink(Protocol):
 
     def write(self, data: bytes) -> None: ...
 
-    def read_some(self, timeout_s: float) -> bytes:
-        """Return the bytes available now, waiting up to `timeout_s` for the first; b'' on timeout."""
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
+        """Return the bytes available now, waiting up to `timeout_s` for the first; b'' on timeout.
+
+        `want` is a hint: the link may wait (within the timeout) until that many bytes are
+        there, to wake up once per frame instead of once per byte."""
         ...
 
     def discard_input(self) -> None: ...
@@ -60,7 +63,7 @@ class PortLink:
         except (serial.SerialException, OSError) as exc:
             raise _lost(self.name, exc) from None
 
-    def read_some(self, timeout_s: float) -> bytes:
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
         from time import monotonic
 
         deadline = monotonic() + timeout_s
@@ -97,7 +100,10 @@ class FdLink:
         self.port = port
         self.name = name or str(getattr(port, "port", None) or "port")
         sock = getattr(port, "_socket", None)
+        self._is_socket = isinstance(sock, socket.socket)
+        self._lowat = 1
         if isinstance(sock, socket.socket):
+            self._sock = sock
             # Without TCP_NODELAY every small frame waits for the peer's delayed ACK (~40 ms).
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             sock.setblocking(False)
@@ -125,10 +131,16 @@ class FdLink:
         except OSError as exc:
             raise _lost(self.name, exc) from None
 
-    def read_some(self, timeout_s: float) -> bytes:
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
+        if self._is_socket and want != self._lowat:
+            # QEMU's UART sends a reply byte by byte; let the kernel gather it before waking us.
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT, max(1, want))
+            self._lowat = want
         try:
-            if not self._poll.poll(max(0, int(timeout_s * 1000 + 0.999))):
+            ready = self._poll.poll(max(0, int(timeout_s * 1000 + 0.999)))
+            if not ready and want <= 1:
                 return b""
+            # below the low-water mark after the timeout: take what is there
             data = self._recv(READ_CHUNK)
         except BlockingIOError:
             return b""
