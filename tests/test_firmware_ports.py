@@ -27,7 +27,7 @@ from neuroflow_hil.driver.boards import load_board, parse_board
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.firmware import boardgen
 from neuroflow_hil.firmware.bridge import BridgeServer
-from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.firmware.emulate import emulated_board, emulation
 from neuroflow_hil.physics.calibration import load_calibration
 from neuroflow_hil.physics.fgt import FloatingGateArray
 
@@ -424,7 +424,7 @@ class _Pty:
     def __init__(self, path: str) -> None:
         import serial
 
-        self.port = serial.Serial(path, timeout=5)
+        self.port = serial.Serial(path.removeprefix("serial://"), timeout=5)
 
     def sendall(self, data: bytes) -> None:
         self.port.write(data)
@@ -536,6 +536,24 @@ def test_bridge_in_its_own_process_serves_the_firmware_and_is_stopped() -> None:
     assert all(_wait_gone(p) for p in pids)
 
 
+@pytest.mark.parametrize("kind", ["qemu", "host"])
+def test_emulated_board_answers_like_sim_with_the_same_seed(kind: str) -> None:
+    """The firmware's DAC codes, switch edges and autoranged ADC readings, bridged to the
+    physics, give the currents `sim://` gives for the same seed and the same calls."""
+    from neuroflow_hil.driver.registry import open_chip
+
+    amps = np.zeros((4, 4))
+    amps[0, 0], amps[1, 1], amps[2, 2], amps[3, 3] = -7.5, 7.5, -15.0, -10.0
+    with emulated_board(kind, seed=11) as url, open_chip(url) as mcu, \
+            open_chip("sim://?seed=11") as sim:
+        for _ in range(4):
+            got = mcu.pulse_and_read(amps, 1e-3, vds_v=1.0)
+            want = sim.pulse_and_read(amps, 1e-3, vds_v=1.0)
+            # 16-bit ADC on the autoranged TIA gain: a reading is >= 1 % of its range
+            np.testing.assert_allclose(got, want, rtol=0.01)
+        assert not np.allclose(got[0, 0], mcu.read_currents(1.0)[1, 1])  # cells differ
+
+
 # ----- launcher cleanup ----------------------------------------------------------------------
 def _alive(pid: int) -> bool:
     try:
@@ -561,7 +579,7 @@ def _wait_gone(pid: int, limit_s: float = 30.0) -> bool:
 
 _CHILD = """
 import sys, time
-from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.firmware.emulate import emulated_board, emulation
 with emulation(sys.argv[1], seed=1) as em:
     print(em.pid, em.url, flush=True)
     time.sleep(600)
