@@ -544,7 +544,8 @@ def test_emulated_board_answers_like_sim_with_the_same_seed(kind: str) -> None:
 
     amps = np.zeros((4, 4))
     amps[0, 0], amps[1, 1], amps[2, 2], amps[3, 3] = -7.5, 7.5, -15.0, -10.0
-    with emulated_board(kind, seed=11) as url, open_chip(url) as mcu, \
+    with emulated_board(kind, seed=11) as url, \
+            open_chip(url if "://" in url else f"serial://{url}") as mcu, \
             open_chip("sim://?seed=11") as sim:
         for _ in range(4):
             got = mcu.pulse_and_read(amps, 1e-3, vds_v=1.0)

@@ -4,7 +4,7 @@
 
     with emulated_board(kind="qemu", seed=1) as url:      # "socket://127.0.0.1:PORT"
         with open_chip(url) as chip: ...
-    with emulated_board(kind="host", seed=1) as url:      # "serial:///dev/pts/N" (a pty)
+    with emulated_board(kind="host", seed=1) as url:      # "/dev/pts/N": open as serial://PATH
         ...
 
 On entry it builds the firmware if needed (`make -C firmware/ports/<port>`), starts the analog
@@ -251,7 +251,7 @@ def _host(bridge: BridgeServer | _BridgeProcess, timeout_s: float) -> Iterator[t
                 + "".join(f": {e}" for e in [_stderr_tail(proc), *bridge.errors[-2:]] if e)
             )
         # the slave stays open here so the pty never hangs up between users
-        yield f"serial://{path}", proc.pid
+        yield path, proc.pid
     finally:
         _kill_group(proc)
         guard.release()
