@@ -240,3 +240,42 @@ def test_every_procedure_has_a_panel_an_extractor_and_parameters() -> None:
         assert name in plots._PANELS and name in figures._EXTRACTORS
         params = proc.resolve({})
         assert set(params) == {p.name for p in proc.params}
+
+
+@pytest.mark.parametrize("fraction", [0.01, 0.5, 0.9])
+def test_runs_cut_short_still_show_and_plot(
+    fig2_db: tuple[Path, str], tmp_path: Path, fraction: float
+) -> None:
+    """Aborted or interrupted runs hold any prefix of their points; show and plot cope."""
+    from neuroflow_hil.characterization.store import Point
+
+    db = tmp_path / "cut.db"
+    with RunStore(fig2_db[0]) as src, RunStore(db) as dst:
+        for rec in src.list_runs():
+            pts = src.points(rec.id)
+            run = dst.create_run(rec.procedure, rec.params, rec.chip_url, rec.chip_info, rec.total_steps)
+            n = int(len(pts) * fraction)
+            dst.add_steps(
+                run,
+                [
+                    [
+                        Point(
+                            int(pts.step[k]),
+                            str(pts.series[k]),
+                            int(pts.row[k]),
+                            int(pts.col[k]),
+                            pts.x[k],
+                            pts.y[k],
+                        )
+                    ]
+                    for k in range(n)
+                ],
+            )
+            dst.finish(run, "aborted", "interrupted by the user")
+    code, out = _invoke("runs", "show", "1-9", "--db", str(db), "--json")
+    assert code == 0, out
+    assert [d["status"] for d in json.loads(out)] == ["aborted"] * 9
+    code, out = _invoke("runs", "plot", "1-9", "--db", str(db), "-o", str(tmp_path / "cut.png"))
+    assert code == 0, out
+    code, out = _invoke("runs", "export", "1-9", "--db", str(db), "-o", str(tmp_path / "cut.nc"))
+    assert code == 0, out

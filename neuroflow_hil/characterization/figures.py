@@ -7,6 +7,7 @@ run measured today, one resumed after a crash, or one exported and loaded elsewh
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -81,12 +82,22 @@ def _monotonic_fraction(y: F64, sign: int) -> float:
     return float(np.mean(d > 0)) if d.size else float("nan")
 
 
+#: What a run cut short (too few points for a figure) can raise inside an extractor.
+_PARTIAL_ERRORS = (IndexError, ValueError, TypeError, KeyError, ZeroDivisionError)
+
+
 def extract(rec: RunRecord, pts: PointArrays) -> dict[str, Any]:
-    """The headline numbers of one run, JSON-ready (`runs show --json`)."""
+    """The headline numbers of one run, JSON-ready (`runs show --json`); {} when the run has
+    too few points for them (an aborted or interrupted run)."""
     fn = _EXTRACTORS.get(rec.procedure)
     if fn is None or len(pts) == 0:
         return {}
-    out = fn(rec, pts)
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out = fn(rec, pts)
+    except _PARTIAL_ERRORS:
+        return {}
     return {k: _plain(v) for k, v in out.items()}
 
 
@@ -262,7 +273,14 @@ class TargetCheck:
 
 
 def check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
-    """Which Fig. 2 targets this run shows, and whether it meets them."""
+    """Which Fig. 2 targets this run shows, and whether it meets them ([] if it cannot tell)."""
+    try:
+        return _check_targets(rec, fig)
+    except _PARTIAL_ERRORS:
+        return []
+
+
+def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
     p = _p(rec)
     out: list[TargetCheck] = []
     if not fig:

@@ -8,6 +8,7 @@ trace in µA against ms, endurance and retention on log axes.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -151,7 +152,21 @@ def draw(runs: Sequence[tuple[RunRecord, PointArrays]]) -> Figure:
             ax.text(0.5, 0.5, f"run {rec.id}: no points", ha="center", transform=ax.transAxes)
             ax.set_axis_off()
             continue
-        _PANELS[rec.procedure](ax, rec, pts)
+        try:
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                _PANELS[rec.procedure](ax, rec, pts)
+        except (IndexError, ValueError, TypeError, KeyError, ZeroDivisionError):
+            ax.clear()
+            ax.text(
+                0.5,
+                0.5,
+                f"run {rec.id}: too few points to draw ({len(pts)})",
+                ha="center",
+                transform=ax.transAxes,
+            )
+            ax.set_axis_off()
+            continue
         ax.tick_params(labelsize=8)
         ax.grid(True, which="major", alpha=0.25)
     for ax in list(axes.flat)[n:]:
