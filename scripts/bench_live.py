@@ -64,7 +64,7 @@ def _qemu(out: Path, frames: int, task: str) -> dict[str, Any]:
     try:
         with emulated_board(kind="qemu", seed=1) as url:
             res = _run(out, chip_url=url, engine="dis-fast", task=task, frames=frames,
-                       realtime=True, fps=25.0)
+                       realtime=True, fps=25.0, preload=True)
             res["available"] = True
             res["chip_url"] = url
             return res
