@@ -16,6 +16,7 @@ import struct
 import subprocess
 import sys
 import time
+import tty
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -296,6 +297,36 @@ def test_own_pty_mode_prints_its_path_and_serves_it() -> None:
         proc.terminate()
         assert proc.wait(timeout=10) == 0
         assert eventually(lambda: bridge.board_model.switch_word == 0)
+    finally:
+        gen.close()
+
+
+def test_a_host_that_stops_reading_does_not_stall_the_watchdog() -> None:
+    """Like a UART, the link drops replies nobody reads instead of holding the firmware up."""
+    gen = _bridge_and_fw(["--pty"], stdout=subprocess.PIPE, text=True)
+    bridge, proc = next(gen)
+    try:
+        r, _, _ = select.select([proc.stdout], [], [], 30)
+        assert r, "no pty line"
+        path = proc.stdout.readline().split()[1]
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(fd)
+        read_cmd = b"\x00" + ref.wire(ref.frame(T["READ"], 1, struct.pack("<hh", 1500, 0)))
+        os.write(fd, read_cmd)
+        assert eventually(lambda: abs(bridge.board_model.bias_dac.volts(0) - 1.5) < 1e-3)
+        junk = b"\x01\x00" * 4096  # each is a frame too short to parse: one error reply each
+        end = time.monotonic() + 5
+        sent = 0
+        while time.monotonic() < end and sent < 400_000:  # ~4 MB of replies nobody reads
+            try:
+                sent += os.write(fd, junk)
+            except BlockingIOError:
+                time.sleep(0.001)
+        assert sent > 100_000
+        # silent now (and still not reading): the watchdog must drop the drain bias
+        assert eventually(lambda: abs(bridge.board_model.bias_dac.volts(0)) < 1e-3, timeout=20)
+        assert proc.poll() is None
+        os.close(fd)
     finally:
         gen.close()
 

@@ -107,10 +107,37 @@ static void write_all(int fd, const uint8_t *buf, size_t n, const char *what)
     }
 }
 
+/* Like a UART, the link never holds the firmware up: a host that stops reading loses bytes
+ * (and retries), while pulses, the watchdog and the gates keep running. */
+static unsigned long link_bytes_dropped;
+static int link_congested; /* the last write gave up: drop at once until one goes through */
+
 void hal_uart_write(const uint8_t *buf, size_t n)
 {
     bridge_flush(); /* the gates' state reaches the physics before the host hears back */
-    write_all(link_out, buf, n, "host link write");
+    uint64_t give_up = mono_ns() + (link_congested ? 0u : 20000000ull);
+    while (n > 0) {
+        ssize_t w = write(link_out, buf, n);
+        if (w > 0) {
+            buf += w;
+            n -= (size_t)w;
+            continue;
+        }
+        if (w < 0 && errno == EINTR) {
+            continue;
+        }
+        if (w < 0 && errno != EAGAIN && errno != EIO) {
+            die("host link write");
+        }
+        if (mono_ns() >= give_up) {
+            link_bytes_dropped += n;
+            link_congested = 1;
+            return;
+        }
+        struct pollfd p = {link_out, POLLOUT, 0};
+        poll(&p, 1, 5);
+    }
+    link_congested = 0;
 }
 
 /* Posted bridge writes (DAC codes, switch edges) are collected and sent in one write when
@@ -296,6 +323,10 @@ int main(int argc, char **argv)
         link_in = STDIN_FILENO;
         link_out = STDOUT_FILENO;
     }
+    int fl = fcntl(link_out, F_GETFL);
+    if (fl >= 0) {
+        fcntl(link_out, F_SETFL, fl | O_NONBLOCK);
+    }
     nf_core_init();
 
     uint8_t chunk[4096];
@@ -329,5 +360,9 @@ int main(int argc, char **argv)
     }
     nf_core_safe();
     bridge_flush();
+    if (link_bytes_dropped) {
+        fprintf(stderr, "host link: %lu reply bytes dropped (the host stopped reading)\n",
+                link_bytes_dropped);
+    }
     return 0;
 }
