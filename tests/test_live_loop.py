@@ -227,3 +227,17 @@ def test_live_source_reaching_the_frame_limit_is_not_a_lost_camera(tmp_path: Pat
         report = run_live(moving_square(5), CellStep(chip), chip, tmp_path,
                           LiveOptions(live_source=True, max_frames=5), say=lambda s: None)
     assert report.reason == "frame-limit" and not report.failed
+
+
+def test_recording_failure_stops_the_run_and_says_so(tmp_path: Path) -> None:
+    def frames():
+        yield from moving_square(3)
+        yield np.zeros((96, 96), np.float64)  # a frame the video writer cannot take
+
+    with SimChip() as chip:
+        report = run_live(frames(), CellStep(chip), chip, tmp_path, say=lambda s: None)
+    assert report.reason == "error" and report.failed
+    assert "recording failed" in report.message
+    s = _summary(tmp_path)
+    assert s["frames"] == 3 and s["chip_state"] == "safe" and "output_error" in s
+    assert count_video_frames(tmp_path / "demo.mp4") == 3 == len(_log(tmp_path))

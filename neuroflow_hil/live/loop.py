@@ -51,12 +51,13 @@ class LiveOptions:
 @dataclass
 class LiveReport:
     summary: dict[str, Any]
-    reason: str  # end-of-source | frame-limit | interrupted | terminated | source-failed | chip-failed
+    # end-of-source | frame-limit | interrupted | terminated | source-failed | chip-failed | error
+    reason: str
     message: str  # one line for the user
 
     @property
     def failed(self) -> bool:
-        return self.reason in ("source-failed", "chip-failed")
+        return self.reason in ("source-failed", "chip-failed", "error")
 
 
 class _StopFlag:
@@ -177,6 +178,8 @@ def run_live(
         finally:
             flag.cleaning = True
             summary = _finish(chip, capture, output, queue, recorder, display, bar, opts)
+            if output.error is not None and reason not in ("source-failed", "chip-failed"):
+                reason, detail = "error", f"recording failed: {output.error}"
             summary.update(
                 {
                     "stop_reason": reason,
