@@ -14,7 +14,7 @@ PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,py
 CC      ?= cc
 CLANG   ?= clang
 FUZZ_SECONDS ?= 60
-FUZZ_JOBS    ?= 1
+FUZZ_JOBS    ?= 1   # >1: parallel workers, logs in build/fuzz/fuzz-N.log
 
 WARN    := -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Werror
 SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
@@ -83,7 +83,8 @@ $(FUZZ_SEEDS)/.stamp: $(wildcard $(FW)/vectors/*.json) $(FW)/core/fuzz/seeds.py
 
 fuzz: $(FUZZ_BIN) $(FUZZ_SEEDS)/.stamp
 	@mkdir -p $(FUZZ_CORPUS)
-	$(FUZZ_BIN) -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -jobs=$(FUZZ_JOBS) \
+	cd $(BUILD)/fuzz && $(FUZZ_BIN) -max_total_time=$(FUZZ_SECONDS) -max_len=4096 \
+	    $(if $(filter-out 1,$(FUZZ_JOBS)),-jobs=$(FUZZ_JOBS) -workers=$(FUZZ_JOBS)) \
 	    -dict=$(FW)/core/fuzz/frames.dict -print_final_stats=1 \
 	    -artifact_prefix=$(BUILD)/fuzz/ $(FUZZ_CORPUS) $(FUZZ_SEEDS)
 
