@@ -14,7 +14,8 @@ PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,py
 CC      ?= cc
 CLANG   ?= clang
 FUZZ_SECONDS ?= 60
-FUZZ_JOBS    ?= 1   # >1: parallel workers, logs in build/fuzz/fuzz-N.log
+# FUZZ_JOBS > 1: parallel workers, their logs in build/fuzz/fuzz-N.log
+FUZZ_JOBS    ?= 1
 
 WARN    := -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion -Werror
 SAN     := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
