@@ -105,7 +105,8 @@ class Output:
         lines = [
             f"frame {p.number}  {fps_now:5.1f} fps" if fps_now else f"frame {p.number}",
             f"latency {latency_ms:5.1f} ms  drops {p.drops}",
-            f"ROI {100 * view.roi_fraction:4.1f}%  chip {p.chip_label}",
+            f"ROI {100 * view.roi_fraction:4.1f}%  chip {p.chip_label}"
+            + (f"  link {p.link_ms:.1f} ms" if p.link_ms is not None else ""),
         ]
         t_draw = time.perf_counter_ns()
         annotated = draw_overlay(
