@@ -91,6 +91,12 @@ def test_fit_recovers_known_parameters_within_stated_tolerances(
     assert len(q) == len(MEASURE)
     for row in q.values():
         assert row["rms_decades"] < 0.1 and row["r2_log"] > 0.99, row
+        # ... and each run's headline figure (memory window, ΔG, on/off ratio) is reproduced.
+        assert row["figure"] and row["measured"] is not None, row
+        if row["figure"] == "memory_window_v":
+            assert abs(row["model"] - row["measured"]) < 0.3, row
+        else:
+            assert row["model"] == pytest.approx(row["measured"], rel=0.1), row
 
 
 def test_fitted_calibration_reproduces_the_measured_curves(measured: tuple[Path, Path, list[int]]) -> None:

@@ -182,6 +182,7 @@ def _delta_g(rec: RunRecord, pts: PointArrays, key: str) -> dict[str, Any]:
             np.all(np.diff(dg[order]) > -DELTA_G_NOISE_S) and dg.max() > 100 * max(dg.min(), DELTA_G_NOISE_S)
         ),
         "delta_g_span": float(dg.max() / max(dg.min(), 1e-30)),
+        "delta_g_max_s": float(dg.max()),
         "vds_v": vds,
     }
 

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.characterization.figures import extract
 from neuroflow_hil.characterization.procedures import collect_points
 from neuroflow_hil.characterization.store import PointArrays, RunRecord
 from neuroflow_hil.driver.boards import load_board
@@ -101,6 +102,7 @@ class Target:
     run: RunRecord
     keys: list[tuple[int, str, int, int]]
     log_i: F64
+    points: PointArrays
 
     @property
     def label(self) -> str:
@@ -113,21 +115,38 @@ def make_target(rec: RunRecord, pts: PointArrays) -> Target:
     if len(pts) == 0:
         raise ConfigError(f"run {rec.id} has no points to fit")
     keys = list(zip(pts.step.tolist(), pts.series.tolist(), pts.row.tolist(), pts.col.tolist(), strict=True))
-    return Target(rec, keys, np.log10(np.maximum(pts.y, FLOOR_A)))
+    return Target(rec, keys, np.log10(np.maximum(pts.y, FLOOR_A)), pts)
 
 
-def _replay(cal: Calibration, target: Target, board_name: str) -> F64:
-    """log10 I of the target's points, replayed on a quiet simulated chip with `cal`."""
+def _replay_points(cal: Calibration, target: Target, board_name: str) -> list:
+    """The target's procedure replayed on a simulated chip with `cal`: its points."""
     rec = target.run
     rows = int(rec.chip_info.get("rows", 4))
     cols = int(rec.chip_info.get("cols", 4))
     chip = SimChip(board=load_board(board_name), calibration=cal, rows=rows, cols=cols)
     with chip:
         cell = tuple(rec.params.get("cell", [0, 0]))
-        pts = collect_points(chip, rec.procedure, rec.params["procedure"], cell)  # type: ignore[arg-type]
-    model = {(p.step, p.series, p.row, p.col): p.y for p in pts}
+        return collect_points(chip, rec.procedure, rec.params["procedure"], cell)  # type: ignore[arg-type]
+
+
+def _replay(cal: Calibration, target: Target, board_name: str) -> F64:
+    """log10 I of the target's points, replayed on a simulated chip with `cal`."""
+    model = {(p.step, p.series, p.row, p.col): p.y for p in _replay_points(cal, target, board_name)}
     out = np.array([model.get(k, np.nan) for k in target.keys], dtype=np.float64)
     return np.log10(np.maximum(out, FLOOR_A))
+
+
+#: The figure of each procedure compared between the measured run and the fitted model.
+HEADLINE = {
+    "transfer": "memory_window_v",
+    "pulse-train": "g_after_potentiation_s",
+    "amplitude": "delta_g_max_s",
+    "width": "delta_g_max_s",
+    "switching": "delta_ids_a",
+    "endurance": "on_off_ratio_min",
+    "retention": "on_off_ratio_at_t_max",
+    "variation": "mean_g_s",
+}
 
 
 @dataclass
@@ -137,6 +156,9 @@ class TargetQuality:
     rms_decades: float
     max_decades: float
     r2_log: float
+    figure: str = ""
+    measured: float | None = None
+    model: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -157,7 +179,10 @@ class FitResult:
 def quality(cal: Calibration, targets: Sequence[Target], board_name: str = "sim") -> list[TargetQuality]:
     out = []
     for t in targets:
-        model = _replay(quiet(cal), t, board_name)
+        pts = _replay_points(quiet(cal), t, board_name)
+        by_key = {(p.step, p.series, p.row, p.col): p.y for p in pts}
+        model = np.log10(np.maximum(np.array([by_key.get(k, np.nan) for k in t.keys]), FLOOR_A))
+        figure, measured, modelled = _headline(t, pts)
         ok = np.isfinite(model)
         r = model[ok] - t.log_i[ok]
         ss_tot = float(np.sum((t.log_i[ok] - t.log_i[ok].mean()) ** 2))
@@ -168,9 +193,23 @@ def quality(cal: Calibration, targets: Sequence[Target], board_name: str = "sim"
                 float(np.sqrt(np.mean(r**2))) if r.size else float("nan"),
                 float(np.max(np.abs(r))) if r.size else float("nan"),
                 1.0 - float(np.sum(r**2)) / ss_tot if ss_tot > 0 else float("nan"),
+                figure,
+                measured,
+                modelled,
             )
         )
     return out
+
+
+def _headline(t: Target, model_points: list) -> tuple[str, float | None, float | None]:
+    key = HEADLINE.get(t.run.procedure, "")
+    rows = [(n, p.step, p.series, p.row, p.col, p.x, p.y, 0.0) for n, p in enumerate(model_points)]
+    measured = extract(t.run, t.points).get(key)
+    modelled = extract(t.run, PointArrays(rows)).get(key)
+    if isinstance(measured, list):  # a curve: compare its last value
+        measured = measured[-1] if measured else None
+        modelled = modelled[-1] if modelled else None
+    return key, measured, modelled
 
 
 def fit_calibration(

@@ -99,9 +99,17 @@ def calibrate(
     click.echo(f"{'parameter':<32} {'start':>12} {'fitted':>12}")
     for key, (a, b) in result.params.items():
         click.echo(f"{key:<32} {a:>12.5g} {b:>12.5g}")
-    click.echo(f"{'target':<28} {'points':>6} {'rms (dec)':>10} {'max (dec)':>10} {'R² log':>8}")
+    click.echo(
+        f"{'target':<24} {'points':>6} {'rms (dec)':>10} {'max (dec)':>10} {'R² log':>8}  figure: run / model"
+    )
     for q in result.quality:
+        fig = f"{q.figure}: {_g(q.measured)} / {_g(q.model)}" if q.figure else ""
         click.echo(
-            f"{q.label:<28} {q.points:>6} {q.rms_decades:>10.4f} {q.max_decades:>10.4f} {q.r2_log:>8.5f}"
+            f"{q.label:<24} {q.points:>6} {q.rms_decades:>10.4f} {q.max_decades:>10.4f}"
+            f" {q.r2_log:>8.5f}  {fig}"
         )
     click.echo(f"wrote {out_path}; use it with --chip 'sim://?calibration={out_path}'")
+
+
+def _g(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4g}"
