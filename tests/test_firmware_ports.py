@@ -388,6 +388,20 @@ def test_bridge_reuses_a_reading_while_the_firmware_autoranges() -> None:
                                        rtol=0.01)
 
 
+def test_bridge_skip_ages_the_chip_in_virtual_time() -> None:
+    with BridgeServer(load_board("qemu-mps2"), seed=1) as bridge:
+        fw = _Firmware(bridge.port)
+        fw.hello()
+        fw.send(5, 0, struct.pack("<Q", 10_000 * 10**9), dt_ns=1000)  # WAIT 1e4 s
+        fw.send(4, 1)  # GPIO_GET BUSY: a round trip, so the SKIP has been handled
+        fw.reply()
+        assert bridge.board_model.model.clock_s == pytest.approx(1e4, rel=1e-9)
+        fw.send(1, 2, b"\x00\x01", dt_ns=1000)  # close channel 0's switch ...
+        fw.send(5, 0, struct.pack("<Q", 10**9))  # ... and skip: refused, the bridge hangs up
+        assert fw.sock.recv(1) == b""
+    assert "SKIP while a gate switch is closed" in bridge.errors[0]
+
+
 def test_bridge_rejects_a_malformed_frame_with_a_clear_error() -> None:
     with BridgeServer(load_board("qemu-mps2"), seed=0) as bridge:
         fw = _Firmware(bridge.port)

@@ -147,8 +147,9 @@ class AnalogBoard:
         """Virtual time: the chip ages by `duration_ns` with its gates at 0 V, instantly."""
         with self.lock:
             self._sync(t_ns)
-            self._set_switches(0, t_ns)
-            self._flush(t_ns, reopen=False)
+            if self._group_start is not None:
+                # a skip with a gate on would be a pulse as long as the wait: a firmware bug
+                raise BridgeProtocolError("SKIP while a gate switch is closed")
             self._t_offset_s += duration_ns * 1e-9
             self.model.advance(duration_ns * 1e-9)
             self._currents = None
