@@ -141,7 +141,7 @@ def _blend_flow(
     sel = cv2.resize(moving.astype(np.uint8), (rw, rh), interpolation=cv2.INTER_NEAREST) > 0
     region = out[y : y + rh, x : x + rw]
     mixed = cv2.addWeighted(region, 0.45, colours, 0.55, 0)
-    region[sel] = mixed[sel]
+    np.copyto(region, mixed, where=sel[..., None])
 
 
 def _blend_mask(out: NDArray[np.uint8], mask: NDArray[np.bool_], thick: int) -> None:
@@ -154,7 +154,7 @@ def _blend_mask(out: NDArray[np.uint8], mask: NDArray[np.bool_], thick: int) -> 
     tint = np.empty_like(region)
     tint[:] = MASK_COLOUR
     mixed = cv2.addWeighted(region, 1.0 - MASK_ALPHA, tint, MASK_ALPHA, 0)
-    region[sel] = mixed[sel]
+    np.copyto(region, mixed, where=sel[..., None])
     contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, thick // 2))
 
