@@ -15,8 +15,8 @@ import serial
 from neuroflow_hil.backends.mcu import McuChip
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError
 from neuroflow_hil.firmware.emulate import emulation
-from neuroflow_hil.protocol.faults import FaultRates, FaultyPort
-from neuroflow_hil.protocol.link import PortLink
+from neuroflow_hil.protocol.faults import FaultRates, FaultyLink, FaultyPort
+from neuroflow_hil.protocol.link import PortLink, open_serial_link
 
 
 @pytest.fixture(scope="module")
@@ -25,13 +25,20 @@ def board():
         yield em
 
 
-def _faulty_chip(em, rates: FaultRates, seed: int, retries: int, timeout_s: float = 0.01):
-    port = serial.serial_for_url(em.url, timeout=0.002)
-    faulty = FaultyPort(port, rates, seed=seed)
+def _faulty_chip(em, rates: FaultRates, seed: int, retries: int, timeout_s: float = 0.01,
+                 pyserial_like: bool = True, faults_during_open: bool = True):
+    """The chip behind a fault injector: the pyserial-like `FaultyPort` around pyserial's own
+    port, or (cheaper per byte, for the long run) `FaultyLink` around the driver's link."""
+    if pyserial_like:
+        faulty = FaultyPort(serial.serial_for_url(em.url, timeout=0.002), rates, seed=seed)
+        link = PortLink(faulty, name=em.url)
+    else:
+        faulty = link = FaultyLink(open_serial_link(em.url), rates, seed=seed)
+    faulty.enabled = faults_during_open
     chip = McuChip.open_link(
-        PortLink(faulty, name=em.url), f"serial://{em.url}",
-        {"retries": retries, "timeout": timeout_s, "heartbeat": 0},
+        link, f"serial://{em.url}", {"retries": retries, "timeout": timeout_s, "heartbeat": 0}
     )
+    faulty.enabled = True
     return chip, faulty
 
 
@@ -43,7 +50,10 @@ def _pulses(shape, n: int) -> np.ndarray:
 
 def test_10000_frames_at_1_percent_corruption(board):
     model = board.bridge.board_model
-    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=11, retries=200)
+    # ~12 % of round trips get through both ways untouched (0.99 ** 208 bytes), so a frame
+    # takes ~8 sends on average and rarely 100+: the retry budget must cover that tail.
+    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=11, retries=300,
+                                timeout_s=0.005, pyserial_like=False)
     try:
         n = 10_000
         start_fw = chip.status().frames_applied
@@ -93,7 +103,8 @@ def test_failures_the_caller_sees_are_clear_and_accounted(board):
     """Too few retries for the fault rate: some calls fail, each with a `ChipConnectionError`;
     the frames that did reach the devices are exactly the successes plus some of the failures."""
     model = board.bridge.board_model
-    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=2, retries=0)
+    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.01), seed=2, retries=0,
+                                faults_during_open=False)
     ok = failed = 0
     try:
         start_phys = model.pulse_count

@@ -43,20 +43,18 @@ class FaultCounts:
     by_direction: dict[str, int] = field(default_factory=lambda: {"tx": 0, "rx": 0})
 
 
-class FaultyPort:
-    """Wraps a pyserial-like port (`read`, `write`, `in_waiting`, `timeout`, ...)."""
+class _FaultInjector:
+    """The seeded mangling both wrappers share; `enabled = False` passes bytes untouched."""
 
-    def __init__(self, port: Any, rates: FaultRates, seed: int = 0, directions: str = "both"):
+    def __init__(self, rates: FaultRates, seed: int = 0, directions: str = "both") -> None:
         if directions not in ("both", "tx", "rx"):
             raise ValueError("directions must be 'both', 'tx' or 'rx'")
-        self.port = port
         self.rates = rates
         self.counts = FaultCounts()
         self.enabled = True
         self._rng = np.random.default_rng(seed)
         self._tx = directions in ("both", "tx")
         self._rx = directions in ("both", "rx")
-        self._pending = bytearray()  # read-side bytes already mangled, not yet returned
 
     # ----- the mangling -------------------------------------------------------------------
     def _mangle(self, data: bytes, direction: str) -> bytes:
@@ -73,17 +71,19 @@ class FaultyPort:
             # XOR with a non-zero value: the byte is guaranteed to change.
             arr[hit] ^= rng.integers(1, 256, size=k, dtype=np.uint8)
             self.counts.corrupted += k
-        repeat = np.ones(n, dtype=np.int64)
-        drop = rng.random(n) < r.drop
-        dup = rng.random(n) < r.duplicate
-        repeat[dup] = 2
-        repeat[drop] = 0
-        nd, nu = int(drop.sum()), int((dup & ~drop).sum())
+        nd = nu = 0
+        if r.drop or r.duplicate:
+            repeat = np.ones(n, dtype=np.int64)
+            drop = rng.random(n) < r.drop
+            dup = rng.random(n) < r.duplicate
+            repeat[dup] = 2
+            repeat[drop] = 0
+            nd, nu = int(drop.sum()), int((dup & ~drop).sum())
+            if nd or nu:
+                arr = np.repeat(arr, repeat)
         self.counts.dropped += nd
         self.counts.duplicated += nu
         self.counts.by_direction[direction] += k + nd + nu
-        if nd or nu:
-            arr = np.repeat(arr, repeat)
         return arr.tobytes()
 
     def _maybe_delay(self) -> None:
@@ -91,7 +91,16 @@ class FaultyPort:
             self.counts.delayed += 1
             time.sleep(self.rates.delay_s)
 
-    # ----- pyserial-like surface ----------------------------------------------------------
+
+
+class FaultyPort(_FaultInjector):
+    """Wraps a pyserial-like port (`read`, `write`, `in_waiting`, `timeout`, ...)."""
+
+    def __init__(self, port: Any, rates: FaultRates, seed: int = 0, directions: str = "both"):
+        super().__init__(rates, seed, directions)
+        self.port = port
+        self._pending = bytearray()  # read-side bytes already mangled, not yet returned
+
     @property
     def timeout(self) -> float | None:
         return self.port.timeout
@@ -143,3 +152,30 @@ class FaultyPort:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class FaultyLink(_FaultInjector):
+    """Wraps a `ByteLink` (the driver's own transport interface) the same way: cheaper per
+    byte than going through a pyserial-like port, for long fault runs."""
+
+    def __init__(self, link: Any, rates: FaultRates, seed: int = 0, directions: str = "both"):
+        super().__init__(rates, seed, directions)
+        self.link = link
+        self.name = f"{link.name} (faulty)"
+
+    def write(self, data: bytes) -> None:
+        self._maybe_delay()
+        self.link.write(self._mangle(bytes(data), "tx") if self._tx else data)
+
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
+        raw = self.link.read_some(timeout_s, want)
+        if not raw or not self._rx:
+            return raw
+        self._maybe_delay()
+        return self._mangle(raw, "rx")
+
+    def discard_input(self) -> None:
+        self.link.discard_input()
+
+    def close(self) -> None:
+        self.link.close()

@@ -138,9 +138,10 @@ class FdLink:
             self._lowat = want
         try:
             ready = self._poll.poll(max(0, int(timeout_s * 1000 + 0.999)))
-            if not ready and want <= 1:
+            # Still below the low-water mark at the timeout, a socket hands over what it has
+            # (or raises EAGAIN); a pty would read 0 bytes, which would look like a hang-up.
+            if not ready and (want <= 1 or not self._is_socket):
                 return b""
-            # below the low-water mark after the timeout: take what is there
             data = self._recv(READ_CHUNK)
         except BlockingIOError:
             return b""
