@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from neuroflow_hil.characterization.procedures import run_procedure
 from neuroflow_hil.characterization.store import Point, RunStore, default_db_path, iter_runs_arg
@@ -364,3 +366,53 @@ def test_two_processes_write_one_database_at_once(tmp_path: Path) -> None:
         assert [r.status for r in runs] == ["completed", "completed"]
         assert [r.n_points for r in runs] == [301 * 2 * 16] * 2
         assert store.integrity_check() == "ok"
+
+
+SMALL = {
+    "transfer": {"v_max": "5,7.5", "step_v": 0.5},
+    "pulse-train": {"n_pulses": 5},
+    "amplitude": {"amplitudes_v": "-6,-9,-12"},
+    "width": {"widths_s": "1e-4,1e-3,1e-2"},
+    "switching": {"reads_before": 4, "reads_after": 4},
+    "endurance": {"cycles": 200, "read_every": 20},
+    "retention": {"per_decade": 1, "t_max_s": 1e3},
+    "variation": {"n_pulses": 4},
+}
+
+
+@settings(max_examples=24, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(SMALL)), cut=st.floats(0.0, 1.0))
+def test_resume_after_a_crash_at_any_step_completes_every_procedure(
+    tmp_path_factory: pytest.TempPathFactory, name: str, cut: float
+) -> None:
+    """A crash leaves any prefix of whole steps; resume must end with every step stored once."""
+    db = tmp_path_factory.mktemp("resume") / "r.db"
+    with RunStore(db) as store, open_chip("sim://?seed=4") as chip:
+        full = store.points(run_procedure(chip, store, name, SMALL[name], progress=False).run_id)
+        steps = sorted(set(full.step.tolist()))
+        keep = steps[: int(len(steps) * cut)]
+        rec = store.get_run(1)
+        run = store.create_run(name, rec.params, chip.url, rec.chip_info, rec.total_steps)
+        for s in keep:
+            m = full.step == s
+            store.add_step(
+                run,
+                [
+                    Point(s, str(se), int(r), int(c), float(x), float(y))
+                    for se, r, c, x, y in zip(
+                        full.series[m], full.row[m], full.col[m], full.x[m], full.y[m], strict=True
+                    )
+                ],
+            )
+        store.finish(run, "failed", "crash")
+        run_procedure(chip, store, name, resume=run, progress=False)
+        rec, pts = store.get_run(run), store.points(run)
+    assert rec.status == "completed"
+    keys = list(zip(pts.step.tolist(), pts.series.tolist(), pts.row.tolist(), pts.col.tolist(), strict=True))
+    assert len(keys) == len(set(keys)), "a point is stored twice"
+    if name == "endurance":
+        # Continues after the last stored read: the read schedule restarts from there.
+        assert set(range(20, 201, 20)) <= set(pts.step.tolist()) and max(pts.step) == 200
+    else:
+        assert sorted(set(pts.step.tolist())) == steps
+        assert len(pts) == len(full)
