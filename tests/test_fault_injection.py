@@ -15,6 +15,7 @@ import serial
 from neuroflow_hil.backends.mcu import McuChip
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError
 from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.protocol.errors import BusyError
 from neuroflow_hil.protocol.faults import FaultRates, FaultyLink, FaultyPort
 from neuroflow_hil.protocol.link import PortLink, open_serial_link
 
@@ -113,14 +114,17 @@ def test_failures_the_caller_sees_are_clear_and_accounted(board):
                 chip.pulse_and_read(amps, 1e-5)
                 ok += 1
             except ChipError as exc:
-                assert isinstance(exc, ChipConnectionError), repr(exc)
-                assert "did not answer PULSE_READ" in str(exc)
+                # no reply in time, or (the board still busy with a request given up on) BUSY
+                assert isinstance(exc, (ChipConnectionError, BusyError)), repr(exc)
+                assert "PULSE_READ" in str(exc)
                 failed += 1
         faulty.enabled = False
+        chip.client.retries = 20
+        chip.pulse_and_read(np.zeros(chip.shape), 1e-5)  # a clean exchange to settle the count
         applied = model.pulse_count - start_phys
         assert ok > 0 and failed > 0
         assert ok <= applied <= ok + failed
-        # the driver's own count catches up with the board's at the next good reply
-        assert chip.status().frames_applied - chip.frames_applied in range(0, failed + 1)
+        # the driver's own count has caught up with the board's
+        assert chip.status().frames_applied == chip.frames_applied
     finally:
         chip.close()
