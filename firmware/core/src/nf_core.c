@@ -404,8 +404,8 @@ static void sweep_advance(void)
     sweep_point_start();
 }
 
-/* Stop whatever runs, gates (and with `all` the drain) to 0 V, answer the stopped request. */
-static void abort_op(bool all)
+/* Stop whatever runs, every gate and the drain to 0 V, answer the stopped request. */
+static void abort_op(void)
 {
     if (core.op.kind == OP_PULSE || core.op.kind == OP_PULSE_READ) {
         /* the budget pays for on-time the gates really had, not for the planned width */
@@ -422,11 +422,7 @@ static void abort_op(bool all)
         finish_op();
         send_error(NF_ERR_ABORTED, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, 0, true, crc);
     }
-    if (all) {
-        nf_analog_safe();
-    } else {
-        nf_analog_gates_off();
-    }
+    nf_analog_safe();
 }
 
 /* ----- handlers ------------------------------------------------------------------------ */
@@ -607,7 +603,7 @@ static void handle(const struct nf_frame *f)
             return; /* a retry of the running request: its one reply comes when it ends */
         }
         if (type == NF_MSG_SAFE) {
-            abort_op(true);
+            abort_op();
             core.interlock = false;
             send_reply(NF_MSG_SAFE | NF_REPLY_BIT, seq, 0, true, crc);
             return;
@@ -648,7 +644,7 @@ static void handle(const struct nf_frame *f)
         send_reply(NF_MSG_HEARTBEAT | NF_REPLY_BIT, seq, put_heartbeat(), false, 0);
         return;
     case NF_MSG_SAFE:
-        abort_op(true);
+        abort_op();
         core.interlock = false;
         send_reply(NF_MSG_SAFE | NF_REPLY_BIT, seq, 0, true, crc);
         return;
@@ -788,7 +784,7 @@ void nf_core_poll(void)
         nf_analog_gates_off();
     }
     if (!core.host_silent && now > since && now - since > WATCHDOG_NS) {
-        abort_op(true);
+        abort_op();
         core.host_silent = true;
         core.st.watchdog_trips++;
         core.st.flags |= NF_FLAG_WATCHDOG_TRIPPED;

@@ -319,6 +319,64 @@ static void test_compliance_interlock(void)
     NF_CHECK_EQ(fake.pulses[fake_channel(0)], 1);
 }
 
+static void test_sweep_compliance_trips_the_interlock(void)
+{
+    fake_boot();
+    uint8_t p[10 + 2 * 3];
+    p[0] = 2;
+    p[1] = 3;
+    nf_put_i16(p + 2, 1000);
+    nf_put_u32(p + 4, 1000);
+    nf_put_u16(p + 8, 3);
+    nf_put_i16(p + 10, -1000);
+    nf_put_i16(p + 12, -2000);
+    nf_put_i16(p + 14, -3000);
+    fake.current_a[fake_channel(2 * NF_BOARD_COLS + 3)] = 5e-3;
+    fake_send(NF_MSG_SWEEP, 1, p, sizeof p);
+    fake_run();
+    struct nf_frame f;
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_ERROR);
+    NF_CHECK_EQ(f.payload[0], NF_ERR_COMPLIANCE);
+    NF_CHECK_EQ(nf_get_u16(f.payload + 4), 0); /* the first sweep point */
+    NF_CHECK_EQ(fake.bias_mv, 0);
+    NF_CHECK(!fake.closed[fake_channel(2 * NF_BOARD_COLS + 3)]);
+    fake_send(NF_MSG_SWEEP, 2, p, sizeof p);
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.payload[0], NF_ERR_INTERLOCK);
+    /* an ADC fault mid-sweep ends it with HARDWARE, gates at 0 V */
+    fake_send(NF_MSG_SAFE, 3, NULL, 0);
+    NF_CHECK(fake_reply(&f));
+    fake.current_a[fake_channel(2 * NF_BOARD_COLS + 3)] = 1e-6;
+    fake_send(NF_MSG_SWEEP, 4, p, sizeof p);
+    fake.adc_fault = true;
+    fake_run();
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.payload[0], NF_ERR_HARDWARE);
+    NF_CHECK(!fake.closed[fake_channel(2 * NF_BOARD_COLS + 3)]);
+}
+
+static void test_overlong_frame_is_a_framing_error(void)
+{
+    fake_boot();
+    static uint8_t junk[NF_MAX_WIRE + 100];
+    memset(junk, 0x42, sizeof junk);
+    fake_send_wire(junk, sizeof junk);
+    NF_CHECK_EQ(fake_pending_replies(), 0); /* nothing until the delimiter */
+    const uint8_t zero = 0;
+    fake_send_wire(&zero, 1);
+    struct nf_frame f;
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.payload[0], NF_ERR_FRAMING);
+    NF_CHECK_EQ(f.seq, NF_SEQ_UNKNOWN);
+    struct nf_core_status st;
+    nf_core_get_status(&st);
+    NF_CHECK_EQ(st.rx_framing_errors, 1);
+    fake_send(NF_MSG_HEARTBEAT, 1, NULL, 0); /* and the next frame is fine */
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_HEARTBEAT | NF_REPLY_BIT);
+}
+
 static void test_adc_fault(void)
 {
     fake_boot();
@@ -369,6 +427,8 @@ int main(void)
     NF_RUN(test_pulse_read_one_round_trip);
     NF_RUN(test_sweep);
     NF_RUN(test_compliance_interlock);
+    NF_RUN(test_sweep_compliance_trips_the_interlock);
+    NF_RUN(test_overlong_frame_is_a_framing_error);
     NF_RUN(test_adc_fault);
     NF_RUN(test_status_heartbeat_wait);
     NF_TEST_MAIN_END();

@@ -121,6 +121,11 @@ static void test_duplicate_during_long_pulse_dropped(void)
     fake_send(NF_MSG_HEARTBEAT, 7, NULL, 0);
     NF_CHECK(fake_reply(&f));
     NF_CHECK_EQ(f.payload[4], NF_STATE_PULSING);
+    fake_send(NF_MSG_STATUS, 8, NULL, 0);
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_STATUS | NF_REPLY_BIT);
+    NF_CHECK_EQ(f.payload[0], NF_STATE_PULSING);
+    NF_CHECK_EQ(nf_get_u32(f.payload + 8), 1);
     fake_advance(800000000u); /* the pulse ends; the host watchdog does not fire meanwhile */
     NF_CHECK(!nf_core_busy());
     NF_CHECK(fake_reply(&f));

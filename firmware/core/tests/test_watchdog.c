@@ -99,6 +99,37 @@ static void test_silence_mid_pulse_is_bounded(void)
     NF_CHECK_EQ(f.payload[0], NF_ERR_ABORTED);
 }
 
+static void test_early_timer_expiry_never_shortens_a_pulse(void)
+{
+    fake_boot();
+    uint8_t p[6 * NF_CELLS];
+    pulse(p, 5, -7500, 1000);
+    fake_send(NF_MSG_PULSE, 1, p, sizeof p);
+    fake.now_ns += 100000u; /* a spurious expiry 100 us into a 1 ms pulse */
+    nf_core_timer_expired();
+    NF_CHECK(fake.closed[fake_channel(5)]);
+    NF_CHECK(fake.timer_armed); /* re-armed for the rest */
+    fake_run();
+    NF_CHECK_EQ(fake.last_width_ns[fake_channel(5)], 1000000u);
+    nf_core_timer_expired(); /* a late expiry after the end does nothing */
+    NF_CHECK_EQ(fake.pulses[fake_channel(5)], 1);
+}
+
+static void test_port_shutdown_mid_pulse(void)
+{
+    fake_boot();
+    uint8_t p[6 * NF_CELLS];
+    pulse(p, 8, 15000, 500000);
+    fake_send(NF_MSG_PULSE, 1, p, sizeof p);
+    NF_CHECK(fake.closed[fake_channel(8)]);
+    nf_core_safe(); /* the port is shutting down */
+    NF_CHECK(!fake.closed[fake_channel(8)]);
+    NF_CHECK_EQ(fake.gate_mv[fake_channel(8)], 0);
+    NF_CHECK_EQ(fake.bias_mv, 0);
+    NF_CHECK(!nf_core_busy());
+    NF_CHECK(!fake.timer_armed);
+}
+
 static void test_duty_budget(void)
 {
     struct nf_duty d;
@@ -235,6 +266,8 @@ int main(void)
     NF_RUN(test_silence_returns_everything_to_zero);
     NF_RUN(test_long_sweep_not_cut_by_watchdog);
     NF_RUN(test_silence_mid_pulse_is_bounded);
+    NF_RUN(test_early_timer_expiry_never_shortens_a_pulse);
+    NF_RUN(test_port_shutdown_mid_pulse);
     NF_RUN(test_duty_budget);
     NF_RUN(test_random_streams_never_exceed_limits);
     NF_RUN(test_mcu_watchdog_fed);
