@@ -46,7 +46,7 @@ def main() -> None:
     scenes = {}
     for kind in KINDS:
         scenes[kind] = run_bench(f"synthetic:{kind}", engines, chip_url=args.chip,
-                                 frames=args.frames, threads=args.threads, progress=False)
+                                 frames=args.frames, threads=args.threads, progress=True)
         scenes[kind]["false_roi_frames_without_object"] = false_roi_frames(
             kind, args.frames, args.chip)
     rows = [(k, name, e) for k, r in scenes.items() for name, e in r["engines"].items()]

@@ -53,6 +53,32 @@ def test_drift_and_noise_alone_give_no_roi(kind):
     assert all(not res.rois for _, res in results)
 
 
+@pytest.mark.parametrize("rows,cols", [(8, 8), (3, 5)])
+def test_any_array_size(rows, cols):
+    with open_chip(f"sim://?rows={rows}&cols={cols}&seed=1") as chip, \
+            open_source("synthetic:vehicle?frames=6&seed=2") as src:
+        pipe = Pipeline(make_engine("dis-fast"), chip=chip, tasks=())
+        results = [pipe.step(f) for f in src]
+    for res in results[2:]:
+        assert res.chip.active.shape == (rows, cols) and 0 < res.chip.active.sum() < rows * cols
+        assert res.scores["recall"] >= 0.99 and res.roi_fraction < 0.2
+
+
+def test_encoder_settings_from_the_command_line():
+    res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "4",
+                                   "--flow", "dis-ultrafast", "--json",
+                                   "--encoder", "vth=1.5,width_s=2e-4,row_step=1"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["encoder"] == "vth=1.5,width_s=2e-4,row_step=1"
+    for bad in ("vth", "speed=3", "vth=fast"):
+        r = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--encoder", bad])
+        assert r.exit_code == 2 and r.output.startswith("error:"), r.output
+    # Pulses beyond the board limit are clipped by the encoder and refused by the driver.
+    r = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "3",
+                                 "--encoder", "width_s=5"])
+    assert r.exit_code == 2 and "width" in r.output
+
+
 def test_synthetic_is_deterministic():
     a = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]
     b = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]

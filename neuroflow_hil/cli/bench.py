@@ -8,6 +8,7 @@ import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
 from neuroflow_hil.vision.bench import format_table, run_bench
+from neuroflow_hil.vision.encoder import EncoderParams
 
 
 @click.command()
@@ -24,13 +25,19 @@ from neuroflow_hil.vision.bench import format_table, run_bench
               help="OpenCV threads (both modes).")
 @click.option("--roi-workers", default=1, show_default=True, type=click.IntRange(1, None),
               help="ROIs computed concurrently in the neuromorphic mode.")
+@click.option("--encoder", "encoder", default="", metavar="KEY=VALUE,...",
+              help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, "
+                   "row_step, common_mode_quantile.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
-          roi_workers: int, as_json: bool) -> None:
+          roi_workers: int, encoder: str, as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
     engines = [e.strip() for e in flow.split(",") if e.strip()]
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
-                       threads=threads, roi_workers=roi_workers, progress=not as_json)
+                       threads=threads, roi_workers=roi_workers, progress=not as_json,
+                       encoder_params=EncoderParams.parse(encoder))
+    if encoder:
+        result["encoder"] = encoder
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
@@ -64,12 +65,13 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     return out
 
 
-def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str, reps: int = 3) -> float:
+def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str,
+                 encoder_params: EncoderParams | None = None, reps: int = 3) -> float:
     """Median cue-stage time with nothing else running between frames (no flow engine
     evicting the caches): the cost of the front end itself."""
     times = []
     with open_chip(chip_url) as chip:
-        pipe = Pipeline(make_engine(engine_name), chip=chip)
+        pipe = Pipeline(make_engine(engine_name), chip=chip, encoder_params=encoder_params)
         for _ in range(reps):
             for prev, cur in zip(frames[:-1], frames[1:], strict=True):
                 times.append(pipe.cues(prev.image, cur.image).cue_ms)
@@ -82,6 +84,7 @@ def bench_engine(
     chip_url: str = "sim://",
     roi_workers: int = 1,
     on_frame: Callable[[], None] | None = None,
+    encoder_params: EncoderParams | None = None,
 ) -> dict[str, Any]:
     """Run both modes of one engine over `frames`; the summary for the JSON `engines` table."""
     neuro_engine = make_engine(engine_name, workers=roi_workers)
@@ -90,7 +93,8 @@ def bench_engine(
     neuro_res: list[FrameResult] = []
     conv_res: list[FrameResult] = []
     with open_chip(chip_url) as chip:
-        neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic")
+        neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
+                         encoder_params=encoder_params)
         conv = Pipeline(conv_engine, mode="conventional")
         for frame in frames:
             n, c = neuro.step(frame), conv.step(frame)
@@ -100,7 +104,7 @@ def bench_engine(
             if on_frame:
                 on_frame()
     neuro_engine.close()
-    hot = _cue_only_ms(frames, engine_name, chip_url)
+    hot = _cue_only_ms(frames, engine_name, chip_url, encoder_params)
     if not neuro_res:
         raise ConfigError("no frames left to measure after the warm-up")
     sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
@@ -150,6 +154,7 @@ def run_bench(
     threads: int | None = 1,
     roi_workers: int = 1,
     progress: bool = True,
+    encoder_params: EncoderParams | None = None,
 ) -> dict[str, Any]:
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
     if not engines:
@@ -166,7 +171,8 @@ def run_bench(
               leave=False, delay=1.0) as bar:
         for name in engines:
             bar.set_postfix_str(name)
-            out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update)
+            out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
+                                                encoder_params)
     return out
 
 

@@ -51,6 +51,31 @@ class EncoderParams:
     def with_(self, **changes: float | str | None) -> EncoderParams:
         return replace(self, **changes)  # type: ignore[arg-type]
 
+    @classmethod
+    def parse(cls, text: str) -> EncoderParams:
+        """`"vth=1.5,width_s=2e-4"` -> params (the defaults elsewhere); errors are one line."""
+        base = cls()
+        changes: dict[str, float | str | int] = {}
+        for item in filter(None, (t.strip() for t in text.split(","))):
+            key, sep, value = item.partition("=")
+            key = key.strip()
+            if not sep or key not in base.__dataclass_fields__:
+                raise ConfigError(f"encoder setting {item!r} is not KEY=VALUE with KEY one of "
+                                  + ", ".join(base.__dataclass_fields__))
+            current = getattr(base, key)
+            try:
+                if key == "change":
+                    changes[key] = value.strip()
+                elif key == "row_step":
+                    changes[key] = int(value)
+                elif key == "common_mode_quantile" and value.strip().lower() == "none":
+                    changes[key] = None  # type: ignore[assignment]
+                else:
+                    changes[key] = type(current or 0.0)(float(value))
+            except ValueError:
+                raise ConfigError(f"encoder setting {key} must be a number, got {value!r}") from None
+        return replace(base, **changes)  # type: ignore[arg-type]
+
 
 class BlockGrid:
     """Sums m x n pixel blocks of a frame onto an R x C grid (exact, via one cv2.reduce)."""
