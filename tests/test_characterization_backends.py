@@ -165,7 +165,9 @@ def test_instrument_limits_refuse_before_any_command(tmp_path: Path, name: str, 
     with B1500Server(instrument) as server, open_chip(f"visa://{server.resource}?spgu=0") as chip:
         sent = len(instrument.commands)
         with RunStore(tmp_path / "r.db") as store:
-            with pytest.raises(LimitError, match=r"outside the B15\d\dA range 0.0005..2 s; nothing was sent"):
+            with pytest.raises(
+                LimitError, match=r"pulse width .* s is outside .*0\.0005\.\.[12] s; nothing was sent"
+            ):
                 run_procedure(chip, store, name, params, progress=False)
             assert store.list_runs() == []
         assert len(instrument.commands) == sent

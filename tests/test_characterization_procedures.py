@@ -279,3 +279,22 @@ def test_runs_cut_short_still_show_and_plot(
     assert code == 0, out
     code, out = _invoke("runs", "export", "1-9", "--db", str(db), "-o", str(tmp_path / "cut.nc"))
     assert code == 0, out
+
+
+def test_rehearsal_applies_a_backends_own_pulse_check_to_every_pulse(tmp_path: Path) -> None:
+    """A backend may refuse pulses its board limits allow (an instrument's pulse module);
+    the rehearsal meets that refusal before the first real command."""
+
+    class PickyInstrument(CountingSim):
+        def _check_instrument_pulse(self, amplitude_v: float, width_s: float) -> None:
+            if amplitude_v > 7.0 and width_s < 1e-3:
+                raise LimitError(f"{amplitude_v:g} V pulses need >= 1 ms, not {width_s:g} s")
+
+    chip = PickyInstrument()
+    with RunStore(tmp_path / "r.db") as store:
+        # Only the depressing half of the train (+7.5 V), late in the sequence, is refused.
+        with pytest.raises(LimitError, match=r"pulse-train: 7.5 V pulses need >= 1 ms.*; nothing was sent"):
+            run_procedure(chip, store, "pulse-train", {"width_s": 5e-4, "reset_v": 5}, progress=False)
+        assert chip.commands == 0 and store.list_runs() == []
+        run_procedure(chip, store, "pulse-train", {"width_s": 1e-3}, progress=False)
+        assert chip.commands > 0
