@@ -70,11 +70,12 @@ vectors-check:
 vectors:
 	$(PYTHON) $(FW)/vectors/generate.py
 
-# ----- fuzzing ------------------------------------------------------------------------------
+# ----- fuzzing (on a 50 % duty-cycle build of the test board, so the duty interlock is in play)
 fuzz-build: $(FUZZ_BIN)
 $(FUZZ_BIN): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h
 	@mkdir -p $(dir $@)
 	$(CLANG) -std=c11 -O1 -g -Wall -Wextra -Werror -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	    -DNF_TEST_DUTY_PPM=500000u \
 	    -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
 
 $(FUZZ_SEEDS)/.stamp: $(wildcard $(FW)/vectors/*.json) $(FW)/core/fuzz/seeds.py
