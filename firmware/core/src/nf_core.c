@@ -55,11 +55,6 @@ struct op {
     uint8_t sweep_range[NF_MAX_SWEEP_POINTS];
 };
 
-struct reply {
-    uint8_t type;
-    uint16_t len;
-};
-
 static struct {
     struct nf_rx rx;
     uint8_t rx_buf[NF_MAX_WIRE];
