@@ -134,12 +134,18 @@ class DisEngine(FlowEngine):
         self.preset = preset
         self.name = f"dis-{preset}"
         # DIS derives its scales from the longer side; below this (measured on OpenCV 5.1) it
-        # drops its finest scale to 0 (full resolution, several times slower per pixel).
+        # drops its finest scale to 0 (full resolution, several times slower per pixel) ...
         self.min_long_px = 48 if preset == "medium" else 96
+        # ... and until about twice that it runs a single scale, which misses motion the
+        # frame's coarser scales catch (a 12-21 px ball: EPE 1.70 -> 1.35 px at 192).
+        self.two_scale_long_px = 144 if preset == "medium" else 192
         self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
 
     def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
-        return min(self.min_long_px, max(frame_shape))
+        long = max(frame_shape)
+        if long >= 2 * self.two_scale_long_px:  # the frame itself runs several scales
+            return self.two_scale_long_px
+        return min(self.min_long_px, long)
 
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
         dis = self._full if full_frame else cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])
