@@ -18,6 +18,7 @@ breaks.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import select
 import signal
@@ -32,7 +33,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from neuroflow_hil.driver.boards import load_board
+from neuroflow_hil.driver.boards import find_board_file, load_board
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
 from neuroflow_hil.firmware.bridge import BridgeServer
 
@@ -64,22 +65,40 @@ def firmware_dir() -> Path:
 
 def build(
     port: str = "qemu-mps2", cpu: str = "cortex-m3", quiet: bool = True,
-    realtime_timer: bool = False,
+    realtime_timer: bool = False, board: str | Path | None = None,
 ) -> Path:
     """Build a port's firmware image with make (a no-op when up to date); returns its path.
 
+    `board` (name or TOML file) is the board whose generated header the image is built with
+    (default: the port's own board); other boards build in their own folder.
     `realtime_timer` builds the qemu-mps2 image whose pulse timer is the CMSDK TIMER0 in real
     (emulated) time instead of virtual time."""
     fw = firmware_dir()
+    default_board = {"qemu-mps2": "qemu-mps2", "stm32g4": "neuroflow-r1", "host": "qemu-mps2"}
+    board_file = find_board_file(board if board is not None else default_board.get(port, ""))
+    custom = board is not None and board_file.resolve() != find_board_file(
+        default_board.get(port, "")).resolve()
+    tag = ""
+    if custom:
+        # keyed by content: the same board file reuses its build, a changed one rebuilds
+        digest = hashlib.sha1(board_file.read_bytes()).hexdigest()[:8]
+        tag = f"-{board_file.stem}-{digest}"
     if port == "host":
-        args = ["make", "-C", str(fw), "host"]
-        out = fw / "build" / "host" / "nf_host"
+        build_dir = fw / "build" / (f"host{tag}" if custom else "")
+        args = ["make", "-C", str(fw), "host", f"BOARD={board_file.stem}"]
+        if custom:
+            if board_file.resolve() != find_board_file(board_file.stem).resolve():
+                raise ConfigError(f"the host port builds only boards in boards/, not {board_file}")
+            args.append(f"BUILD={build_dir}")
+        out = (build_dir if custom else fw / "build") / "host" / "nf_host"
     else:
-        name = f"qemu-mps2-{cpu}" + ("-rt" if realtime_timer else "")
-        args = ["make", "-C", str(fw / "ports" / port)]
-        out = fw / "build" / (name if port == "qemu-mps2" else port) / "firmware.elf"
+        name = (f"qemu-mps2-{cpu}" if port == "qemu-mps2" else port) + tag
+        name += "-rt" if realtime_timer else ""
+        out = fw / "build" / name / "firmware.elf"
+        args = ["make", "-C", str(fw / "ports" / port), f"BUILD={out.parent}",
+                f"BOARD_FILE={board_file.resolve()}"]
         if port == "qemu-mps2":
-            args += [f"CPU={cpu}", f"BUILD={out.parent}"]
+            args.append(f"CPU={cpu}")
             if realtime_timer:
                 args.append("EXTRA_CFLAGS=-DNF_QEMU_REALTIME_TIMER")
     res = subprocess.run(args, capture_output=quiet, text=True)
@@ -181,11 +200,12 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
 
 @contextlib.contextmanager
 def _qemu(
-    bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float, realtime_timer: bool
+    bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float, realtime_timer: bool,
+    board: str | Path,
 ) -> Iterator[tuple[str, int]]:
     if cpu not in CPUS:
         raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
-    elf = build("qemu-mps2", cpu, realtime_timer=realtime_timer)
+    elf = build("qemu-mps2", cpu, realtime_timer=realtime_timer, board=board)
     for _attempt in range(5):
         port = free_port()
         proc, guard = _start(_qemu_cmd(elf, CPUS[cpu], port, bridge.port),
@@ -232,8 +252,10 @@ def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool
 
 
 @contextlib.contextmanager
-def _host(bridge: BridgeServer | _BridgeProcess, timeout_s: float) -> Iterator[tuple[str, int]]:
-    exe = build("host")
+def _host(
+    bridge: BridgeServer | _BridgeProcess, timeout_s: float, board: str | Path
+) -> Iterator[tuple[str, int]]:
+    exe = build("host", board=board)
     master, slave = os.openpty()
     tty.setraw(slave)
     path = os.ttyname(slave)
@@ -318,7 +340,7 @@ def emulation(
     kind: str = "qemu",
     seed: int = 0,
     calibration: str | Path | None = None,
-    board: str = "qemu-mps2",
+    board: str | Path = "qemu-mps2",
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
     bridge_process: bool = False,
@@ -339,8 +361,8 @@ def emulation(
         bridge_cm = BridgeServer(load_board(board), seed=seed, calibration_path=calibration)
     with bridge_cm as bridge:
         runner = (
-            _qemu(bridge, cpu, timeout_s, realtime_timer) if kind == "qemu"
-            else _host(bridge, timeout_s)
+            _qemu(bridge, cpu, timeout_s, realtime_timer, board) if kind == "qemu"
+            else _host(bridge, timeout_s, board)
         )
         with runner as (url, pid):
             if isinstance(bridge, _BridgeProcess):
@@ -354,15 +376,16 @@ def emulated_board(
     kind: str = "qemu",
     seed: int = 0,
     calibration: str | Path | None = None,
-    board: str = "qemu-mps2",
+    board: str | Path = "qemu-mps2",
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
     bridge_process: bool = False,
 ) -> Iterator[str]:
     """Start the firmware (`kind` "qemu" or "host") with its analog bridge; yield its chip URL.
 
-    `seed` and `calibration` choose the simulated chip exactly as in `sim://`; `board` names the
-    board file whose analog parts the bridge emulates; `cpu` picks the QEMU machine
+    `seed` and `calibration` choose the simulated chip exactly as in `sim://`; `board` (name or
+    TOML file) is the board the firmware's header is generated from and whose analog parts
+    the bridge emulates; `cpu` picks the QEMU machine
     (cortex-m3 = mps2-an385, cortex-m4 = mps2-an386). Everything started is stopped on exit.
     Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|);
     `bridge_process=True` runs the bridge in its own process.

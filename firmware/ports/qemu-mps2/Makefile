@@ -7,6 +7,7 @@ FW      := $(ROOT)/firmware
 CPU     ?= cortex-m3
 MACHINE ?= $(if $(filter cortex-m4,$(CPU)),mps2-an386,mps2-an385)
 BOARD   ?= qemu-mps2
+BOARD_FILE ?= $(ROOT)/boards/$(BOARD).toml
 BUILD   ?= $(FW)/build/qemu-mps2-$(CPU)
 PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
 CC      := arm-none-eabi-gcc
@@ -29,7 +30,7 @@ TEST_ELFS  := $(patsubst $(FW)/core/tests/%.c,$(BUILD)/tests/%.elf,$(TEST_SRC))
 .PHONY: all test clean
 all: $(BUILD)/firmware.elf
 
-$(BUILD)/board.h: $(ROOT)/boards/$(BOARD).toml $(ROOT)/neuroflow_hil/firmware/boardgen.py
+$(BUILD)/board.h: $(BOARD_FILE) $(ROOT)/neuroflow_hil/firmware/boardgen.py
 	@mkdir -p $(BUILD)
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 

@@ -4,6 +4,7 @@
 ROOT    := $(abspath ../../..)
 FW      := $(ROOT)/firmware
 BOARD   ?= neuroflow-r1
+BOARD_FILE ?= $(ROOT)/boards/$(BOARD).toml
 BUILD   ?= $(FW)/build/stm32g4
 PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
 CC      := arm-none-eabi-gcc
@@ -22,7 +23,7 @@ PORT_SRC   := startup.c port.c
 .PHONY: all clean
 all: $(BUILD)/firmware.bin
 
-$(BUILD)/board.h: $(ROOT)/boards/$(BOARD).toml $(ROOT)/neuroflow_hil/firmware/boardgen.py
+$(BUILD)/board.h: $(BOARD_FILE) $(ROOT)/neuroflow_hil/firmware/boardgen.py
 	@mkdir -p $(BUILD)
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 
