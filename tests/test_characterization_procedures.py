@@ -207,6 +207,7 @@ def test_beyond_limits_on_the_command_line_is_one_error_line(tmp_path: Path) -> 
         ),
         (["characterize", "transfer", "--cell", "9,9"], "cell 9,9 is outside the 4x4 array"),
         (["characterize", "transfer", "--cell", "x"], "--cell must be ROW,COL"),
+        (["characterize", "endurance", "--cell", "1,1"], "endurance measures every cell of the array"),
         (["characterize", "endurance", "--cycles", "0"], "cycles must be at least 1"),
         (["characterize", "retention", "--states", "medium"], "retention states must be high and/or low"),
         (["characterize", "retention", "--t-max-s", "0.5"], "t_max_s (0.5) must not be below t_min_s (1)"),

@@ -145,6 +145,8 @@ def _make_command(proc: Procedure) -> click.Command:
             if resume is not None:
                 rec = store.get_run(resume)
                 chip_url = chip_url or rec.chip_url
+            if cell_raw is not None and not proc.single_cell:
+                raise ConfigError(f"{proc.name} measures every cell of the array; --cell does not apply")
             cell = parse_cell(cell_raw) or (0, 0)
             with open_chip(chip_url or "sim://") as chip, _interrupts_deferred_during_writes():
                 run_id = _run_one(chip, store, proc.name, given, cell, resume, None, not no_progress)
