@@ -2,6 +2,9 @@
 
     frame -> grid -> Eq. 1-3 -> chip step (any `Chip`) -> Eq. 4 -> ROIs -> flow -> tasks
 
+`res.rois` are the rectangles the flow was computed in; `res.task_rois` the tighter cue boxes
+inside them where the tasks look for the moving objects.
+
     from neuroflow_hil.driver.registry import open_chip
     from neuroflow_hil.vision.flow import make_engine
     from neuroflow_hil.vision.pipeline import Pipeline
@@ -16,7 +19,8 @@
 `mode="conventional"` (no chip needed) is the plain whole-frame loop: same engine and tasks,
 no cues. The first frame only primes the loop (no flow, `res.flow is None`).
 
-Timings (ms): `grid_encode`, `chip`, `cues` (sum: `cue_ms`), `inference`, one entry per task
+Timings (ms): `grid_encode` (block means, Eq. 1-3), `chip` (pulses, read, the Eq. 4 threshold,
+applied to the currents), `cues` (sum: `cue_ms`), `inference`, one entry per task
 (`tasks_ms`), and `processing_ms` = cues + inference + tasks. Scores (not timed) use the ground
 truth of the previous frame for flow, mask and boxes (the flow lives on its grid) and the
 current frame for the prediction's SSIM; a score without ground truth is None.
