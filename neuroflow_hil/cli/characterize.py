@@ -139,7 +139,7 @@ def _make_command(proc: Procedure) -> click.Command:
         **raw: Any,
     ) -> None:
         given = {k: v for k, v in raw.items() if v is not None}
-        if resume is not None and given:
+        if resume is not None and (given or cell_raw is not None):
             raise ConfigError("--resume continues a run with its stored parameters; give no others")
         with RunStore(db_path) as store:
             if resume is not None:
