@@ -443,7 +443,6 @@ def error_vectors() -> list[dict]:
         value=2,
     )
     add("unknown_type", wire(frame(0x42, 12, b"")), 12, "UNKNOWN_TYPE", 0x42, value=0x42)
-    add("reply_type_as_request", wire(frame(0x81, 13, b"")), 13, "UNKNOWN_TYPE", 0x81, value=0x81)
     add(
         "pulse_short_payload",
         wire(frame(TYPES["PULSE"], 14, b"\x00" * 95)),

@@ -723,6 +723,12 @@ static void frame_received(void)
     if (f.seq != NF_SEQ_UNKNOWN || err == NF_ERR_NONE) {
         feed_watchdog(); /* the CRC held: the host is there */
     }
+    if (err == NF_ERR_NONE && (f.type & NF_REPLY_BIT) != 0) {
+        /* A reply or error frame is never answered: on a line that echoes (a tty left in
+         * cooked mode, a loop-back) answering it would start an endless ping-pong. */
+        core.st.rx_framing_errors++;
+        return;
+    }
     if (err != NF_ERR_NONE) {
         int32_t v = err == NF_ERR_BAD_LENGTH && f.seq == NF_SEQ_UNKNOWN ? 0 : value;
         send_error(err, f.type, f.seq, NF_FIELD_NONE, NF_INDEX_NONE, v, false, 0);

@@ -377,6 +377,23 @@ static void test_overlong_frame_is_a_framing_error(void)
     NF_CHECK_EQ(f.type, NF_MSG_HEARTBEAT | NF_REPLY_BIT);
 }
 
+static void test_reply_frames_are_never_answered(void)
+{
+    fake_boot();
+    /* our own replies echoed back by a line in cooked mode must not start a ping-pong */
+    fake_send(NF_MSG_HELLO | NF_REPLY_BIT, 1, NULL, 0);
+    fake_send(NF_MSG_ERROR, 2, (const uint8_t *)"\x05\x42\x00\x00\xff\xff\x42\x00\x00\x00", 10);
+    NF_CHECK_EQ(fake.out_len, 0);
+    struct nf_core_status st;
+    nf_core_get_status(&st);
+    NF_CHECK_EQ(st.rx_framing_errors, 2);
+    /* a real unknown request type is still answered */
+    fake_send(0x42, 3, NULL, 0);
+    struct nf_frame f;
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.payload[0], NF_ERR_UNKNOWN_TYPE);
+}
+
 static void test_adc_fault(void)
 {
     fake_boot();
@@ -429,6 +446,7 @@ int main(void)
     NF_RUN(test_compliance_interlock);
     NF_RUN(test_sweep_compliance_trips_the_interlock);
     NF_RUN(test_overlong_frame_is_a_framing_error);
+    NF_RUN(test_reply_frames_are_never_answered);
     NF_RUN(test_adc_fault);
     NF_RUN(test_status_heartbeat_wait);
     NF_TEST_MAIN_END();
