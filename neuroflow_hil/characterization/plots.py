@@ -44,9 +44,14 @@ def _transfer(ax: Axes, rec: RunRecord, pts: PointArrays) -> None:
     ax.set_xlabel("$V_{gs}$ (V)")
     ax.set_ylabel("$I_{ds}$ (A)")
     if sweeps:
-        w = figs.extract(rec, pts).get("memory_window_v")
+        f = figs.extract(rec, pts)
+        w = f.get("memory_window_v")
         if w is not None:
             ax.text(0.03, 0.95, f"ΔV = {w:.1f} V", transform=ax.transAxes, va="top", fontsize=8)
+            # Mark the two threshold voltages of the reference sweep, as Fig. 2b does.
+            for key in ("threshold_forward_v", "threshold_backward_v"):
+                if f.get(key) is not None:
+                    ax.axvline(f[key], color="0.5", lw=0.6, ls=":")
         ax.legend(fontsize=7, title="forward — / backward --", title_fontsize=7, loc="lower right")
     _title(ax, rec, "b")
 
