@@ -117,6 +117,7 @@ def test_export_csv_and_netcdf_load_in_pandas_and_xarray(fig2_db: tuple[Path, st
         sel = ds.where(ds.run_id == 8, drop=True)
         assert np.allclose(sel.ids.values, pts[8].y, rtol=0)
         assert sel.series.values.tolist() == pts[8].series.tolist()
+        assert set(sel.x_name.values.tolist()) == {"time_s"}
         assert ds.ids.attrs["units"] == "A"
         meta = json.loads(ds.attrs["runs_json"])
         assert [m["procedure"] for m in meta] == [name for name, _ in ALL_SEQUENCE]

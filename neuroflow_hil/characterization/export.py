@@ -80,13 +80,14 @@ def _write_netcdf(runs: Sequence[tuple[RunRecord, PointArrays]], path: Path) -> 
         for name in ("seq", "step", "row", "col", "x", "y", "t_wall")
     }
     series = [str(s) for _, p in runs for s in p.series.tolist()]
-    width = max([len(s.encode()) for s in series] + [1])
+    x_names = [_x_name(r) for r, p in runs for _ in range(len(p))]
+    width = max([len(s.encode()) for s in series + x_names] + [1])
     meta = [r.as_dict() for r, _ in runs]
     with netcdf_file(str(path), "w", version=2) as nc:
         nc.title = "neuroflow-hil characterisation runs"
         nc.runs_json = json.dumps(meta, sort_keys=True, default=str)
         nc.createDimension("point", run_id.size)
-        nc.createDimension("series_strlen", width)
+        nc.createDimension("strlen", width)
 
         def var(name: str, data: np.ndarray, dtype: str, **attrs: str) -> None:
             v = nc.createVariable(name, dtype, ("point",))
@@ -102,6 +103,11 @@ def _write_netcdf(runs: Sequence[tuple[RunRecord, PointArrays]], path: Path) -> 
         var("x", cols["x"], "f8", long_name="independent variable (see runs_json: procedure)")
         var("ids", cols["y"], "f8", long_name="drain current", units="A")
         var("t_wall", cols["t_wall"], "f8", long_name="host time", units="seconds since 1970-01-01")
-        s = nc.createVariable("series", "S1", ("point", "series_strlen"))
-        s[:] = _chars(series, width)
-        s._Encoding = "utf-8"
+        for name, values, long_name in (
+            ("series", series, "which curve of the run the point belongs to"),
+            ("x_name", x_names, "what x is, with its unit suffix (vgs_v, time_s, cycle, ...)"),
+        ):
+            v = nc.createVariable(name, "S1", ("point", "strlen"))
+            v[:] = _chars(values, width)
+            v._Encoding = "utf-8"
+            v.long_name = long_name
