@@ -174,7 +174,7 @@ def check_cell(cell: tuple[int, int], shape: tuple[int, int]) -> None:
         raise LimitError(f"cell {cell[0]},{cell[1]} is outside the {shape[0]}x{shape[1]} array")
 
 
-# ----- helpers -----------------------------------------------------------------------------
+# ----- points ------------------------------------------------------------------------------
 def _cell_points(
     step: int, series: str, x: float, current: F64, cells: Sequence[tuple[int, int]]
 ) -> list[Point]:
