@@ -5,6 +5,8 @@ Runs `McuChip.pulse_and_read` (host-side limit checks, codec, framing, one round
 the host-port firmware over a pty and against the firmware under QEMU over TCP. The analog
 bridge runs in its own process, so `time.process_time()` counts only the driver's CPU. Each
 target is measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
+`heartbeat_*` is the same for HEARTBEAT requests, which the firmware answers without touching
+the analog side: the cost of the link itself, without the (emulated) pulse and conversion.
 
     .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu]
 
@@ -23,6 +25,7 @@ import numpy as np
 
 from neuroflow_hil import open_chip
 from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.protocol.codec import MsgType
 
 TARGETS = {
     "pty": {"frames_per_s": 5000.0, "cpu_us_per_frame": 50.0},
@@ -52,6 +55,15 @@ def measure(kind: str, frames: int, runs: int) -> dict:
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             rates.append(frames / wall)
             cpus.append(cpu / frames * 1e6)
+        hb_rates, hb_cpus = [], []
+        request = chip.client.request
+        for _ in range(runs):
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _k in range(frames):
+                request(MsgType.HEARTBEAT, reply_len=8)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            hb_rates.append(frames / wall)
+            hb_cpus.append(cpu / frames * 1e6)
         stats = chip.client.stats
         status = chip.status()
     res = {
@@ -62,6 +74,8 @@ def measure(kind: str, frames: int, runs: int) -> dict:
         "frames_per_s_runs": [round(r, 1) for r in rates],
         "cpu_us_per_frame_median": round(statistics.median(cpus), 2),
         "cpu_us_per_frame_runs": [round(c, 2) for c in cpus],
+        "heartbeat_per_s_median": round(statistics.median(hb_rates), 1),
+        "heartbeat_cpu_us_median": round(statistics.median(hb_cpus), 2),
         "retries": stats.sends - stats.requests,
         "firmware_frames_applied": status.frames_applied,
     }
