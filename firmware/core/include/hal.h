@@ -42,7 +42,9 @@ void hal_timer_start_ns(uint64_t ns);
 void hal_timer_cancel(void);
 
 /* ----- host link ----------------------------------------------------------------------- */
-/* Queue bytes to the host (UART / USB / pty). May block until they are queued. */
+/* Queue bytes to the host (UART / USB / pty). It may wait briefly for room, but like a UART
+ * it must not hold the core up for long when the host stops reading: drop the bytes instead
+ * (the host retries), so pulses end and the watchdog keeps running. */
 void hal_uart_write(const uint8_t *buf, size_t n);
 
 /* ----- analog side --------------------------------------------------------------------- */
