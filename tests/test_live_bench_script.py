@@ -20,7 +20,8 @@ def test_bench_live_prints_its_json() -> None:
     assert set(data["runs"]) == {"dis-fast_fast", "farneback_fast", "dis-fast_realtime25",
                                  "farneback_realtime25", "dis-fast_realtime25_rendered"}
     for run in data["runs"].values():
-        assert run["frames"] == 6 and run["stop_reason"] == "frame-limit"
+        # real-time runs on a busy machine may drop frames; every frame is one or the other
+        assert run["frames"] + run["drops"] == 6 and run["stop_reason"] == "frame-limit"
         assert {"fps", "latency_ms_median", "latency_ms_p99", "drops"} <= set(run)
         assert run["stage_ms_median"]["flow"] > 0
     assert set(data["met"]) == {"fps_dis_fast", "fps_farneback", "latency_p99_realtime",
