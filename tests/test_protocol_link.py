@@ -15,7 +15,7 @@ import serial
 from neuroflow_hil.driver.errors import ChipConnectionError
 from neuroflow_hil.protocol.faults import FaultRates, FaultyPort
 from neuroflow_hil.protocol.framing import FrameChannel, encode_frame
-from neuroflow_hil.protocol.link import FdLink, PortLink, open_serial_link
+from neuroflow_hil.protocol.link import FdLink, PortLink, open_serial_link, raw_stream
 
 
 @pytest.fixture()
@@ -64,9 +64,12 @@ def test_endless_garbage_does_not_grow_buffer(pty_pair):
     master, link = pty_pair
     ch = FrameChannel(link, max_encoded=512, gap_s=0.05)
     os.write(master, b"\x07" * 3000)
-    assert ch.recv(0.5) == b""
-    assert ch.bad_frames >= 1
-    assert len(ch._buf) == 0
+    results = []
+    while (got := ch.recv(0.3)) is not None:  # until the garbage has all been thrown away
+        results.append(got)
+        assert len(ch._buf) <= 512 + 4096
+    assert results and all(r == b"" for r in results)
+    assert ch.bad_frames == len(results)
     os.write(master, encode_frame(b"ok"))
     assert ch.recv(1.0) == b"ok"
 
@@ -146,3 +149,13 @@ def test_fault_rates_are_checked():
     with pytest.raises(ValueError, match="corrupt"):
         FaultRates(corrupt=1.5)
     assert np.isclose(FaultRates(delay=0.5).delay, 0.5)
+
+
+def test_only_raw_byte_streams_take_the_descriptor_fast_path(pty_pair):
+    _, link = pty_pair
+    assert raw_stream(link.port)
+    for url in ("rfc2217://127.0.0.1:1", "loop://", "socket://127.0.0.1:1"):
+        port = serial.serial_for_url(url, do_not_open=True)
+        assert not raw_stream(port)  # socket:// only once open (it has no socket before)
+    port = FaultyPort(serial.serial_for_url("loop://"), FaultRates())
+    assert not raw_stream(port)

@@ -86,7 +86,7 @@ def describe(e: ErrorReply, cols: int = 0) -> str:
     elif e.code in (ErrorCode.BAD_LENGTH, ErrorCode.VERSION, ErrorCode.UNKNOWN_TYPE):
         text += f" (value {e.value})"
     if e.index != 0xFFFF and e.field != Field.POINTS:
-        if e.field == Field.SWEEP_VGS:
+        if e.field == Field.SWEEP_VGS or e.request_type == MsgType.SWEEP:
             text += f" at sweep point {e.index}"
         elif cols:
             text += f" at cell {e.index} (row {e.index // cols}, col {e.index % cols})"

@@ -16,6 +16,7 @@ import socket
 from typing import Any, Protocol
 
 import serial
+import serial.serialposix
 
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
 
@@ -176,9 +177,15 @@ def open_serial_link(port_url: str, baudrate: int = 115200) -> ByteLink:
         raise ConfigError(f"cannot open {port_url!r}: {exc}") from None
     except (serial.SerialException, OSError) as exc:
         raise ChipConnectionError(f"cannot open {port_url!r}: {exc}") from None
-    has_fd = isinstance(getattr(port, "_socket", None), socket.socket)
-    if not has_fd and hasattr(port, "fd") and isinstance(getattr(port, "fd", None), int):
-        has_fd = True
-    if has_fd:
-        return FdLink(port, port_url)
-    return PortLink(port, port_url)
+    return FdLink(port, port_url) if raw_stream(port) else PortLink(port, port_url)
+
+
+def raw_stream(port: Any) -> bool:
+    """Whether the port's descriptor carries the protocol bytes as they are: a POSIX serial port
+    or pty, or pyserial's plain `socket://`. Not `rfc2217://` (telnet escapes in the stream) nor
+    `loop://` or wrappers, which go through their own `read`/`write`."""
+    if isinstance(port, serial.serialposix.Serial):
+        return True
+    return type(port).__module__ == "serial.urlhandler.protocol_socket" and isinstance(
+        getattr(port, "_socket", None), socket.socket
+    )
