@@ -521,12 +521,14 @@ def test_qemu_realtime_timer_build_times_pulses_with_timer0() -> None:
     with emulation("qemu", seed=3, realtime_timer=True) as em:
         link = _connect(em.url)
         try:
-            for name in ("hello_request", "set_vds_request", "pulse_request"):
+            replies = []
+            # the READ's ADC round trip orders the bridge after the pulse's last edge
+            for name in ("hello_request", "set_vds_request", "pulse_request", "read_request"):
                 link.sendall(_wire(name))
-                reply = _recv_frame(link)
+                replies.append(_recv_frame(link))
         finally:
             link.close()
-        assert reply[1] == 0x84
+        assert replies[2][1] == 0x84 and replies[3][1] == 0x85
         applied = em.bridge.board_model.pulses[0]
     widths = np.array(pulse["width_us"], dtype=float).reshape(4, 4) * 1e-6
     amps = np.array(pulse["amp_mv"], dtype=float).reshape(4, 4)
@@ -583,11 +585,12 @@ def test_a_tighter_board_file_makes_the_firmware_refuse_the_pulse(tmp_path: Path
         link = _connect(em.url)
         try:
             replies = []
-            for name in ("hello_request", "set_vds_request", "pulse_request"):
+            for name in ("hello_request", "set_vds_request", "pulse_request", "read_request"):
                 link.sendall(_wire(name))
                 replies.append(_recv_frame(link))
         finally:
             link.close()
+        assert replies[3][1] == 0x85  # the read's ADC round trip: the bridge is up to date
         assert replies[2][1] == 0xFF  # ERROR ...
         assert replies[2][6] == VECTORS["error_limit_reply"]["fields"]["code"]  # ... LIMIT
         assert em.bridge.board_model.pulse_count == 0

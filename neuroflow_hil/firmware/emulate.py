@@ -326,7 +326,10 @@ class Emulation:
     """A running emulated board: the chip URL, its analog bridge and the firmware's pid.
 
     `bridge` is the in-process `BridgeServer` (its `board_model` holds the pulse history and
-    the largest gate voltage seen), or None when the bridge runs in its own process."""
+    the largest gate voltage seen), or None when the bridge runs in its own process. The
+    bridge hears the firmware on a second stream, so its state is certain to include a
+    request's gate activity once the firmware has read something back after it (any READ,
+    PULSE_READ or SWEEP reply)."""
 
     url: str
     bridge: BridgeServer | None
