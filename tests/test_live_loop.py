@@ -195,17 +195,18 @@ def test_second_ctrl_c_breaks_out_of_a_stuck_step(tmp_path: Path) -> None:
     import signal
     import threading
 
+    stuck = threading.Event()
+
     class StuckOnFourth(CellStep):
         def __call__(self, frame: np.ndarray) -> StepView:
             if self.calls == 3:
+                stuck.set()
                 time.sleep(300)  # a chip call that never returns
             self.calls += 1
             return super().__call__(frame)
 
     def interrupt_twice() -> None:
-        log = tmp_path / "frames.jsonl"
-        while not log.exists() or len(log.read_text().splitlines()) < 3:
-            time.sleep(0.01)
+        stuck.wait(120)
         os.kill(os.getpid(), signal.SIGINT)  # first: "stop after this frame"
         time.sleep(0.3)
         os.kill(os.getpid(), signal.SIGINT)  # second: "now"
