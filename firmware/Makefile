@@ -1,8 +1,9 @@
 # Firmware: host build, core unit tests (ASan/UBSan), fuzzing, vector check.
 #   make -C firmware host          the host-port firmware (build/host/nf_host)
-#   make -C firmware test          core unit tests with -fsanitize=address,undefined
+#   make -C firmware test          core unit tests with -fsanitize=address,undefined (also on 16x16)
 #   make -C firmware fuzz          libFuzzer on the frame decoder + dispatcher, FUZZ_SECONDS=60
 #   make -C firmware fuzz-smoke    the same for 20 s (part of `make test`)
+#   make -C firmware fuzz-16x16    the fuzzer on a 16x16 build of the core
 #   make -C firmware bench         the core's own cost per frame (JSON, fake hardware layer)
 #   make -C firmware vectors       rewrite vectors/*.json and core/tests/nf_vectors.h
 #   make -C firmware qemu-test     the same core tests on the emulated Cortex-M (ports/qemu-mps2)
@@ -38,7 +39,7 @@ FUZZ_BIN    := $(BUILD)/fuzz/fuzz_frames
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus
 FUZZ_SEEDS  := $(BUILD)/fuzz/seeds
 
-.PHONY: all host test fuzz fuzz-smoke fuzz-build bench vectors vectors-check qemu-test clean
+.PHONY: all host test test-16x16 fuzz fuzz-16x16 fuzz-smoke fuzz-build bench vectors vectors-check qemu-test clean
 all: host test
 
 # ----- board header -------------------------------------------------------------------------
@@ -58,11 +59,24 @@ $(BUILD)/tests/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard
 	@mkdir -p $(dir $@)
 	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) $(TEST_FLAGS) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
 
-test: vectors-check $(TEST_BINS)
+test: vectors-check $(TEST_BINS) test-16x16
 	@fail=0; for t in $(TEST_BINS); do \
 	    echo "== $$(basename $$t)"; $$t || fail=$$((fail+1)); \
 	done; \
 	if [ $$fail -ne 0 ]; then echo "$$fail test program(s) failed"; exit 1; fi
+
+# The board-independent tests again on a 16x16 array (core/tests/big/board.h).
+BIG_TESTS := codec retry watchdog
+BIG_BINS  := $(patsubst %,$(BUILD)/tests-16x16/test_%,$(BIG_TESTS))
+$(BUILD)/tests-16x16/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h) $(TEST_DIR)/big/board.h
+	@mkdir -p $(dir $@)
+	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -I$(TEST_DIR)/big -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
+
+test-16x16: $(BIG_BINS)
+	@fail=0; for t in $(BIG_BINS); do \
+	    echo "== $$(basename $$t) (16x16)"; $$t || fail=$$((fail+1)); \
+	done; \
+	if [ $$fail -ne 0 ]; then echo "$$fail 16x16 test program(s) failed"; exit 1; fi
 
 vectors-check:
 	$(PYTHON) $(FW)/vectors/generate.py --check
@@ -90,6 +104,18 @@ fuzz: $(FUZZ_BIN) $(FUZZ_SEEDS)/.stamp
 	    -dict=$(FW)/core/fuzz/frames.dict -print_final_stats=1 \
 	    -artifact_prefix=$(BUILD)/fuzz/ $(FUZZ_CORPUS) $(FUZZ_SEEDS)
 
+FUZZ_BIG := $(BUILD)/fuzz/fuzz_frames_16x16
+$(FUZZ_BIG): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h $(TEST_DIR)/big/board.h
+	@mkdir -p $(dir $@)
+	$(CLANG) -std=c11 -O1 -g -Wall -Wextra -Werror -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	    -I$(TEST_DIR)/big -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
+
+fuzz-16x16: $(FUZZ_BIG) $(FUZZ_SEEDS)/.stamp
+	@mkdir -p $(BUILD)/fuzz/corpus-16x16
+	cd $(BUILD)/fuzz && $(FUZZ_BIG) -max_total_time=$(FUZZ_SECONDS) -max_len=16384 \
+	    -dict=$(FW)/core/fuzz/frames.dict -print_final_stats=1 \
+	    -artifact_prefix=$(BUILD)/fuzz/16x16- $(BUILD)/fuzz/corpus-16x16 $(FUZZ_SEEDS)
+
 fuzz-smoke:
 	$(MAKE) -f $(FW)/Makefile fuzz FUZZ_SECONDS=20
 
@@ -106,4 +132,4 @@ qemu-test:
 	$(MAKE) -C $(FW)/ports/qemu-mps2 test
 
 clean:
-	rm -rf $(BUILD)/tests $(BUILD)/host $(BUILD)/fuzz $(BUILD)/bench
+	rm -rf $(BUILD)/tests $(BUILD)/tests-16x16 $(BUILD)/host $(BUILD)/fuzz $(BUILD)/bench
