@@ -25,10 +25,12 @@ def firmware() -> None:
               help="port to build (default: qemu-mps2 and stm32g4)")
 @click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True,
               help="Cortex-M core of the qemu-mps2 image")
-def build_cmd(ports: tuple[str, ...], cpu: str) -> None:
+@click.option("--board", default=None,
+              help="board name or TOML file to generate the header from (default: the port's)")
+def build_cmd(ports: tuple[str, ...], cpu: str, board: str | None) -> None:
     """Build firmware images and print their sizes."""
     for port in ports or ("qemu-mps2", "stm32g4"):
-        elf = build(port, cpu, quiet=False)
+        elf = build(port, cpu, quiet=False, board=board)
         click.echo(f"{port}: {elf}")
         if port != "host":
             size = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True,
@@ -63,9 +65,11 @@ def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
 @click.option("--calibration", type=click.Path(dir_okay=False, exists=True), default=None,
               help="calibration TOML for the simulated chip")
 @click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True)
-def emulate_cmd(kind: str, seed: int, calibration: str | None, cpu: str) -> None:
+@click.option("--board", default="qemu-mps2", show_default=True,
+              help="board name or TOML file: the firmware's header and the emulated parts")
+def emulate_cmd(kind: str, seed: int, calibration: str | None, cpu: str, board: str) -> None:
     """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
-    with emulation(kind, seed=seed, calibration=calibration, cpu=cpu) as em:
+    with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board) as em:
         click.echo(em.url)
         click.echo(f"emulated board running ({kind}, seed {seed}); try: "
                    f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)
