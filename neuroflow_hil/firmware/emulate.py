@@ -76,6 +76,9 @@ def build(
     fw = firmware_dir()
     default_board = {"qemu-mps2": "qemu-mps2", "stm32g4": "neuroflow-r1", "host": "qemu-mps2"}
     board_file = find_board_file(board if board is not None else default_board.get(port, ""))
+    if load_board(board_file).hardware is None:
+        raise ConfigError(f"board {board_file.stem!r} has no hardware tables ([mcu], [dac], ...) "
+                          "to build firmware for")
     custom = board is not None and board_file.resolve() != find_board_file(
         default_board.get(port, "")).resolve()
     tag = ""
