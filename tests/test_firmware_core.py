@@ -8,6 +8,7 @@ PROTOCOL.md), not from the Python driver's codec, so this checks the firmware on
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import re
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import time
 import tty
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -131,7 +133,7 @@ class Link:
             self.buf += self.port.read(max(1, self.port.in_waiting))
         raw, self.buf = self.buf.split(b"\x00", 1)
         dec = ref.cobs_decode(raw)
-        assert struct.unpack_from("<I", dec, len(dec) - 4)[0] == ref.zlib.crc32(dec[:-4])
+        assert struct.unpack_from("<I", dec, len(dec) - 4)[0] == zlib.crc32(dec[:-4])
         return dec[1], struct.unpack_from("<H", dec, 2)[0], dec[6:-4], raw + b"\x00"
 
     def call(self, type_: int, seq: int, payload: bytes = b"") -> tuple[int, bytes]:
@@ -265,6 +267,7 @@ def test_watchdog_returns_drain_to_zero_when_the_host_is_silent(host_fw) -> None
     assert eventually(lambda: abs(model.bias_dac.volts(0)) < 1e-3 and model.switch_word == 0)
 
 
+@contextlib.contextmanager
 def _bridge_and_fw(args: list[str], **popen) -> Iterator[tuple[BridgeServer, subprocess.Popen]]:
     assert _make("host").returncode == 0
     with BridgeServer(load_board("qemu-mps2"), seed=1) as bridge:
@@ -278,9 +281,7 @@ def _bridge_and_fw(args: list[str], **popen) -> Iterator[tuple[BridgeServer, sub
 
 
 def test_own_pty_mode_prints_its_path_and_serves_it() -> None:
-    gen = _bridge_and_fw(["--pty"], stdout=subprocess.PIPE, text=True)
-    bridge, proc = next(gen)
-    try:
+    with _bridge_and_fw(["--pty"], stdout=subprocess.PIPE, text=True) as (bridge, proc):
         r, _, _ = select.select([proc.stdout], [], [], 30)
         assert r, "no pty line"
         line = proc.stdout.readline().split()
@@ -297,15 +298,11 @@ def test_own_pty_mode_prints_its_path_and_serves_it() -> None:
         proc.terminate()
         assert proc.wait(timeout=10) == 0
         assert eventually(lambda: bridge.board_model.switch_word == 0)
-    finally:
-        gen.close()
 
 
 def test_a_host_that_stops_reading_does_not_stall_the_watchdog() -> None:
     """Like a UART, the link drops replies nobody reads instead of holding the firmware up."""
-    gen = _bridge_and_fw(["--pty"], stdout=subprocess.PIPE, text=True)
-    bridge, proc = next(gen)
-    try:
+    with _bridge_and_fw(["--pty"], stdout=subprocess.PIPE, text=True) as (bridge, proc):
         r, _, _ = select.select([proc.stdout], [], [], 30)
         assert r, "no pty line"
         path = proc.stdout.readline().split()[1]
@@ -327,14 +324,10 @@ def test_a_host_that_stops_reading_does_not_stall_the_watchdog() -> None:
         assert eventually(lambda: abs(bridge.board_model.bias_dac.volts(0)) < 1e-3, timeout=20)
         assert proc.poll() is None
         os.close(fd)
-    finally:
-        gen.close()
 
 
 def test_stdin_eof_ends_the_firmware_in_the_safe_state() -> None:
-    gen = _bridge_and_fw([], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-    bridge, proc = next(gen)
-    try:
+    with _bridge_and_fw([], stdin=subprocess.PIPE, stdout=subprocess.PIPE) as (bridge, proc):
         assert proc.stdin and proc.stdout
         proc.stdin.write(b"\x00" + ref.wire(ref.frame(T["READ"], 1, struct.pack("<hh", 1000, 0))))
         proc.stdin.flush()
@@ -343,8 +336,6 @@ def test_stdin_eof_ends_the_firmware_in_the_safe_state() -> None:
         proc.stdin.close()
         assert proc.wait(timeout=10) == 0
         assert eventually(lambda: abs(bridge.board_model.bias_dac.volts(0)) < 1e-3)
-    finally:
-        gen.close()
 
 
 def test_missing_bridge_is_one_clear_error_line() -> None:
