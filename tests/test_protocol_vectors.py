@@ -159,3 +159,11 @@ def test_decoder_rejects_what_the_firmware_rejects():
 def test_sequence_numbers_skip_the_reserved_value():
     assert codec.next_seq(0xFFFE) == 0
     assert codec.next_seq(5) == 6
+
+
+def test_decoder_accepts_the_non_canonical_trailing_group():
+    """PROTOCOL.md section 1: a 254-byte block that ends the input may carry an empty `01`."""
+    data = bytes(range(1, 255))
+    canonical = bytes.fromhex(next(v for v in COBS if v["name"] == "nonzero_254")["encoded_hex"])
+    assert decode_frame(canonical) == data
+    assert decode_frame(canonical + b"\x01") == data
