@@ -38,14 +38,23 @@ VERSION = 2
 
 
 class _Reader:
-    """Buffered reads from the firmware: one recv() serves many small frames."""
+    """Buffered reads from the firmware (one recv() serves many small frames) and answers
+    gathered until the next read would wait (a batch of reads gets one send())."""
 
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
         self.buf = bytearray()
         self.pos = 0
+        self.out = bytearray()
+
+    def reply(self, tag: int, data: bytes) -> None:
+        self.out += bytes((tag, len(data)))
+        self.out += data
 
     def _fill(self) -> bool:
+        if self.out:
+            self.sock.sendall(self.out)
+            self.out.clear()
         if self.pos:
             del self.buf[: self.pos]
             self.pos = 0
@@ -169,13 +178,13 @@ class BridgeServer:
             if op == OP_SPI_WRITE:
                 board.spi(dev, payload, t_ns)
             elif op == OP_SPI_XFER:
-                self._reply(conn, tag, board.spi(dev, payload, t_ns))
+                rd.reply(tag, board.spi(dev, payload, t_ns))
             elif op == OP_GPIO_SET:
                 if n != 1:
                     raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
                 board.gpio_set(dev, payload[0], t_ns)
             elif op == OP_GPIO_GET:
-                self._reply(conn, tag, bytes([board.gpio_get(dev, t_ns)]))
+                rd.reply(tag, bytes((board.gpio_get(dev, t_ns),)))
             elif op == OP_SKIP:
                 if n != 8:
                     raise BridgeProtocolError("SKIP payload must be 8 bytes")
@@ -189,13 +198,9 @@ class BridgeServer:
                         f"firmware speaks bridge version {version}, this bridge {VERSION}"
                     )
                 board.hello(t_ns)
-                self._reply(conn, tag, MAGIC + struct.pack("<HB", VERSION, board.n))
+                rd.reply(tag, MAGIC + struct.pack("<HB", VERSION, board.n))
             else:
                 raise BridgeProtocolError(f"unknown bridge op {op}")
-
-    @staticmethod
-    def _reply(conn: socket.socket, tag: int, data: bytes) -> None:
-        conn.sendall(bytes([tag, len(data)]) + data)
 
 
 @click.command()
