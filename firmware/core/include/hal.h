@@ -27,8 +27,9 @@
 uint64_t hal_time_ns(void);
 /* Busy-wait (used for TIA settling after a gain change). Virtual-time ports advance time. */
 void hal_delay_ns(uint64_t ns);
-/* Host WAIT: gates are at 0 V; virtual-time ports advance their clock by ns, real ports return
- * at once (the host lets real time pass). */
+/* Host WAIT: gates are at 0 V; virtual-time ports let the simulated analog side age by ns at
+ * once (the firmware's own clock need not jump), real ports return at once (the host lets the
+ * real time pass). */
 void hal_idle_ns(uint64_t ns);
 uint8_t hal_capabilities(void);
 
@@ -48,7 +49,9 @@ void hal_timer_cancel(void);
 void hal_uart_write(const uint8_t *buf, size_t n);
 
 /* ----- analog side --------------------------------------------------------------------- */
-/* Gate DAC output of one channel. With the channel's switch open the gate stays at 0 V. */
+/* Gate DAC output of one channel. With the channel's switch open the gate stays at 0 V; the
+ * core may leave a DAC at a pulse amplitude behind an open switch while frames stream (it
+ * zeroes them all after a short pause), and never changes a DAC whose switch is closed. */
 void hal_gate_set_mv(uint16_t channel, int32_t mv);
 /* All pulse switches at once (one latch): bit (ch % 8) of closed[ch / 8] = channel ch closed,
  * i.e. its gate follows its DAC output. Open = gate held at 0 V. */
