@@ -51,7 +51,8 @@ void hal_uart_write(const uint8_t *buf, size_t n);
 /* ----- analog side --------------------------------------------------------------------- */
 /* Gate DAC output of one channel. With the channel's switch open the gate stays at 0 V; the
  * core may leave a DAC at a pulse amplitude behind an open switch while frames stream (it
- * zeroes them all after a short pause), and never changes a DAC whose switch is closed. */
+ * zeroes them all after a short pause). A DAC changes with its switch closed only to step a
+ * transfer sweep from one point to the next. */
 void hal_gate_set_mv(uint16_t channel, int32_t mv);
 /* All pulse switches at once (one latch): bit (ch % 8) of closed[ch / 8] = channel ch closed,
  * i.e. its gate follows its DAC output. Open = gate held at 0 V. */
