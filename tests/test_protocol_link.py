@@ -119,8 +119,8 @@ def test_faulty_port_rates_are_seeded_and_measured():
         data = bytes(range(1, 256)) * 400
         link = PortLink(port)
         got = b""
-        for i in range(0, len(data), 255):  # loop:// holds only a few KiB at once
-            port.write(data[i : i + 255])
+        for i in range(0, len(data), 1020):  # loop:// holds only a few KiB at once
+            port.write(data[i : i + 1020])
             while True:
                 more = link.read_some(0.0)
                 if not more:
