@@ -48,6 +48,23 @@ def test_registry_opens_serial_url_and_info(chip, em):
     assert info.limits.vgs_max_abs_v == 15.0
 
 
+def test_faults_option_wraps_the_link(em):
+    model = em.bridge.board_model
+    url = f"serial://{em.url}?heartbeat=0&timeout=0.01&retries=100&faults=corrupt=0.005,seed=2"
+    with open_chip(url) as c:
+        start = model.pulse_count
+        for k in range(200):
+            c.pulse_and_read(np.full(c.shape, 1.0 if k % 2 else -1.0), 1e-5)
+        assert c.client.stats.sends > c.client.stats.requests  # faults happened...
+        c.link.enabled = False
+        assert c.status().frames_applied == c.frames_applied  # ...and nothing was lost
+        assert _eventually(lambda: model.pulse_count - start == 200)
+        assert c.info.extra["status"]["rx_crc_errors"] + c.info.extra["status"][
+            "rx_framing_errors"] > 0
+    with pytest.raises(ConfigError, match="unknown fault setting 'flip'"):
+        open_chip(f"serial://{em.url}?faults=flip=0.1")
+
+
 def test_url_targets():
     assert serial_target("serial:///dev/ttyACM0?timeout=0.1") == "/dev/ttyACM0"
     assert serial_target("socket://127.0.0.1:5555?retries=2") == "socket://127.0.0.1:5555"

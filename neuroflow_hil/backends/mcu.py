@@ -8,7 +8,9 @@ URLs (pyserial's, so anything `serial.serial_for_url` opens works):
 
 Options: `board` (board name or file; default the board the firmware names), `timeout`
 (seconds per try, default 0.05), `retries` (re-sends of one request, default 5), `heartbeat`
-(1/0, keep the firmware watchdog fed while idle, default 1), `baud` (default 921600).
+(1/0, keep the firmware watchdog fed while idle, default 1), `baud` (default 921600),
+`faults` (test the link's recovery: `corrupt=0.01,drop=0.001,duplicate=0,delay=0,seed=3`
+injects seeded byte faults both ways, see `protocol/faults.py`).
 
 At open the driver says HELLO (which also clears the firmware's retry cache), reads the limits
 the firmware enforces (INFO) and refuses to run unless they are at least as strict as the host
@@ -20,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -35,6 +37,7 @@ from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.client import ProtocolClient
 from neuroflow_hil.protocol.codec import Hello, Info, MsgType
 from neuroflow_hil.protocol.errors import AbortedError
+from neuroflow_hil.protocol.faults import FaultyLink, parse_faults
 from neuroflow_hil.protocol.framing import FrameChannel
 from neuroflow_hil.protocol.link import ByteLink, open_serial_link
 
@@ -43,6 +46,7 @@ DEFAULT_RETRIES = 5
 DEFAULT_BAUD = 921_600
 URL_OPTIONS: dict[str, type] = {
     "board": str, "timeout": float, "retries": int, "heartbeat": int, "baud": int,
+    "faults": str,
 }
 
 
@@ -159,6 +163,13 @@ class McuChip(Chip):
     @classmethod
     def open_link(cls, link: ByteLink, url: str, opts: dict[str, Any] | None = None) -> McuChip:
         opts = opts or {}
+        if opts.get("faults"):
+            try:
+                rates, seed = parse_faults(str(opts["faults"]))
+            except ValueError as exc:
+                link.close()
+                raise ConfigError(f"option 'faults' in {url!r}: {exc}") from None
+            link = FaultyLink(link, rates, seed)
         return cls(
             link,
             url,
@@ -253,7 +264,7 @@ class McuChip(Chip):
                 "max_payload": h.max_payload,
                 "adc_bits": i.adc_bits,
                 "tia_gains_ohm": list(i.gain_ohm),
-                "frames_applied": self.frames_applied,
+                "status": asdict(self.status()),
             },
         )
 

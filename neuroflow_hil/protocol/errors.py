@@ -92,6 +92,10 @@ def describe(e: ErrorReply, cols: int = 0) -> str:
             text += f" at cell {e.index} (row {e.index // cols}, col {e.index % cols})"
         else:
             text += f" at index {e.index}"
+    if e.code in (ErrorCode.INTERLOCK, ErrorCode.COMPLIANCE):
+        text += "; every gate and the drain are at 0 V until safe() is called"
+    elif e.code == ErrorCode.DUTY:
+        text += "; nothing was applied, the duty-cycle budget refills with time"
     return text
 
 

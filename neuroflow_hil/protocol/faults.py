@@ -179,3 +179,22 @@ class FaultyLink(_FaultInjector):
 
     def close(self) -> None:
         self.link.close()
+
+
+def parse_faults(spec: str) -> tuple[FaultRates, int]:
+    """`"corrupt=0.01,drop=0.001,seed=3"` (a chip URL's `faults=` option) -> rates and seed."""
+    fields: dict[str, float] = {}
+    seed = 0
+    for item in filter(None, (p.strip() for p in spec.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"fault setting {item!r} must be NAME=VALUE")
+        if key == "seed":
+            seed = int(value)
+        elif key in ("corrupt", "drop", "duplicate", "delay", "delay_s"):
+            fields[key] = float(value)
+        else:
+            raise ValueError(
+                f"unknown fault setting {key!r}; use corrupt, drop, duplicate, delay, delay_s, seed"
+            )
+    return FaultRates(**fields), seed
