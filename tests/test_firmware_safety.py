@@ -344,9 +344,10 @@ def test_silent_host_gets_everything_to_zero_within_the_watchdog(rig, stream, vd
                     zero_at = t
                     break
     assert zero_at is not None, "the drain stayed biased after the host went silent"
-    # the firmware's clock: the watchdog fired within its timeout (+ its 1 ms poll, + slack for
-    # a loaded machine delaying the process)
-    assert (zero_at - t_last) * 1e-9 <= LIM.watchdog_timeout_s * 1.5
+    # On the firmware's clock (the bridge's time stamps): zeroed within the watchdog timeout,
+    # plus the firmware's 1 ms poll and room for a loaded machine delaying the process (the
+    # last SPI event comes a little after the frame that fed the watchdog; ~0.50 s is typical).
+    assert (zero_at - t_last) * 1e-9 <= LIM.watchdog_timeout_s + 0.1
     st_after = codec.parse_status(rig.exchange(MsgType.STATUS, rig.next_seq(), b"").payload)
     assert st_after.watchdog_trips == st_before.watchdog_trips + 1
     assert not np.any(rig.model.gate_voltages())
