@@ -263,11 +263,13 @@ def _message(
         "terminated": f"terminated by {flag.signal_name}",
     }.get(reason, detail)
     fps = summary.get("fps")
-    p99 = summary.get("latency_ms_p99")
+    med, p99 = summary.get("latency_ms_median"), summary.get("latency_ms_p99")
     stats = f"{summary['frames']} frames"
     if fps:
         stats += f", {fps:.1f} fps"
-    if p99 is not None:
-        stats += f", latency p99 {p99:.1f} ms"
+    if med is not None and p99 is not None:
+        stats += f", latency {med:.1f} ms median / {p99:.1f} ms p99"
+    if summary.get("link_ms_median") is not None:
+        stats += f" (link {summary['link_ms_median']:.1f} ms)"
     stats += f", {summary['drops']} dropped"
     return f"{what}: {stats}; chip {summary['chip_state']}; recording in {out_dir}"
