@@ -65,6 +65,12 @@ def test_faults_option_wraps_the_link(em):
         open_chip(f"serial://{em.url}?faults=flip=0.1")
 
 
+def test_bad_timeout_or_retries(em):
+    for opt in ("timeout=0", "retries=-1", "timeout=abc"):
+        with pytest.raises(ConfigError):
+            open_chip(f"serial://{em.url}?{opt}")
+
+
 def test_url_targets():
     assert serial_target("serial:///dev/ttyACM0?timeout=0.1") == "/dev/ttyACM0"
     assert serial_target("socket://127.0.0.1:5555?retries=2") == "socket://127.0.0.1:5555"

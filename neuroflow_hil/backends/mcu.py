@@ -120,10 +120,11 @@ class McuChip(Chip):
         retries: int = DEFAULT_RETRIES,
         heartbeat: bool = True,
     ) -> None:
-        if not timeout_s > 0:
-            raise ConfigError(f"timeout must be positive, got {timeout_s!r}")
-        if retries < 0:
-            raise ConfigError(f"retries must be 0 or more, got {retries!r}")
+        if not timeout_s > 0 or retries < 0:
+            link.close()
+            raise ConfigError(
+                f"timeout must be positive and retries 0 or more, got {timeout_s!r}, {retries!r}"
+            )
         self.link = link
         # A lost delimiter shows as silence inside a frame; give that up well before the timeout.
         self.channel = FrameChannel(link, gap_s=min(0.02, timeout_s / 2))

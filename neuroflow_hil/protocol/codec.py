@@ -16,6 +16,8 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from neuroflow_hil.driver.errors import ChipConnectionError
+
 PROTOCOL_VERSION = 1
 HEADER = struct.Struct("<BBHH")  # version, type, seq, len
 HEADER_SIZE = HEADER.size
@@ -71,8 +73,9 @@ class Field(IntEnum):
     POINTS = 10
 
 
-class FrameError(ValueError):
-    """A decoded frame that is not a valid protocol frame (length, CRC, version)."""
+class FrameError(ChipConnectionError, ValueError):
+    """A decoded frame that is not a valid protocol frame (length, CRC, version, a payload
+    that does not fit its type): to a caller, a link that does not speak this protocol."""
 
 
 @dataclass(frozen=True)
