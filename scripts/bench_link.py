@@ -9,6 +9,7 @@ target is measured in `--runs` runs of `--frames` frames; the JSON gives the med
 the analog side: the cost of the link itself, without the (emulated) pulse and conversion.
 
     .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu]
+    .venv/bin/python scripts/bench_link.py --chip serial:///dev/ttyACM0   # a real board
 
 Targets: >= 5000 frames/s over the pty, >= 500 frames/s under QEMU, <= 50 us CPU per frame.
 """
@@ -38,11 +39,20 @@ def _url(em_url: str) -> str:
 
 
 def measure(kind: str, frames: int, runs: int) -> dict:
-    rng = np.random.default_rng(0)
     emu = "host" if kind == "pty" else "qemu"
-    with emulation(kind=emu, seed=1, bridge_process=True) as em, open_chip(
-        _url(em.url) + "?heartbeat=0"
-    ) as chip:
+    with emulation(kind=emu, seed=1, bridge_process=True) as em:
+        res = measure_url(_url(em.url), frames, runs)
+    res["link"] = "pty (host-port firmware)" if kind == "pty" else "TCP (firmware under QEMU)"
+    t = TARGETS[kind]
+    res["meets_frames_per_s"] = res["frames_per_s_median"] >= t["frames_per_s"]
+    res["meets_cpu_per_frame"] = res["cpu_us_per_frame_median"] <= t["cpu_us_per_frame"]
+    return res
+
+
+def measure_url(url: str, frames: int, runs: int) -> dict:
+    rng = np.random.default_rng(0)
+    sep = "&" if "?" in url else "?"
+    with open_chip(url + sep + "heartbeat=0") as chip:
         # small alternating pulses, every cell active, as in the vision loop
         amps = [rng.uniform(0.5, 2.0, chip.shape) * s for s in (1, -1) * 4]
         for a in amps:
@@ -66,8 +76,8 @@ def measure(kind: str, frames: int, runs: int) -> dict:
             hb_cpus.append(cpu / frames * 1e6)
         stats = chip.client.stats
         status = chip.status()
-    res = {
-        "link": "pty (host-port firmware)" if kind == "pty" else "TCP (firmware under QEMU)",
+    return {
+        "url": url,
         "frames_per_run": frames,
         "runs": runs,
         "frames_per_s_median": round(statistics.median(rates), 1),
@@ -79,10 +89,6 @@ def measure(kind: str, frames: int, runs: int) -> dict:
         "retries": stats.sends - stats.requests,
         "firmware_frames_applied": status.frames_applied,
     }
-    t = TARGETS[kind]
-    res["meets_frames_per_s"] = res["frames_per_s_median"] >= t["frames_per_s"]
-    res["meets_cpu_per_frame"] = res["cpu_us_per_frame_median"] <= t["cpu_us_per_frame"]
-    return res
 
 
 def main() -> int:
@@ -90,11 +96,14 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--only", choices=("pty", "qemu"))
+    ap.add_argument("--chip", help="measure this chip URL instead (e.g. a real board)")
     args = ap.parse_args()
-    kinds = [args.only] if args.only else ["pty", "qemu"]
-    out = {"targets": TARGETS}
-    for kind in kinds:
-        out[kind] = measure(kind, args.frames, args.runs)
+    out: dict = {"targets": TARGETS}
+    if args.chip:
+        out["chip"] = measure_url(args.chip, args.frames, args.runs)
+    else:
+        for kind in [args.only] if args.only else ["pty", "qemu"]:
+            out[kind] = measure(kind, args.frames, args.runs)
     json.dump(out, sys.stdout, indent=2)
     print()
     return 0
