@@ -232,6 +232,28 @@ def test_cli_builds_the_board_image_and_reports_its_size(tmp_path: Path) -> None
     assert out.read_text() == boardgen.render_header(load_board("neuroflow-r1"))
 
 
+# ----- shared analog drivers ------------------------------------------------------------------
+@pytest.mark.parametrize("name", BOARDS)
+def test_analog_drivers_under_sanitizers(name: str, tmp_path: Path) -> None:
+    """Datasheet words, BUSY handling, and the board layer's own limit refusal (host build)."""
+    boardgen.write_header(name, tmp_path / "board.h")
+    common = FW / "ports" / "common"
+    exe = tmp_path / "test_drivers"
+    subprocess.run(
+        ["gcc", "-std=c11", "-O1", "-g", "-Wall", "-Wextra", "-Werror",
+         "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+         "-I", str(tmp_path), "-I", str(common), "-I", str(FW / "core" / "include"),
+         str(common / "tests" / "test_drivers.c"),
+         *(str(common / f) for f in ("ltc2688.c", "adg1414.c", "ad7606.c", "analog_board.c")),
+         "-o", str(exe)],
+        check=True,
+    )
+    res = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    checks, failed = map(int, re.search(r"(\d+) checks, (\d+) failed", res.stdout).groups())
+    assert checks > 30 and failed == 0
+
+
 # ----- core tests on the emulated Cortex-M ---------------------------------------------------
 def test_semihosting_returns_the_exit_code(tmp_path: Path) -> None:
     """The runner's verdict is trustworthy: a program returning 3 makes QEMU exit with 3."""
@@ -264,7 +286,7 @@ def test_core_unit_tests_pass_on_emulated_cortex_m(cpu: str) -> None:
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
     runs = re.findall(r"(\d+) checks, (\d+) failed", res.stdout)
     images = re.findall(r"== (test_\w+)\.elf on (mps2-an38[56])", res.stdout)
-    tests = sorted(p.stem for p in (FW / "core" / "tests").glob("test_*.c"))
+    tests = sorted([p.stem for p in (FW / "core" / "tests").glob("test_*.c")] + ["test_drivers"])
     assert sorted(name for name, _ in images) == tests  # every test image ran ...
     assert {m for _, m in images} == {"mps2-an385" if cpu == "cortex-m3" else "mps2-an386"}
     assert len(runs) == len(tests) and all(int(f) == 0 and int(c) > 0 for c, f in runs)

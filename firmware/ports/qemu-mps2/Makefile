@@ -26,6 +26,8 @@ PORT_SRC   := startup.c uart.c port.c
 TEST_SRC   := $(wildcard $(FW)/core/tests/test_*.c)
 TEST_LIB   := $(filter-out $(TEST_SRC),$(wildcard $(FW)/core/tests/*.c))
 TEST_ELFS  := $(patsubst $(FW)/core/tests/%.c,$(BUILD)/tests/%.elf,$(TEST_SRC))
+DRIVER_SRC := $(addprefix $(FW)/ports/common/,ltc2688.c adg1414.c ad7606.c analog_board.c)
+DRIVER_ELF := $(BUILD)/tests/test_drivers.elf
 
 .PHONY: all test clean
 all: $(BUILD)/firmware.elf
@@ -48,8 +50,15 @@ $(BUILD)/tests/%.elf: $(FW)/core/tests/%.c $(TEST_LIB) $(CORE_SRC) startup.c mps
 	$(CC) $(TEST_CFLAGS) $(LDFLAGS) --specs=nano.specs --specs=rdimon.specs \
 	    startup.c $< $(TEST_LIB) $(CORE_SRC) -o $@
 
-test: $(TEST_ELFS)
-	@fail=0; for t in $(TEST_ELFS); do \
+# The shared analog drivers against a recording bus, with this port's generated board.h.
+$(DRIVER_ELF): $(FW)/ports/common/tests/test_drivers.c $(DRIVER_SRC) startup.c mps2.ld $(BUILD)/board.h $(wildcard $(FW)/ports/common/*.h)
+	@mkdir -p $(dir $@)
+	$(CC) $(ARCH) -std=c11 -O1 -g -Wall -Wextra -Werror -DNF_SEMIHOSTING -I$(BUILD) \
+	    -I$(FW)/ports/common -I$(FW)/core/include $(LDFLAGS) --specs=nano.specs --specs=rdimon.specs \
+	    startup.c $< $(DRIVER_SRC) -o $@
+
+test: $(TEST_ELFS) $(DRIVER_ELF)
+	@fail=0; for t in $(TEST_ELFS) $(DRIVER_ELF); do \
 	    echo "== $$(basename $$t) on $(MACHINE)"; \
 	    timeout 120 $(QEMU) -M $(MACHINE) -semihosting-config enable=on,target=native \
 	        -nographic -monitor none -serial none -kernel $$t || fail=$$((fail+1)); \
