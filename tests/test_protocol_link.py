@@ -15,7 +15,13 @@ import serial
 from neuroflow_hil.driver.errors import ChipConnectionError
 from neuroflow_hil.protocol.faults import FaultRates, FaultyPort
 from neuroflow_hil.protocol.framing import FrameChannel, encode_frame
-from neuroflow_hil.protocol.link import FdLink, PortLink, open_serial_link, raw_stream
+from neuroflow_hil.protocol.link import (
+    FdLink,
+    PortLink,
+    SocketLink,
+    open_serial_link,
+    raw_stream,
+)
 
 
 @pytest.fixture()
@@ -91,7 +97,7 @@ def test_socket_url_sets_nodelay_and_reads_whole_chunks():
     t.join(5)
     peer = accepted[0]
     try:
-        assert isinstance(link, FdLink)
+        assert isinstance(link, SocketLink)
         sock = link.port._socket
         assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
         ch = FrameChannel(link)

@@ -11,9 +11,6 @@ from cobs import cobs
 from neuroflow_hil.protocol.link import ByteLink
 
 DELIMITER = b"\x00"
-# The shortest frame a board sends: an ERROR reply (10-byte header+CRC, 10-byte payload),
-# COBS-encoded (+1) with its delimiter (+1).
-MIN_REPLY_WIRE = 22
 
 
 def encode_frame(body: bytes) -> bytes:
@@ -57,9 +54,9 @@ class FrameChannel:
         """The next frame body; b"" for a damaged one (invalid COBS, overlong, or cut short by
         silence), so the caller can ask again at once; None when nothing arrived in time.
 
-        `expect` (optional) is the encoded size of the reply the caller hopes for; the link
-        may then wait for that many bytes at once (a shorter frame, such as an error reply of
-        `MIN_REPLY_WIRE` bytes, still comes through)."""
+        `expect` (optional) is the encoded size of the reply the caller hopes for; a link may
+        then wait for that many bytes at once (each wake-up costs CPU), so a shorter frame, such
+        as an error reply, can come through a few milliseconds late, never lost."""
         buf = self._buf
         deadline = monotonic() + timeout_s
         while True:
@@ -82,10 +79,9 @@ class FrameChannel:
             if left <= 0:
                 return None
             if buf:
-                want = max(1, expect - len(buf))
-                chunk = self.link.read_some(min(left, self.gap_s), want)
+                chunk = self.link.read_some(min(left, self.gap_s), max(1, expect - len(buf)))
             else:
-                chunk = self.link.read_some(left, min(expect, MIN_REPLY_WIRE) or 1)
+                chunk = self.link.read_some(left, max(1, expect))
             if chunk:
                 buf += chunk
             elif buf:

@@ -13,6 +13,7 @@ import errno
 import os
 import select
 import socket
+import struct
 from typing import Any, Protocol
 
 import serial
@@ -91,31 +92,16 @@ class PortLink:
 
 
 class FdLink:
-    """A pyserial port that has a file descriptor (POSIX serial, pty) or a socket (`socket://`).
+    """A POSIX serial port or pty opened by pyserial, read and written on its descriptor.
 
-    pyserial still opens and configures the port (baud rate, raw mode, host:port parsing); only
+    pyserial still opens and configures the port (baud rate, raw mode, exclusive access); only
     the hot read/write path goes straight to the descriptor.
     """
 
     def __init__(self, port: Any, name: str = "") -> None:
         self.port = port
         self.name = name or str(getattr(port, "port", None) or "port")
-        sock = getattr(port, "_socket", None)
-        self._is_socket = isinstance(sock, socket.socket)
-        self._lowat = 1
-        if isinstance(sock, socket.socket):
-            self._sock = sock
-            # Without TCP_NODELAY every small frame waits for the peer's delayed ACK (~40 ms).
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            sock.setblocking(False)
-            self._fd = sock.fileno()
-            self._recv = sock.recv
-            self._send = sock.send
-        else:
-            self._fd = port.fileno()
-            fd = self._fd
-            self._recv = lambda n: os.read(fd, n)
-            self._send = lambda b: os.write(fd, b)
+        self._fd = port.fileno()
         self._poll = select.poll()
         self._poll.register(self._fd, select.POLLIN)
 
@@ -124,7 +110,7 @@ class FdLink:
         try:
             while view:
                 try:
-                    n = self._send(view)
+                    n = os.write(self._fd, view)
                 except BlockingIOError:
                     select.select([], [self._fd], [], 1.0)
                     continue
@@ -133,17 +119,10 @@ class FdLink:
             raise _lost(self.name, exc) from None
 
     def read_some(self, timeout_s: float, want: int = 1) -> bytes:
-        if self._is_socket and want != self._lowat:
-            # QEMU's UART sends a reply byte by byte; let the kernel gather it before waking us.
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT, max(1, want))
-            self._lowat = want
         try:
-            ready = self._poll.poll(max(0, int(timeout_s * 1000 + 0.999)))
-            # Still below the low-water mark at the timeout, a socket hands over what it has
-            # (or raises EAGAIN); a pty would read 0 bytes, which would look like a hang-up.
-            if not ready and (want <= 1 or not self._is_socket):
+            if not self._poll.poll(max(0, int(timeout_s * 1000 + 0.999))):
                 return b""
-            data = self._recv(READ_CHUNK)
+            data = os.read(self._fd, READ_CHUNK)
         except BlockingIOError:
             return b""
         except OSError as exc:
@@ -157,10 +136,71 @@ class FdLink:
     def discard_input(self) -> None:
         while self._poll.poll(0):
             try:
-                if not self._recv(READ_CHUNK):
+                if not os.read(self._fd, READ_CHUNK):
                     return
-            except BlockingIOError:
+            except OSError:
                 return
+
+    def close(self) -> None:
+        with contextlib.suppress(serial.SerialException, OSError):
+            self.port.close()
+
+
+class SocketLink:
+    """pyserial's `socket://` port (e.g. the firmware under QEMU), on its socket.
+
+    The socket is blocking with a short kernel receive timeout (SO_RCVTIMEO), and a read for a
+    known number of bytes uses MSG_WAITALL: QEMU's UART sends a reply byte by byte, and this way
+    the kernel gathers it, one system call per read instead of a poll and a read per byte.
+    """
+
+    SLICE_S = 0.005  # longest single wait in the kernel; timeouts are kept in slices of this
+
+    def __init__(self, port: Any, name: str = "") -> None:
+        self.port = port
+        self.name = name or str(getattr(port, "port", None) or "socket")
+        sock: socket.socket = port._socket
+        # Without TCP_NODELAY every small frame waits for the peer's delayed ACK (~40 ms).
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setblocking(True)
+        usec = int(self.SLICE_S * 1e6)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", 0, usec))
+        self._sock = sock
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._sock.sendall(data)
+        except OSError as exc:
+            raise _lost(self.name, exc) from None
+
+    def read_some(self, timeout_s: float, want: int = 1) -> bytes:
+        from time import monotonic
+
+        deadline = monotonic() + timeout_s
+        sock = self._sock
+        try:
+            while True:
+                try:
+                    data = sock.recv(want, socket.MSG_WAITALL) if want > 1 else sock.recv(
+                        READ_CHUNK
+                    )
+                except BlockingIOError:  # a slice passed with nothing
+                    if monotonic() >= deadline:
+                        return b""
+                    continue
+                if not data:
+                    raise ChipConnectionError(f"the board on {self.name} closed the connection")
+                return data  # on a slice timeout MSG_WAITALL hands over what it has
+        except ChipConnectionError:
+            raise
+        except OSError as exc:
+            raise _lost(self.name, exc) from None
+
+    def discard_input(self) -> None:
+        while True:
+            try:
+                if not self._sock.recv(READ_CHUNK, socket.MSG_DONTWAIT):
+                    return
             except OSError:
                 return
 
@@ -177,7 +217,11 @@ def open_serial_link(port_url: str, baudrate: int = 115200) -> ByteLink:
         raise ConfigError(f"cannot open {port_url!r}: {exc}") from None
     except (serial.SerialException, OSError) as exc:
         raise ChipConnectionError(f"cannot open {port_url!r}: {exc}") from None
-    return FdLink(port, port_url) if raw_stream(port) else PortLink(port, port_url)
+    if isinstance(port, serial.serialposix.Serial):
+        return FdLink(port, port_url)
+    if raw_stream(port):
+        return SocketLink(port, port_url)
+    return PortLink(port, port_url)
 
 
 def raw_stream(port: Any) -> bool:
