@@ -128,3 +128,19 @@ def test_failures_the_caller_sees_are_clear_and_accounted(board):
         assert chip.status().frames_applied == chip.frames_applied
     finally:
         chip.close()
+
+
+def test_recovery_over_tcp_to_the_firmware_under_qemu():
+    """The same recovery on the socket link (QEMU's UART over TCP), via the `faults=` option."""
+    with emulation(kind="qemu", seed=2) as em:
+        model = em.bridge.board_model
+        url = f"{em.url}?heartbeat=0&timeout=0.05&retries=100&faults=corrupt=0.003,seed=4"
+        with McuChip.from_url(url) as chip:
+            start_phys, start_fw = model.pulse_count, chip.frames_applied
+            for amps in _pulses(chip.shape, 200):
+                chip.pulse_and_read(amps, 1e-5)
+            chip.link.enabled = False
+            assert chip.status().frames_applied - start_fw == 200
+            assert chip.client.stats.sends > chip.client.stats.requests
+            chip.read_currents()  # the bridge has seen every pulse before this conversion
+            assert model.pulse_count - start_phys == 200
