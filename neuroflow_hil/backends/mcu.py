@@ -239,6 +239,7 @@ class McuChip(Chip):
     # ----- extra operations ---------------------------------------------------------------
     def status(self) -> codec.Status:
         """The firmware's counters and flags (frames applied, watchdog trips, errors...)."""
+        self._check_open()
         return codec.parse_status(self.client.request(MsgType.STATUS).payload)
 
     def set_vds(self, vds_v: float) -> None:
