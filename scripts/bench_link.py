@@ -23,6 +23,7 @@ import sys
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 from neuroflow_hil import open_chip
 from neuroflow_hil.firmware.emulate import emulation
@@ -58,7 +59,7 @@ def measure_url(url: str, frames: int, runs: int) -> dict:
         for a in amps:
             chip.pulse_and_read(a, 1e-5)  # warm-up
         rates, cpus = [], []
-        for _ in range(runs):
+        for _ in tqdm(range(runs), desc=f"pulse_and_read {url}", unit="run", leave=False):
             t0, c0 = time.perf_counter(), time.process_time()
             for k in range(frames):
                 chip.pulse_and_read(amps[k & 7], 1e-5)
@@ -67,7 +68,7 @@ def measure_url(url: str, frames: int, runs: int) -> dict:
             cpus.append(cpu / frames * 1e6)
         hb_rates, hb_cpus = [], []
         request = chip.client.request
-        for _ in range(runs):
+        for _ in tqdm(range(runs), desc=f"heartbeat {url}", unit="run", leave=False):
             t0, c0 = time.perf_counter(), time.process_time()
             for _k in range(frames):
                 request(MsgType.HEARTBEAT, reply_len=8)
