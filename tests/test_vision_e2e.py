@@ -53,6 +53,20 @@ def test_drift_and_noise_alone_give_no_roi(kind):
     assert all(not res.rois for _, res in results)
 
 
+@pytest.mark.parametrize("spec", ["synthetic:vehicle?objects=2&frames=24",
+                                  "synthetic:pingpong?objects=3&frames=34"])
+def test_several_objects_get_their_own_rois(spec):
+    # Pingpong frame 31 puts a ball in the same component as the net post, whose swaying
+    # edges change far more pixels per column than the ball: the ball must still count.
+    apart = 0
+    for frame, res in _run(spec, engine="dis-ultrafast"):
+        if frame.index < 2:
+            continue
+        assert res.scores["recall"] >= 0.99, f"frame {frame.index}"
+        apart += len(res.task_rois) >= 2
+    assert apart >= 10
+
+
 @pytest.mark.parametrize("rows,cols", [(8, 8), (3, 5)])
 def test_any_array_size(rows, cols):
     with open_chip(f"sim://?rows={rows}&cols={cols}&seed=1") as chip, \

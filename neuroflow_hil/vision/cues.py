@@ -93,6 +93,36 @@ def _grow_span(a: int, b: int, side: int, limit: int) -> tuple[int, int]:
     return a, b
 
 
+def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
+    """Runs (first, last) of sorted indices, split where consecutive ones are > gap apart."""
+    if idx.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(idx) > gap)
+    starts = np.concatenate(([0], cut + 1))
+    ends = np.concatenate((cut, [idx.size - 1]))
+    return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends, strict=True)]
+
+
+def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
+    """Union boxes less than `gap` apart on both axes (one object seen in two cells)."""
+    out = list(boxes)
+    joined = True
+    while joined and len(out) > 1:
+        joined = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                a, b = out[i], out[j]
+                dx = max(a.x0, b.x0) - min(a.x1, b.x1)
+                dy = max(a.y0, b.y0) - min(a.y1, b.y1)
+                if dx <= gap and dy <= gap:
+                    out[i] = a.union(out.pop(j))
+                    joined = True
+                    break
+            if joined:
+                break
+    return out
+
+
 def merge_rois(rois: list[Roi]) -> list[Roi]:
     """Replace overlapping rectangles by their union until none overlap."""
     out = list(rois)
@@ -133,6 +163,7 @@ class CueParams:
     min_count: int = 3  # changed pixels a row/column needs to count ...
     min_share: float = 0.1  # ... and this share of the fullest row/column (sway on edges)
     grow_margin_px: int = 16  # changed pixels this close to an unflagged cell: look there too
+    split_gap_px: int = 48  # a gap this wide without change splits a component's box in two
 
 
 class CueDetector:
@@ -156,40 +187,65 @@ class CueDetector:
         return [(int(s[1]), int(s[0]), int(s[1] + s[3] - 1), int(s[0] + s[2] - 1))
                 for s in stats[1:n]]
 
-    def _tighten(self, r: Roi, change: NDArray[np.uint8], step: int, level: float) -> Roi | None:
-        """The rows/columns of `r` holding enough changed pixels; `change` is the per-pixel
-        |I(t) - I(t-1)| of every `step`-th row (what the encoder already computed)."""
+    def _tighten(self, r: Roi, change: NDArray[np.uint8], step: int, level: float,
+                 floor: float = 0.0) -> tuple[list[Roi], float]:
+        """Boxes around the rows/columns of `r` holding enough changed pixels, split where a
+        gap of `split_gap_px` without any separates them (two objects in one component);
+        `change` is the per-pixel |I(t) - I(t-1)| of every `step`-th row. A column counts
+        with at least `floor` changed pixels too; returns the boxes and the fullest column."""
         s0, s1 = -(-r.y0 // step), -(-r.y1 // step)  # sampled rows inside r
         if s1 <= s0:
-            return None
+            return [], 0.0
         _, b = cv2.threshold(change[s0:s1, r.x0 : r.x1], level, 1, cv2.THRESH_BINARY)
         cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
         p = self.params
-        xs = np.flatnonzero(cols >= max(p.min_count, p.min_share * cols.max()))
-        if xs.size == 0:
-            return None
-        rows = cv2.reduce(b[:, xs[0] : xs[-1] + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-        ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
-        if ys.size == 0:
-            return None
-        # A sampled row stands for the rows up to the next sampled one on either side.
-        return Roi(r.x0 + int(xs[0]), max((s0 + int(ys[0])) * step - step + 1, r.y0),
-                   r.x0 + int(xs[-1]) + 1, min((s0 + int(ys[-1]) + 1) * step, r.y1))
+        top = float(cols.max())
+        col_min = p.min_count
+        xs = np.flatnonzero(cols >= max(col_min, floor))
+        boxes = []
+        for xa, xb in _runs(xs, p.split_gap_px):
+            # Each band is trimmed against its own fullest column: a strongly swaying edge
+            # elsewhere in the component must not hide a small object.
+            band = cols[xa : xb + 1]
+            keep = np.flatnonzero(band >= max(col_min, p.min_share * float(band.max()), floor))
+            xa, xb = xa + int(keep[0]), xa + int(keep[-1])
+            rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+            ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
+            for ya, yb in _runs(ys, -(-p.split_gap_px // step)):
+                # A sampled row stands for the rows up to the next sampled one either side.
+                boxes.append(Roi(r.x0 + xa, max((s0 + ya) * step - step + 1, r.y0),
+                                 r.x0 + xb + 1, min((s0 + yb + 1) * step, r.y1)))
+        return boxes, top
+
+    def _on_active(self, box: Roi, active: NDArray[np.bool_]) -> bool:
+        """Whether `box` overlaps a cell the chip flagged."""
+        g = self.grid
+        r0 = int(np.searchsorted(g.y_edges, box.y0, side="right")) - 1
+        r1 = int(np.searchsorted(g.y_edges, box.y1 - 1, side="right")) - 1
+        c0 = int(np.searchsorted(g.x_edges, box.x0, side="right")) - 1
+        c1 = int(np.searchsorted(g.x_edges, box.x1 - 1, side="right")) - 1
+        return bool(active[r0 : r1 + 1, c0 : c1 + 1].any())
 
     def _tighten_grow(self, cells: tuple[int, int, int, int], change: NDArray[np.uint8],
-                      step: int, level: float) -> Roi:
+                      step: int, level: float, active: NDArray[np.bool_]) -> list[Roi]:
         """Tighten inside the component's cells; where the moving pixels come within
         `grow_margin_px` of the edge of those cells next to an unflagged cell (an object
         straddling into a cell whose share stayed under the chip's threshold), tighten in that
-        neighbour strip too and take the union."""
+        neighbour strip too."""
         R, C = self.grid.grid_shape
         r0, c0, r1, c1 = cells
         region = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
-        tight = self._tighten(region, change, step, level)
-        if tight is None:
-            return region  # nothing passes the pixel test: the chip's word wins
+        boxes, top = self._tighten(region, change, step, level)
+        if not boxes:
+            return [region]  # nothing passes the pixel test: the chip's word wins
+        # A neighbour strip must show change like the flagged cells' own, not its own faint
+        # best (background sway on an edge).
+        floor = self.params.min_share * top
         g = self.params.grow_margin_px
         for _ in range(2):
+            tight = boxes[0]
+            for bx in boxes[1:]:
+                tight = tight.union(bx)
             strips = []
             if tight.y0 - region.y0 < g and r0 > 0:
                 r0 -= 1
@@ -207,10 +263,12 @@ class CueDetector:
                 break
             region = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
             for cell_strip in strips:
-                t = self._tighten(Roi(*self.grid.cell_rect(*cell_strip)), change, step, level)
-                if t is not None:
-                    tight = tight.union(t)
-        return tight
+                boxes += self._tighten(Roi(*self.grid.cell_rect(*cell_strip)), change, step,
+                                       level, floor)[0]
+        boxes = _join_close(boxes, self.params.split_gap_px)
+        # A box the component's bounding rectangle picked up in a cell the chip left alone
+        # (an edge swaying in a corner of an L-shaped component) is not a cue.
+        return [b for b in boxes if self._on_active(b, active)] or boxes
 
     def detect(
         self,
@@ -240,14 +298,15 @@ class CueDetector:
         rois, cores = [], []
         for r0, c0, r1, c1 in self.components(active):
             if p.tighten and change is not None:
-                roi = self._tighten_grow((r0, c0, r1, c1), change, row_step, level)
+                boxes = self._tighten_grow((r0, c0, r1, c1), change, row_step, level, active)
             else:
-                roi = Roi(*self.grid.cell_rect(r0, c0, r1, c1))
-            cores.append(roi.padded(p.task_pad_px, W, H))
-            roi = roi.padded(p.pad_px, W, H)
-            if p.min_side_px:
-                roi = roi.at_least(p.min_side_px, W, H)
-            if p.min_long_side_px:
-                roi = roi.long_side_at_least(p.min_long_side_px, W, H)
-            rois.append(roi)
+                boxes = [Roi(*self.grid.cell_rect(r0, c0, r1, c1))]
+            for box in boxes:
+                cores.append(box.padded(p.task_pad_px, W, H))
+                roi = box.padded(p.pad_px, W, H)
+                if p.min_side_px:
+                    roi = roi.at_least(p.min_side_px, W, H)
+                if p.min_long_side_px:
+                    roi = roi.long_side_at_least(p.min_long_side_px, W, H)
+                rois.append(roi)
         return merge_rois(rois), merge_rois(cores)

@@ -1,7 +1,7 @@
 """Frame sources behind one interface: `open_source(spec)` returns an iterable `FrameSource`.
 
 Specs:
-- `synthetic:KIND[?seed=N&frames=N&noise=S&drift=G&sway=P&objects=0|1]` with KIND one of
+- `synthetic:KIND[?seed=N&frames=N&noise=S&drift=G&sway=P&objects=0..3]` with KIND one of
   vehicle, uav, pingpong, grasp (ground truth: flow, masks, boxes);
 - `camera:N[?width=W&height=H&fps=F]` (OpenCV VideoCapture device N, requested mode);
 - a video file (anything OpenCV reads);
@@ -227,7 +227,7 @@ def _synthetic(spec: str, max_frames: int | None) -> SyntheticSource:
     if max_frames is not None:
         n = min(n, max_frames)
     scene = SyntheticScene(kind, seed=int(opts.get("seed", 0)), n_frames=n, nuisance=nuisance,
-                           objects=bool(opts.get("objects", 1)))
+                           objects=int(opts.get("objects", 1)))
     return SyntheticSource(scene, spec)
 
 

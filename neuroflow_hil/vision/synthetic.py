@@ -26,6 +26,7 @@ from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision.frames import Box, Frame, GroundTruth
 
 KINDS = ("vehicle", "uav", "pingpong", "grasp")
+MAX_OBJECTS = 3
 F32 = NDArray[np.float32]
 
 
@@ -95,7 +96,7 @@ class SyntheticScene:
         seed: int = 0,
         n_frames: int = 60,
         nuisance: Nuisance | None = None,
-        objects: bool = True,
+        objects: int = 1,
     ) -> None:
         if kind not in KINDS:
             raise ConfigError(f"unknown synthetic scene {kind!r}; known: {', '.join(KINDS)}")
@@ -108,8 +109,10 @@ class SyntheticScene:
         self._rng = np.random.default_rng(np.random.SeedSequence([seed, KINDS.index(kind)]))
         build = getattr(self, f"_build_{kind}")
         self.background, sprites = build()
-        self.sprites: list[Sprite] = sprites if objects else []
         self.height, self.width = self.background.shape
+        if not 0 <= int(objects) <= MAX_OBJECTS:
+            raise ConfigError(f"a synthetic scene holds 0..{MAX_OBJECTS} moving objects")
+        self.sprites: list[Sprite] = [self._copy(sprites[0], k) for k in range(int(objects))]
 
     # ----- scenes -------------------------------------------------------------------------
     def _build_vehicle(self) -> tuple[F32, list[Sprite]]:
@@ -214,6 +217,18 @@ class SyntheticScene:
                 vx = -vx
             x += vx * step
         return bg, [Sprite(tex, m.astype(bool), path)]
+
+    def _copy(self, sp: Sprite, k: int) -> Sprite:
+        """Object k: the scene's own for k = 0; further ones run the mirrored path, shifted
+        up or down by a third of the frame (so ROIs of several objects can be shown)."""
+        if k == 0:
+            return sp
+        h, w = sp.alpha.shape
+        path = sp.path.copy()
+        path[:, 0] = self.width - w - path[:, 0]
+        shift = (-1) ** k * ((k + 1) // 2) * self.height // 3
+        path[:, 1] = np.clip(path[:, 1] + shift, -h // 2, self.height - h // 2)
+        return Sprite(sp.texture, sp.alpha, path)
 
     # ----- rendering ----------------------------------------------------------------------
     def _sway(self, t: int) -> tuple[float, float]:
