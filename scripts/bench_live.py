@@ -72,6 +72,26 @@ def _qemu(out: Path, frames: int, task: str) -> dict[str, Any]:
         return {"available": False, "reason": str(exc)}
 
 
+def _reference_ms() -> float:
+    """Full-frame Farneback on one 800x800 pair, the machine-speed yardstick (about 120-127 ms
+    on an idle 2-core machine of the kind CI uses)."""
+    import time
+
+    import numpy as np
+
+    from neuroflow_hil.vision.flow import make_engine
+    from neuroflow_hil.vision.sources import open_source
+
+    a, b = (f.image for f in list(open_source(f"{SOURCE}?frames=2")))
+    engine = make_engine("farneback")
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        engine.calc(a, b)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return round(float(np.median(times)), 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=150)
@@ -80,6 +100,7 @@ def main() -> None:
     args = ap.parse_args()
     runs: dict[str, Any] = {}
     load_before = os.getloadavg()[0]
+    reference_ms = _reference_ms()
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         for engine in ("dis-fast", "farneback"):
@@ -116,6 +137,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         # other work on the machine slows every figure here; the 1-minute load says how much
         "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        "reference_farneback_full_frame_ms": reference_ms,
         "runs": runs,
         "targets": TARGETS,
         "met": checks,
