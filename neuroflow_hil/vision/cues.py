@@ -98,6 +98,8 @@ def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
     if idx.size == 0:
         return []
     cut = np.flatnonzero(np.diff(idx) > gap)
+    if cut.size == 0:
+        return [(int(idx[0]), int(idx[-1]))]
     starts = np.concatenate(([0], cut + 1))
     ends = np.concatenate((cut, [idx.size - 1]))
     return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends, strict=True)]
@@ -220,10 +222,9 @@ class CueDetector:
     def _on_active(self, box: Roi, active: NDArray[np.bool_]) -> bool:
         """Whether `box` overlaps a cell the chip flagged."""
         g = self.grid
-        r0 = int(np.searchsorted(g.y_edges, box.y0, side="right")) - 1
-        r1 = int(np.searchsorted(g.y_edges, box.y1 - 1, side="right")) - 1
-        c0 = int(np.searchsorted(g.x_edges, box.x0, side="right")) - 1
-        c1 = int(np.searchsorted(g.x_edges, box.x1 - 1, side="right")) - 1
+        R, C = g.grid_shape
+        r0, r1 = min(box.y0 // g.m, R - 1), min((box.y1 - 1) // g.m, R - 1)
+        c0, c1 = min(box.x0 // g.n, C - 1), min((box.x1 - 1) // g.n, C - 1)
         return bool(active[r0 : r1 + 1, c0 : c1 + 1].any())
 
     def _tighten_grow(self, cells: tuple[int, int, int, int], change: NDArray[np.uint8],
@@ -265,6 +266,8 @@ class CueDetector:
             for cell_strip in strips:
                 boxes += self._tighten(Roi(*self.grid.cell_rect(*cell_strip)), change, step,
                                        level, floor)[0]
+        if len(boxes) == 1:
+            return boxes
         boxes = _join_close(boxes, self.params.split_gap_px)
         # A box the component's bounding rectangle picked up in a cell the chip left alone
         # (an edge swaying in a corner of an L-shaped component) is not a cue.
