@@ -242,3 +242,22 @@ def test_recording_failure_stops_the_run_and_says_so(tmp_path: Path) -> None:
     s = _summary(tmp_path)
     assert s["frames"] == 3 and s["chip_state"] == "safe" and "output_error" in s
     assert count_video_frames(tmp_path / "demo.mp4") == 3 == len(_log(tmp_path))
+
+
+def test_inline_output_used_with_a_window_records_in_order(tmp_path: Path) -> None:
+    # With a window the output runs on the loop's thread; the recording must be the same.
+    from neuroflow_hil.live.capture import CapturedFrame
+    from neuroflow_hil.live.output import Output, Processed
+    from neuroflow_hil.live.recorder import Recorder
+
+    rec = Recorder(tmp_path, fps=25)
+    out = Output(rec, display=None, coloriser=None, threaded=False)
+    for i, img in enumerate(moving_square(5)):
+        t = time.perf_counter_ns()
+        view = StepView(rois=[(0, 0, 8, 8)], roi_fraction=0.01, timings_ms={"flow": 1.0})
+        out.submit(Processed(CapturedFrame(i, img, t, 0.1), view, i, t, t + 1000, 0, None, "x"))
+    out.finish()
+    rec.close(out.acc.summary(0))
+    assert [r["frame"] for r in _log(tmp_path)] == list(range(5))
+    assert count_video_frames(tmp_path / "demo.mp4") == 5
+    assert _summary(tmp_path)["stage_ms_median"]["flow"] == 1.0
