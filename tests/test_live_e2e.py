@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from click.testing import CliRunner
 from live_remote_chip import RemoteChip, start_server
 from test_live_recorder import count_video_frames
 
+from neuroflow_hil.backends.sim import SimChip
 from neuroflow_hil.cli import cli
 from neuroflow_hil.live.loop import LiveOptions, run_live
 from neuroflow_hil.live.session import PipelineStats, colour_code, pipeline_step
@@ -131,3 +133,32 @@ def test_image_folder_with_a_broken_file_mid_run(tmp_path: Path) -> None:
     assert last.startswith("error: frame source failed: cannot read image") and "f009" in last
     log, summary = _check_outputs(out, 9)
     assert summary["stop_reason"] == "source-failed" and summary["chip_state"] == "safe"
+
+
+def test_video_capture_that_stops_mid_stream_is_a_lost_camera(shared_data: Path,
+                                                               tmp_path: Path) -> None:
+    # A camera that disappears looks, through OpenCV's VideoCapture, like a stream whose reads
+    # start failing. The same happens to a capture of a cut-off recording, which stands in for
+    # the camera here (CI machines have none).
+    data = (shared_data / "videos" / "traffic_highway.avi").read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: len(data) // 20])
+    out = tmp_path / "out"
+    src = open_source(str(cut))
+    with SimChip(seed=1) as chip:
+        timed = TimedChip(chip)
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=timed, tasks=("tracking",),
+                        score=False)
+        frames = iter(src)
+        first = next(frames)
+        pipe.prepare(first.shape)
+        # the capture thread reads the stream while the loop runs, as from a camera
+        report = run_live(itertools.chain([first], frames), pipeline_step(pipe, timed), timed,
+                          out, LiveOptions(live_source=True, fps=25), colour_code,
+                          say=lambda s: None)
+    src.close()
+    assert report.reason == "source-failed" and report.failed
+    assert "camera stopped delivering frames" in report.message
+    s = json.loads((out / "summary.json").read_text())
+    _check_outputs(out, s["frames"])
+    assert s["frames"] + s["drops"] == s["captured"] >= 10 and s["chip_state"] == "safe"
