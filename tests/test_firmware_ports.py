@@ -526,16 +526,23 @@ def test_qemu_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> Non
             for name in ("hello_request", "set_vds_request"):
                 link.sendall(_wire(name))
                 _recv_frame(link)
-            dac = em.bridge.board_model.bias_dac
-            assert dac.volts(0) == pytest.approx(1.0, abs=1e-3)
+            log = em.bridge.board_model.bias_log
             # silence: wait (bounded) for the firmware to drop the bias on its own
             end = time.monotonic() + 30
-            while dac.volts(0) != 0.0 and time.monotonic() < end:
+            def dropped() -> bool:
+                values = [v for _, v in log]
+                return 1.0 in [round(v, 3) for v in values] and values[-1] == 0.0
+
+            while not dropped() and time.monotonic() < end:
                 time.sleep(0.02)
-            assert dac.volts(0) == 0.0
-            assert em.bridge.board_model.switch_word == 0
         finally:
             link.close()
+        values = [v for _, v in log]
+        assert values[-2:] == [pytest.approx(1.0, abs=1e-3), 0.0], values
+        held = log[-1][0] - log[-2][0]  # on the firmware's clock, not this test's
+        watchdog = load_board("qemu-mps2").limits.watchdog_timeout_s
+        assert watchdog * 0.99 <= held < watchdog + 1.0
+        assert em.bridge.board_model.switch_word == 0
 
 
 def test_qemu_realtime_timer_build_times_pulses_with_timer0() -> None:

@@ -44,15 +44,17 @@ class Ltc2688:
     """Register state of one LTC2688 (16 channels, input and DAC registers, SoftSpan)."""
 
     def __init__(self) -> None:
-        # power-on state per datasheet: span 0..5 V, code 0 (0 V); firmware must set the span
+        # power-on state per datasheet: span 0..5 V, code 0 (0 V); firmware must set the span.
+        # A new span is staged like a code and reaches the output with the channel's update.
         self.input = [0] * 16
         self.dac = [0] * 16
         self.setting = [0] * 16
+        self.span = [0] * 16
         self.regs: dict[int, int] = {}
         self._readback = b"\x00\x00\x00"
 
     def volts(self, ch: int) -> float:
-        span = self.setting[ch] & 0x7
+        span = self.span[ch]
         if span >= len(DAC_SPANS_V):
             return 0.0
         lo, hi = DAC_SPANS_V[span]
@@ -75,19 +77,26 @@ class Ltc2688:
         elif op == LTC_SETTING:
             self.setting[n] = value
         elif op == LTC_CODE_UPDATE:
-            self.input[n] = self.dac[n] = value
+            self.input[n] = value
+            self._update(n)
         elif op == LTC_UPDATE:
-            self.dac[n] = self.input[n]
+            self._update(n)
         elif cmd == LTC_CODE_ALL:
             self.input = [value] * 16
         elif cmd == LTC_CODE_UPDATE_ALL:
             self.input = [value] * 16
-            self.dac = [value] * 16
+            for ch in range(16):
+                self._update(ch)
         elif cmd == LTC_UPDATE_ALL:
-            self.dac = list(self.input)
+            for ch in range(16):
+                self._update(ch)
         else:
             self.regs[cmd] = value
         return out
+
+    def _update(self, ch: int) -> None:
+        self.dac[ch] = self.input[ch]
+        self.span[ch] = self.setting[ch] & 0x7
 
     def _read(self, reg: int) -> int:
         op, n = reg & 0xF0, reg & 0x0F
@@ -132,6 +141,8 @@ class AnalogBoard:
         self.pulse_count = 0
         self.conversions = 0
         self.max_abs_gate_v = 0.0
+        #: (chip clock s, volts) at every change of the drain bias, for tests and safety checks
+        self.bias_log: deque[tuple[float, float]] = deque(maxlen=history)
 
     # ----- time ---------------------------------------------------------------------------
     def hello(self, t_ns: int) -> None:
@@ -248,7 +259,12 @@ class AnalogBoard:
             if dev == DEV_BIAS_DAC:
                 if writes:
                     self._currents = None
-                return self.bias_dac.frame(data)
+                before = self.bias_dac.volts(self.hw.bias_dac.channel)
+                out = self.bias_dac.frame(data)
+                after = self.bias_dac.volts(self.hw.bias_dac.channel)
+                if after != before:
+                    self.bias_log.append((self._t_s(t_ns), after))
+                return out
             if dev == DEV_SWITCH:
                 if len(data) != self.hw.switch_devices:  # one byte per ADG1414 in the chain
                     raise BridgeProtocolError(
