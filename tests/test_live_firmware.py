@@ -71,3 +71,33 @@ def test_firmware_killed_mid_run_stops_the_loop_cleanly(tmp_path: Path) -> None:
     s = _check(out)
     assert 4 <= s["frames"] < 400
     assert s["chip_state"].startswith("unreachable")
+
+
+def test_ctrl_c_to_a_demo_on_qemu_leaves_every_gate_at_zero(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    cli = str(Path(sys.executable).parent / "neuroflow-hil")
+    with emulation(kind="qemu", seed=1) as em:
+        proc = subprocess.Popen(
+            [cli, "demo", "--source", "synthetic:uav?frames=2000", "--chip", em.url,
+             "--flow", "dis-ultrafast", "--task", "tracking", "--out", str(out),
+             "--realtime", "--fps", "25", "--frames", "2000"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        deadline = time.monotonic() + 120
+        while _log_lines(out / "frames.jsonl") < 5 and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            time.sleep(0.05)
+        pulses_before = em.bridge.board_model.pulse_count
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        analog = em.bridge.board_model
+        gates = [analog.gate_dac.volts(ch) for ch in range(analog.n)]
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "chip safe" in err and "Traceback" not in err
+    assert pulses_before > 0 and gates == [0.0] * analog.n
+    s = _check(out)
+    assert s["stop_reason"] == "interrupted" and s["chip_state"] == "safe"
+    assert s["link_ms_median"] > 0
