@@ -674,11 +674,16 @@ def test_firmware_is_killed_when_the_caller_is_sigkilled(kind: str) -> None:
             child.kill()
 
 
-def test_cli_emulate_prints_the_url_and_stops_on_ctrl_c() -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "neuroflow_hil.cli", "firmware", "emulate", "--seed", "4"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
+def test_cli_emulate_prints_the_url_and_stops_cleanly(stop: signal.Signals) -> None:
+    # started as a shell starts a background job: SIGINT ignored on entry
+    launcher = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+        "sys.argv = ['neuroflow-hil', 'firmware', 'emulate', '--seed', '4']; "
+        "runpy.run_module('neuroflow_hil.cli', run_name='__main__')"
     )
+    proc = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         url = proc.stdout.readline().strip()
         assert url.startswith("socket://127.0.0.1:")
@@ -688,7 +693,7 @@ def test_cli_emulate_prints_the_url_and_stops_on_ctrl_c() -> None:
             assert _recv_frame(sock)[1] == 0x81
         qemu = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)],
                                                capture_output=True, text=True).stdout.split()]
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         assert proc.wait(timeout=30) == 130
         assert all(_wait_gone(p) for p in qemu)
     finally:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import threading
 from pathlib import Path
@@ -69,11 +70,19 @@ def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
               help="board name or TOML file: the firmware's header and the emulated parts")
 def emulate_cmd(kind: str, seed: int, calibration: str | None, cpu: str, board: str) -> None:
     """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
+    # Stop cleanly on Ctrl-C and on `kill`, also when started in the background (where the
+    # shell leaves SIGINT ignored).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board) as em:
         click.echo(em.url)
         click.echo(f"emulated board running ({kind}, seed {seed}); try: "
                    f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)
         threading.Event().wait()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 @firmware.command("header")
