@@ -190,7 +190,10 @@ void nf_systick_handler(void)
 
 uint64_t hal_time_ns(void)
 {
-    /* TIM2 wraps every 25 s; the main loop reads it every 1 ms at least */
+    /* TIM2 wraps every 25 s; the main loop reads it every 1 ms at least. Interrupts are
+     * held off around the extension and restored as they were (callers may have them off). */
+    uint32_t primask;
+    __asm volatile("mrs %0, primask" : "=r"(primask));
     nf_irq_disable();
     uint32_t now = TIM_CNT(TIM2_BASE);
     if (now < ticks_last) {
@@ -198,7 +201,9 @@ uint64_t hal_time_ns(void)
     }
     ticks_last = now;
     uint64_t ticks = ticks_hi + now;
-    nf_irq_enable();
+    if (!primask) {
+        nf_irq_enable();
+    }
     return ticks * 100u / 17u; /* 170 MHz: 100/17 ns per tick */
 }
 
