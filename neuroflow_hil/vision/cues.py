@@ -166,6 +166,8 @@ class CueParams:
     min_share: float = 0.1  # ... and this share of the fullest row/column (sway on edges)
     grow_margin_px: int = 16  # changed pixels this close to an unflagged cell: look there too
     split_gap_px: int = 48  # a gap this wide without change splits a component's box in two
+    min_band_px: int = 4  # narrower column bands of change are edges swaying
+    band_share: float = 0.05  # ... as are bands this much fainter than the component's best
 
 
 class CueDetector:
@@ -207,9 +209,13 @@ class CueDetector:
         boxes = []
         for xa, xb in _runs(xs, p.split_gap_px):
             # Each band is trimmed against its own fullest column: a strongly swaying edge
-            # elsewhere in the component must not hide a small object.
+            # elsewhere in the component must not hide a small object. Bands of a pixel or
+            # two, or far fainter than the fullest, are edges swaying, not objects.
             band = cols[xa : xb + 1]
-            keep = np.flatnonzero(band >= max(col_min, p.min_share * float(band.max()), floor))
+            band_top = float(band.max())
+            if xb - xa + 1 < p.min_band_px or band_top < p.band_share * top:
+                continue
+            keep = np.flatnonzero(band >= max(col_min, p.min_share * band_top, floor))
             xa, xb = xa + int(keep[0]), xa + int(keep[-1])
             rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
             ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
