@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--source", default="synthetic:vehicle")
     ap.add_argument("--chip", default="sim://")
     ap.add_argument("--frames", type=int, default=40)
-    ap.add_argument("--reps", type=int, default=400)
+    ap.add_argument("--reps", type=int, default=1000)
     args = ap.parse_args()
     frames = [f.image for f in open_source(args.source, max_frames=args.frames)]
     with open_chip(args.chip) as chip:
@@ -53,11 +53,17 @@ def main() -> None:
     def us(xs: list[float]) -> float:
         return round(statistics.median(xs) * 1e6, 1)
 
+    # On a shared machine other jobs only ever add time: the lowest median of blocks of 100
+    # steps is the stage's own cost more closely than the overall median.
+    blocks = [total[i : i + 100] for i in range(0, len(total) - 99, 100)]
+
     print(json.dumps({
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
         "array": list(chip.shape), "reps": args.reps,
         "grid_encode_us": us(t_enc), "chip_step_us": us(t_chip), "cues_us": us(t_cue),
-        "cue_detection_us": us(total), "mean_rois": sum(n_rois) / len(n_rois),
+        "cue_detection_us": us(total),
+        "cue_detection_us_best_block_of_100": min(us(b) for b in blocks) if blocks else None,
+        "mean_rois": sum(n_rois) / len(n_rois),
     }, indent=2))
 
 
