@@ -48,9 +48,6 @@ class EncoderParams:
     row_step: int = 4  # average every row_step-th pixel row of each block (memory-bound stage)
     common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
 
-    def with_(self, **changes: float | str | None) -> EncoderParams:
-        return replace(self, **changes)  # type: ignore[arg-type]
-
     @classmethod
     def parse(cls, text: str) -> EncoderParams:
         """`"vth=1.5,width_s=2e-4"` -> params (the defaults elsewhere); errors are one line."""

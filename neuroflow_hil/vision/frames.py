@@ -48,9 +48,3 @@ class Frame:
     @property
     def shape(self) -> tuple[int, int]:
         return self.image.shape[0], self.image.shape[1]
-
-    def bgr(self) -> NDArray[np.uint8]:
-        """A colour version for drawing on (the grey image expanded if there is no colour)."""
-        if self.color is not None:
-            return self.color.copy()
-        return np.repeat(self.image[:, :, None], 3, axis=2)
