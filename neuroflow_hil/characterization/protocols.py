@@ -161,13 +161,25 @@ class DeltaGResult:
     vds_v: float
 
 
-def _delta_g(
-    chip: Chip, cell: tuple[int, int], amp: float, width: float, reset_v: float, vds_v: float
-) -> float:
-    prepare(chip, reset_v)
-    before = chip.read_currents(vds_v)[cell]
-    after = chip.pulse_and_read(_single(chip, cell, amp), width, vds_v=vds_v)[cell]
-    return abs(after - before) / vds_v
+def _delta_g_series(
+    chip: Chip,
+    cell: tuple[int, int],
+    pulses: Sequence[tuple[float, float]],
+    key: str,
+    reset_v: float,
+    vds_v: float,
+    on_point: PointCallback,
+) -> F64:
+    """|ΔG| of each (amplitude, width) pulse, each applied from a fresh reset of the opposite
+    polarity; `key` names the swept quantity in the point records."""
+    out = np.empty(len(pulses))
+    for n, (amp, width) in enumerate(pulses):
+        prepare(chip, reset_v if amp < 0 else -reset_v)
+        before = chip.read_currents(vds_v)[cell]
+        after = chip.pulse_and_read(_single(chip, cell, amp), width, vds_v=vds_v)[cell]
+        out[n] = abs(after - before) / vds_v
+        _emit(on_point, n, **{key: amp if key == "amplitude_v" else width}, delta_g_s=out[n])
+    return out
 
 
 def amplitude_dependence(
@@ -180,12 +192,9 @@ def amplitude_dependence(
     on_point: PointCallback = None,
 ) -> DeltaGResult:
     """|ΔG| of one pulse of each amplitude, each from the same depressed reset state."""
-    out = []
-    for n, a in enumerate(amplitudes_v):
-        dg = _delta_g(chip, cell, a, width_s, reset_v if a < 0 else -reset_v, vds_v)
-        out.append(dg)
-        _emit(on_point, n, amplitude_v=a, delta_g_s=dg)
-    return DeltaGResult(np.asarray(amplitudes_v, float), np.asarray(out), vds_v)
+    pulses = [(a, width_s) for a in amplitudes_v]
+    dg = _delta_g_series(chip, cell, pulses, "amplitude_v", reset_v, vds_v, on_point)
+    return DeltaGResult(np.asarray(amplitudes_v, float), dg, vds_v)
 
 
 def width_dependence(
@@ -198,13 +207,9 @@ def width_dependence(
     on_point: PointCallback = None,
 ) -> DeltaGResult:
     """|ΔG| of one pulse of each width at a fixed amplitude, each from the reset state."""
-    out = []
-    reset = reset_v if amplitude_v < 0 else -reset_v
-    for n, w in enumerate(widths_s):
-        dg = _delta_g(chip, cell, amplitude_v, w, reset, vds_v)
-        out.append(dg)
-        _emit(on_point, n, width_s=w, delta_g_s=dg)
-    return DeltaGResult(np.asarray(widths_s, float), np.asarray(out), vds_v)
+    pulses = [(amplitude_v, w) for w in widths_s]
+    dg = _delta_g_series(chip, cell, pulses, "width_s", reset_v, vds_v, on_point)
+    return DeltaGResult(np.asarray(widths_s, float), dg, vds_v)
 
 
 # ----- switching (Fig. 2e) ----------------------------------------------------------------
