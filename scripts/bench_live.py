@@ -29,7 +29,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from neuroflow_hil.driver.errors import ChipError  # noqa: E402
-from neuroflow_hil.live.session import SessionConfig, run_session  # noqa: E402
+from neuroflow_hil.live.runner import RunConfig, run_configured  # noqa: E402
 
 SOURCE = "synthetic:vehicle"
 TARGETS = {
@@ -46,8 +46,8 @@ KEEP = (
 
 
 def _run(out: Path, **kw: Any) -> dict[str, Any]:
-    cfg = SessionConfig(source=SOURCE, out_dir=out, progress=False, score=False, **kw)
-    report = run_session(cfg, say=lambda _msg: None)
+    cfg = RunConfig(source=SOURCE, out_dir=out, progress=False, score=False, **kw)
+    report = run_configured(cfg, say=lambda _msg: None)
     s = report.summary
     res = {k: s.get(k) for k in KEEP}
     res["stage_ms_median"] = {

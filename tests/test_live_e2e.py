@@ -15,7 +15,7 @@ from test_live_recorder import count_video_frames
 from neuroflow_hil.backends.sim import SimChip
 from neuroflow_hil.cli import cli
 from neuroflow_hil.live.loop import LiveOptions, run_live
-from neuroflow_hil.live.session import PipelineStats, colour_code, pipeline_step
+from neuroflow_hil.live.runner import PipelineStats, colour_code, pipeline_step
 from neuroflow_hil.live.timed_chip import TimedChip
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline

@@ -12,7 +12,7 @@ from pathlib import Path
 from test_live_recorder import count_video_frames
 
 from neuroflow_hil.firmware.emulate import emulation
-from neuroflow_hil.live.session import SessionConfig, run_session
+from neuroflow_hil.live.runner import RunConfig, run_configured
 
 
 def _log_lines(path: Path) -> int:
@@ -29,8 +29,8 @@ def _check(out: Path) -> dict:
 def test_loop_on_firmware_under_qemu_reports_link_latency(tmp_path: Path) -> None:
     out = tmp_path / "qemu"
     with emulation(kind="qemu", seed=1) as em:
-        report = run_session(
-            SessionConfig(source="synthetic:uav", chip_url=em.url, engine="dis-ultrafast",
+        report = run_configured(
+            RunConfig(source="synthetic:uav", chip_url=em.url, engine="dis-ultrafast",
                           task="tracking", frames=10, out_dir=out, progress=False),
             say=lambda s: None,
         )
@@ -59,8 +59,8 @@ def test_firmware_killed_mid_run_stops_the_loop_cleanly(tmp_path: Path) -> None:
 
         killer = threading.Thread(target=unplug, daemon=True)
         killer.start()
-        report = run_session(
-            SessionConfig(source="synthetic:uav?frames=400", chip_url=f"serial://{em.url}",
+        report = run_configured(
+            RunConfig(source="synthetic:uav?frames=400", chip_url=f"serial://{em.url}",
                           engine="dis-ultrafast", task="tracking", frames=400, out_dir=out,
                           realtime=True, fps=50, progress=False),
             say=lambda s: None,

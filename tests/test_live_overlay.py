@@ -71,7 +71,7 @@ def test_colour_wheel_legend_is_a_disc_scaled_to_the_coloriser() -> None:
 
 
 def test_legend_rim_is_the_colorisers_saturation_speed() -> None:
-    from neuroflow_hil.live.session import FlowColours
+    from neuroflow_hil.live.runner import FlowColours
     from neuroflow_hil.vision.colorwheel import flow_to_color
 
     code = FlowColours(20.0)

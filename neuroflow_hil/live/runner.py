@@ -48,7 +48,7 @@ colour_code = FlowColours(OVERLAY_MAX_FLOW)
 
 
 @dataclass
-class SessionConfig:
+class RunConfig:
     source: str = "synthetic:vehicle"
     chip_url: str = "sim://"
     engine: str = "dis-fast"
@@ -164,7 +164,7 @@ def _frames(src: FrameSource, pipe: Pipeline, preload: bool) -> Iterator[Frame]:
     return iter(list(frames)) if preload else frames
 
 
-def run_session(cfg: SessionConfig, say: Callable[[str], None] = print) -> LiveReport:
+def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveReport:
     tasks = _tasks(cfg.task)
     engine = make_engine(cfg.engine)
     live = cfg.source.startswith("camera:")
