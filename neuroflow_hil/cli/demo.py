@@ -7,7 +7,7 @@ import signal
 import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
-from neuroflow_hil.live.session import TASK_CHOICES, SessionConfig, run_session
+from neuroflow_hil.live.runner import TASK_CHOICES, RunConfig, run_configured
 from neuroflow_hil.vision.flow import make_engine
 
 # Exit codes after a stop that is not a success: shells' 128 + signal number, 1 for a lost
@@ -43,8 +43,8 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
     make_engine(engine).close()  # a bad engine name fails before any work
     if frames is None and not source.startswith("camera:"):
         frames = 20
-    report = run_session(
-        SessionConfig(source=source, chip_url=chip_url, engine=engine, task=task,
+    report = run_configured(
+        RunConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
                       score=score, snapshot=snapshot),
         say=lambda msg: click.echo(msg, err=True),
