@@ -201,14 +201,22 @@ def test_second_ctrl_c_breaks_out_of_a_stuck_step(tmp_path: Path) -> None:
         def __call__(self, frame: np.ndarray) -> StepView:
             if self.calls == 3:
                 stuck.set()
-                time.sleep(300)  # a chip call that never returns
+                time.sleep(60)  # a chip call that does not return (in time)
             self.calls += 1
             return super().__call__(frame)
+
+    def first_ctrl_c_handled() -> bool:
+        # The loop's handler is a bound method of its stop flag; on a busy machine two quick
+        # signals could otherwise reach Python as one.
+        flag = getattr(signal.getsignal(signal.SIGINT), "__self__", None)
+        return getattr(flag, "reason", None) is not None
 
     def interrupt_twice() -> None:
         stuck.wait(120)
         os.kill(os.getpid(), signal.SIGINT)  # first: "stop after this frame"
-        time.sleep(0.3)
+        deadline = time.monotonic() + 60
+        while not first_ctrl_c_handled() and time.monotonic() < deadline:
+            time.sleep(0.01)
         os.kill(os.getpid(), signal.SIGINT)  # second: "now"
 
     with SimChip() as chip:
