@@ -3,7 +3,7 @@
 Frames are pre-rendered and cycled so every step reads frames that are not hot in the cache,
 as a camera's would be. Prints JSON: per-stage and total medians in microseconds.
 
-    .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--reps 300]
+    .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--threads 1]
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ import argparse
 import json
 import statistics
 from time import perf_counter
+
+import cv2
 
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.cues import CueDetector, CueParams
@@ -26,7 +28,11 @@ def main() -> None:
     ap.add_argument("--chip", default="sim://")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--reps", type=int, default=1000)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="OpenCV threads (as neuroflow-hil bench; waking a second one costs "
+                         "more than these small calls on a busy machine)")
     args = ap.parse_args()
+    cv2.setNumThreads(args.threads)
     frames = [f.image for f in open_source(args.source, max_frames=args.frames)]
     with open_chip(args.chip) as chip:
         enc = Encoder(frames[0].shape, chip.shape, vmax_abs=chip.limits.vgs_max_abs_v)
@@ -59,6 +65,7 @@ def main() -> None:
 
     print(json.dumps({
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
+        "threads": cv2.getNumThreads(),
         "array": list(chip.shape), "reps": args.reps,
         "grid_encode_us": us(t_enc), "chip_step_us": us(t_chip), "cues_us": us(t_cue),
         "cue_detection_us": us(total),

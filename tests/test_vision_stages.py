@@ -333,3 +333,21 @@ def test_encoder_pulses_stay_within_the_board_limit(seed, a, bia1):
     enc = Encoder(prev.shape, (4, 4), EncoderParams(a=a, bia1=bia1), vmax_abs=15.0)
     pulses = enc.encode(prev, cur).pulses
     assert np.all(np.isfinite(pulses)) and np.abs(pulses).max() <= 15.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(0, 300), max_size=40), st.integers(0, 60))
+def test_runs_split_exactly_at_gaps(values, gap):
+    from neuroflow_hil.vision.cues import _runs
+
+    idx = np.unique(np.array(values, dtype=np.intp))
+    want, start = [], None
+    for k, v in enumerate(idx.tolist()):
+        if start is None:
+            start = v
+        elif v - idx[k - 1] > gap:
+            want.append((start, int(idx[k - 1])))
+            start = v
+    if start is not None:
+        want.append((start, int(idx[-1])))
+    assert _runs(idx, gap) == want

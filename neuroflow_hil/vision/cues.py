@@ -97,6 +97,9 @@ def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
     """Runs (first, last) of sorted indices, split where consecutive ones are > gap apart."""
     if idx.size == 0:
         return []
+    first, last = int(idx[0]), int(idx[-1])
+    if last - first < idx.size - 1 + gap:  # no room for a gap: one run, no diff needed
+        return [(first, last)]
     cut = np.flatnonzero(np.diff(idx) > gap)
     if cut.size == 0:
         return [(int(idx[0]), int(idx[-1]))]
