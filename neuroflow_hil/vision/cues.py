@@ -7,8 +7,11 @@ Tightening: a 4 x 4 cell is 200 x 200 px of an 800 x 800 frame, far larger than 
 it. Inside each component's cells the per-pixel change image the encoder already computed is
 thresholded and projected on both axes (two `cv2.reduce` calls); the rectangle shrinks to the
 rows and columns that hold at least `min_count` changed pixels. A few isolated noise pixels
-cannot hold a row or column, the moving object's edges always do. Padding afterwards gives the
-flow engine the context it needs at the ROI border (>= 16 px Farneback, >= 32 px DIS).
+cannot hold a row or column, the moving object's edges always do. Where `split_gap_px` without
+change separates groups of columns or rows, each group gets its own box (two objects in one
+component); bands only a few pixels wide are edges swaying with the background. Padding
+afterwards gives the flow engine the context it needs at the ROI border (>= 16 px Farneback,
+>= 32 px DIS), and the engine's minimum crop size is applied last.
 """
 
 from __future__ import annotations

@@ -4,7 +4,9 @@ The threshold on the temporal image is not hard-coded: `calibrate()` measures, p
 the chip reads after the weakest "strong change" pulse the encoder can emit (from the depressed
 state) and after the weakest "mild change" pulse (from the potentiated state, i.e. the worst
 case of forgetting), and puts the threshold halfway between them. A recalibrated or different
-chip therefore keeps working without touching any current value here.
+chip therefore keeps working without touching any current value here. Eq. 4 rises
+monotonically with the current, so per frame the threshold is applied to the currents directly
+(its inverse is computed once) and the 8-bit image is decoded only when someone asks for it.
 """
 
 from __future__ import annotations
