@@ -165,6 +165,8 @@ def _frames(src: FrameSource, pipe: Pipeline, preload: bool) -> Iterator[Frame]:
 
 
 def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveReport:
+    """Run the live loop as `cfg` says; user mistakes raise `ChipError`s (one-line errors),
+    everything that happens once frames flow is in the returned report."""
     tasks = _tasks(cfg.task)
     engine = make_engine(cfg.engine)
     live = cfg.source.startswith("camera:")
