@@ -3,7 +3,8 @@
 Specs:
 - `synthetic:KIND[?seed=N&frames=N&noise=S&drift=G&sway=P&objects=0..3]` with KIND one of
   vehicle, uav, pingpong, grasp (ground truth: flow, masks, boxes);
-- `camera:N[?width=W&height=H&fps=F]` (OpenCV VideoCapture device N, requested mode);
+- `camera:N[?width=W&height=H&fps=F&buffer=B]` (OpenCV VideoCapture device N, requested
+  mode, driver buffer of B frames, default 1);
 - a video file (anything OpenCV reads);
 - a folder of images, taken in sorted name order. A Middlebury-style folder (`frame10.png`,
   `frame11.png`, `flow10.flo`) gets its `.flo` ground truth attached to the matching frame.
@@ -232,12 +233,15 @@ def _synthetic(spec: str, max_frames: int | None) -> SyntheticSource:
 
 
 _CAMERA_OPTS = {"width": cv2.CAP_PROP_FRAME_WIDTH, "height": cv2.CAP_PROP_FRAME_HEIGHT,
-                "fps": cv2.CAP_PROP_FPS}
+                "fps": cv2.CAP_PROP_FPS, "buffer": cv2.CAP_PROP_BUFFERSIZE}
 
 
 def _camera_settings(spec: str, query: str) -> dict[int, float]:
-    """`camera:N?width=W&height=H&fps=F` -> VideoCapture properties to request."""
-    out: dict[int, float] = {}
+    """`camera:N?width=W&height=H&fps=F&buffer=B` -> VideoCapture properties to request.
+
+    The driver's frame buffer defaults to one frame: every frame queued in the driver is a
+    frame of latency before the loop even sees it."""
+    out: dict[int, float] = {cv2.CAP_PROP_BUFFERSIZE: 1.0}
     for key, vals in parse_qs(query, keep_blank_values=True).items():
         if key not in _CAMERA_OPTS:
             raise ConfigError(f"unknown option {key!r} in {spec!r}; allowed: "
