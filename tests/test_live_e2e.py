@@ -162,3 +162,13 @@ def test_video_capture_that_stops_mid_stream_is_a_lost_camera(shared_data: Path,
     s = json.loads((out / "summary.json").read_text())
     _check_outputs(out, s["frames"])
     assert s["frames"] + s["drops"] == s["captured"] >= 10 and s["chip_state"] == "safe"
+
+
+def test_camera_options_map_to_capture_properties() -> None:
+    from neuroflow_hil.vision.sources import _camera_settings
+
+    assert _camera_settings("camera:0", "") == {cv2.CAP_PROP_BUFFERSIZE: 1.0}
+    got = _camera_settings("camera:0?width=640&height=480&fps=60&buffer=3",
+                           "width=640&height=480&fps=60&buffer=3")
+    assert got == {cv2.CAP_PROP_FRAME_WIDTH: 640.0, cv2.CAP_PROP_FRAME_HEIGHT: 480.0,
+                   cv2.CAP_PROP_FPS: 60.0, cv2.CAP_PROP_BUFFERSIZE: 3.0}
