@@ -24,6 +24,8 @@ class TimedChip(Chip):
 
     def __init__(self, inner: Chip) -> None:
         super().__init__(inner.url, inner.board)
+        # A board backend may narrow its limits to what the firmware reports at open.
+        self.limits = inner.limits
         self.inner = inner
         self.scheme = inner.scheme
         self.shape = inner.shape
