@@ -39,7 +39,11 @@ def _wait_for_log_lines(proc: subprocess.Popen, log: Path, n: int) -> None:
 
 @pytest.mark.parametrize(
     ("sig", "code", "words"),
-    [(signal.SIGINT, 130, "interrupted by SIGINT"), (signal.SIGTERM, 143, "terminated by SIGTERM")],
+    [
+        (signal.SIGINT, 130, "interrupted by SIGINT"),
+        (signal.SIGTERM, 143, "terminated by SIGTERM"),
+        (signal.SIGHUP, 129, "terminated by SIGHUP"),
+    ],
 )
 def test_signal_stops_the_demo_cleanly(tmp_path: Path, sig: int, code: int, words: str) -> None:
     out = tmp_path / "run"

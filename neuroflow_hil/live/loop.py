@@ -78,7 +78,7 @@ class _StopFlag:
 
 
 class _Signals:
-    """Route SIGINT/SIGTERM to a stop flag for the duration of the loop (main thread only)."""
+    """Route SIGINT/SIGTERM/SIGHUP to a stop flag while the loop runs (main thread only)."""
 
     def __init__(self, flag: _StopFlag) -> None:
         self.flag = flag
@@ -86,7 +86,8 @@ class _Signals:
 
     def __enter__(self) -> _Signals:
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            # SIGHUP: the terminal running the demo went away
+            for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", signal.SIGTERM)):
                 self._old[sig] = signal.signal(sig, self.flag.handler)
         return self
 
