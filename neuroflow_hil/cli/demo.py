@@ -16,6 +16,12 @@ _EXIT = {"interrupted": 128 + signal.SIGINT, "terminated": 128 + signal.SIGTERM,
          "source-failed": 1, "chip-failed": 1, "error": 1}
 
 
+def _exit_code(reason: str, signal_name: str | None) -> int:
+    if signal_name and hasattr(signal, signal_name):
+        return 128 + int(getattr(signal, signal_name))
+    return _EXIT[reason]
+
+
 @click.command()
 @click.option("--source", default="synthetic:vehicle", show_default=True,
               help="Frames: synthetic:vehicle|uav|pingpong|grasp, a video, an image folder, camera:N.")
@@ -67,5 +73,5 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
     click.echo(f"wrote {summary['video']} and {out_dir}/summary.json")
     if report.reason in _EXIT:
         click.echo(("error: " if report.failed else "") + report.message, err=True)
-        raise SystemExit(_EXIT[report.reason])
+        raise SystemExit(_exit_code(report.reason, summary.get("signal")))
     click.echo(report.message)
