@@ -2,7 +2,7 @@
 
 Every frame gets per-stage times and its end-to-end latency (capture → task result); the run
 ends cleanly on every stop it can see — end of source, frame limit, a failing source, a lost
-chip connection, SIGINT or SIGTERM — with the chip sent to its safe state and the recording,
+chip connection, SIGINT, SIGTERM or SIGHUP — with the chip sent to its safe state and the recording,
 the log and `summary.json` valid on disk.
 """
 
