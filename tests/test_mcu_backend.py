@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from neuroflow_hil import open_chip
+from neuroflow_hil.backends import mcu
 from neuroflow_hil.backends.mcu import McuChip, serial_target
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError, LimitError
 from neuroflow_hil.firmware.emulate import emulation
@@ -201,6 +202,31 @@ def test_long_sweep_is_split_into_requests(chip):
     assert cur.shape == v.shape and np.all(np.isfinite(cur))
     assert chip.client.stats.requests - requests == -(-v.size // chip.max_sweep_points)
     assert cur[299] > 10 * cur[0]
+
+
+def test_sweep_outlasting_every_reply_timeout_is_waited_for(em, monkeypatch):
+    """A sweep that takes far longer than every try's reply timeout together (as under a
+    loaded emulator): each re-send is answered BUSY, the driver keeps waiting, and the sweep
+    runs once. The analog side is made slow (1 ms per conversion) to stand in for the load;
+    the driver's per-point allowance is zeroed so its timeout is the bare 5 ms."""
+    model = em.bridge.board_model
+    convert = model._convert
+
+    def slow_convert(t_ns: int) -> None:
+        time.sleep(0.001)
+        convert(t_ns)
+
+    monkeypatch.setattr(model, "_convert", slow_convert)
+    monkeypatch.setattr(mcu, "EMULATED_POINT_COST_S", 0.0)
+    v = np.linspace(-5, 5, 200)  # >= 200 ms of conversions; 4 tries of 5 ms would give up
+    with open_chip(f"serial://{em.url}?heartbeat=0&timeout=0.005&retries=3") as c:
+        stats = c.client.stats
+        requests = stats.requests
+        reference = c.sweep_transfer((2, 2), v, dwell_s=1e-4)
+        assert stats.timeouts >= 1 and stats.busy >= 1  # the retry met the running sweep
+        assert stats.requests == requests + 1
+        assert np.all(np.isfinite(reference)) and reference[-1] > 10 * reference[0]
+        assert c.status().state == 0  # idle: nothing left running or queued
 
 
 def test_silent_port_is_a_clear_connection_error():

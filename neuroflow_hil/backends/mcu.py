@@ -44,6 +44,10 @@ from neuroflow_hil.protocol.link import ByteLink, open_serial_link
 DEFAULT_TIMEOUT_S = 0.05
 DEFAULT_RETRIES = 5
 DEFAULT_BAUD = 921_600
+# Wall time one sweep point may take besides its dwell, for the reply timeout: a real board's
+# conversion and gain search, an emulated board's bridge round trips (slow under load).
+POINT_COST_S = 0.002
+EMULATED_POINT_COST_S = 0.02
 URL_OPTIONS: dict[str, type] = {
     "board": str, "timeout": float, "retries": int, "heartbeat": int, "baud": int,
     "faults": str,
@@ -332,12 +336,16 @@ class McuChip(Chip):
         dwell_us = int(codec.seconds_to_us(dwell_s))
         out = np.empty(mv.size)
         step = self.max_sweep_points
+        # Virtual-time boards skip the dwell but pay a bridge exchange per point.
+        per_point_s = (
+            EMULATED_POINT_COST_S if self.hello.virtual_time else dwell_s + POINT_COST_S
+        )
         for start in range(0, mv.size, step):
             part = mv[start : start + step]
             reply = self.client.request(
                 MsgType.SWEEP,
                 codec.sweep(cell[0], cell[1], vds_mv, dwell_us, part),
-                part.size * dwell_s,
+                part.size * per_point_s,
             )
             out[start : start + part.size] = codec.parse_sweep_reply(reply.payload, part.size)[0]
         return out

@@ -51,6 +51,8 @@ class ProtocolClient:
         self.retries = retries
         self.name = name
         self.cols = cols
+        # How long a board that keeps answering BUSY is waited for, at least (see request).
+        self.busy_limit_s = 2.0
         self.stats = LinkStats()
         self.lock = threading.RLock()
         self.last_activity = time.monotonic()
@@ -78,6 +80,7 @@ class ProtocolClient:
             # decoded size + COBS code byte + delimiter: a lower bound of the wire size
             expect = codec.OVERHEAD + reply_len + 2 if reply_len else 0
             attempt = 0
+            busy_until: float | None = None
             while attempt < tries:
                 attempt += 1
                 channel.send_raw(wire)
@@ -104,19 +107,32 @@ class ProtocolClient:
                             break
                         if reply.seq != seq:
                             stats.stale_replies += 1
+                            if busy_until is not None:
+                                break  # the earlier operation ended: the board is free
                             continue
                         if err.code == ErrorCode.BUSY:
-                            # BUSY is not cached: the same frame runs once the board is free.
+                            # The board is alive and running something: this request itself
+                            # (a retry of a long sweep; its reply comes when it ends) or one
+                            # given up on earlier (BUSY is not cached: the same frame runs once
+                            # the board is free). Either way listen on, then re-send, without
+                            # spending a try; only the total time is bounded.
                             stats.busy += 1
-                            if attempt >= tries:
-                                self.last_activity = time.monotonic()
+                            now = time.monotonic()
+                            if busy_until is None:
+                                busy_until = now + max(self.busy_limit_s, 10 * wait_s)
+                            if now >= busy_until:
+                                self.last_activity = now
                                 raise BusyError(err, self.cols)
-                            time.sleep(min(0.01, wait_s))
-                            break
+                            attempt -= 1
+                            # not sooner than 20 ms: each re-send costs the busy board time
+                            deadline = min(now + max(wait_s, 0.02), busy_until)
+                            continue
                         self.last_activity = time.monotonic()
                         raise firmware_error(err, self.cols)
                     if reply.seq != seq or reply.type != want:
                         stats.stale_replies += 1
+                        if busy_until is not None:
+                            break  # the earlier operation ended: the board is free
                         continue
                     self.last_activity = time.monotonic()
                     return reply

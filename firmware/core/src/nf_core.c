@@ -595,7 +595,10 @@ static void handle(const struct nf_frame *f)
     bool cached = is_cached_type(type);
     if (core.op.kind != OP_NONE) {
         if (seq == core.op.seq && crc == core.op.crc) {
-            return; /* a retry of the running request: its one reply comes when it ends */
+            /* A retry of the running request: say BUSY (not cached) so the host knows the
+             * board is alive and keeps waiting; the one OK reply comes when it ends. */
+            send_error(NF_ERR_BUSY, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, 0, false, 0);
+            return;
         }
         if (type == NF_MSG_SAFE) {
             abort_op();

@@ -99,7 +99,7 @@ static void test_hello_clears_cache(void)
     NF_CHECK_EQ(fake.pulses[fake_channel(4)], 2);
 }
 
-static void test_duplicate_during_long_pulse_dropped(void)
+static void test_duplicate_during_long_pulse_busy(void)
 {
     fake_boot();
     uint8_t p[4 + 6 * NF_CELLS];
@@ -108,12 +108,18 @@ static void test_duplicate_during_long_pulse_dropped(void)
     NF_CHECK(nf_core_busy());
     fake_advance(300000000u); /* host times out and retries while it runs */
     fake_send(NF_MSG_PULSE, 5, p, n);
+    /* the retry is answered BUSY with its own seq: the board is alive, the host waits on */
+    struct nf_frame f;
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_ERROR);
+    NF_CHECK_EQ(f.seq, 5);
+    NF_CHECK_EQ(f.payload[0], NF_ERR_BUSY);
+    NF_CHECK_EQ(f.payload[1], NF_MSG_PULSE);
     NF_CHECK_EQ(fake_pending_replies(), 0);
     /* another request meanwhile is BUSY and not cached */
     uint8_t q[4 + 6 * NF_CELLS];
     uint16_t m = one_pulse(q, 10, -1000, 10, false);
     fake_send(NF_MSG_PULSE, 6, q, m);
-    struct nf_frame f;
     NF_CHECK(fake_reply(&f));
     NF_CHECK_EQ(f.type, NF_MSG_ERROR);
     NF_CHECK_EQ(f.payload[0], NF_ERR_BUSY);
@@ -226,7 +232,7 @@ int main(void)
     NF_RUN(test_same_seq_other_content_is_new);
     NF_RUN(test_heartbeat_between_keeps_cache);
     NF_RUN(test_hello_clears_cache);
-    NF_RUN(test_duplicate_during_long_pulse_dropped);
+    NF_RUN(test_duplicate_during_long_pulse_busy);
     NF_RUN(test_safe_aborts_and_retry_gets_aborted);
     NF_RUN(test_refused_frame_retry_is_cached_error);
     NF_RUN(test_corrupted_request_nak_then_retry);
