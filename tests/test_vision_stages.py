@@ -81,6 +81,34 @@ def test_pulses_follow_eq3_piecewise():
     np.testing.assert_allclose(got, [15.0, 14.0, -12.5, -14.0, -15.0])  # last one clipped
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-2.0, 5.0), st.floats(-3.0, 3.0), st.floats(-30.0, 30.0), st.floats(-3.0, 3.0),
+       st.floats(-40.0, 40.0), st.floats(1.0, 20.0), st.integers(0, 2**32 - 1))
+def test_pulse_table_equals_the_piecewise_formula(vth, plus1, bia1, plus2, bia2, vmax, seed):
+    """Eq. 3 runs as one interpolation over its breakpoints; it must equal the branches."""
+    p = EncoderParams(vth=vth, plus1=plus1, bia1=bia1, plus2=plus2, bia2=bia2)
+    enc = Encoder((8, 8), (4, 4), p, vmax_abs=vmax)
+    rng = np.random.default_rng(seed)
+    edge = max(vth, 0.0)
+    v_abs = np.concatenate([np.abs(rng.normal(0, 20, 64)), [0.0, edge, np.nextafter(edge, 9),
+                                                             1e6]])
+    want = np.clip(np.where(v_abs > vth, plus1 * (v_abs - bia1), plus2 * (v_abs - bia2)),
+                   -vmax, vmax)
+    np.testing.assert_allclose(enc.pulses_for(v_abs), want, rtol=0, atol=1e-9)
+
+
+def test_change_image_survives_the_next_frame():
+    """The change image of frame t is still intact after frame t+1 is encoded (the cue stage
+    of a frame may run after the next frame arrived)."""
+    a, b = _square_pair(x0=215, dx=12)
+    enc = Encoder(a.shape, (4, 4))
+    first = enc.encode(a, b)
+    kept = first.absdiff.copy()
+    second = enc.encode(b, b)
+    assert np.array_equal(first.absdiff, kept) and not second.absdiff.any()
+    assert kept.any()
+
+
 # ----- decoder (Eq. 4) -------------------------------------------------------------------
 def test_decoder_known_values():
     i = np.array([1e-11, 1e-9, 1e-7, 1e-6, 1e-5, 0.0, 1e-13])

@@ -88,14 +88,14 @@ class BlockGrid:
         # Pixel edges of each cell; the last row/column of cells also takes the remainder.
         self.y_edges = [i * self.m for i in range(R)] + [H]
         self.x_edges = [j * self.n for j in range(C)] + [W]
-        self._area = float(self.m * self.n)
         # Summing the m runs of each block row is one small matrix product (cheaper than a
         # strided numpy sum): ones where image row k belongs to cell row i, over the area.
         rows = np.arange(R * self.m) // self.m
-        self._rows_to_cells = (rows[None, :] == np.arange(R)[:, None]).astype(np.float32)
-        self._rows_to_cells /= self._area
+        self._rows_to_cells = (rows[None, :] == np.arange(R)[:, None]) / float(self.m * self.n)
+        # Row-run sums of uint8 images go into this buffer (no allocation per frame).
+        self._runs = np.empty((R * self.m * C, 1), np.int32)
 
-    def mean(self, img: NDArray) -> NDArray[np.float32]:
+    def mean(self, img: NDArray) -> NDArray[np.float64]:
         """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
         R, C = self.grid_shape
         m, n = self.m, self.n
@@ -103,9 +103,12 @@ class BlockGrid:
         if core.strides[1] != core.itemsize or core.strides[0] != core.shape[1] * core.itemsize:
             core = np.ascontiguousarray(core)
         # Each image row split into C runs of n pixels; summing a run is one reduce.
-        dtype = cv2.CV_32S if img.dtype == np.uint8 else cv2.CV_32F
-        runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=dtype)
-        return self._rows_to_cells @ runs.reshape(R * m, C).astype(np.float32)
+        if img.dtype == np.uint8:
+            runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dst=self._runs,
+                              dtype=cv2.CV_32S)
+        else:
+            runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
+        return np.matmul(self._rows_to_cells, runs.reshape(R * m, C), dtype=np.float64)
 
     def cell_rect(self, r0: int, c0: int, r1: int, c1: int) -> tuple[int, int, int, int]:
         """Pixel rectangle (x0, y0, x1, y1), exclusive ends, of cells r0..r1 x c0..c1."""
@@ -116,12 +119,14 @@ class BlockGrid:
 class Encoded:
     """One frame through Eq. 1-3."""
 
-    change: NDArray[np.float32]  # per cell, grey levels (before common-mode rejection)
+    change: F64  # per cell, grey levels (before common-mode rejection)
     common_mode: float  # grey levels
     v: F64  # Eq. 1 (V)
     v_abs: F64  # Eq. 2 (V)
     pulses: F64  # Eq. 3, clipped to the board limit (V)
-    absdiff: NDArray[np.uint8] | None  # |I(t) - I(t-1)| of every row_step-th row ("mean-abs")
+    # |I(t) - I(t-1)| of every row_step-th row ("mean-abs"). It lives in one of the encoder's
+    # two buffers: valid until the encode after next.
+    absdiff: NDArray[np.uint8] | None
     row_step: int
 
 
@@ -147,24 +152,51 @@ class Encoder:
         # The same cells over the row-sampled image.
         self._sampled = BlockGrid(((frame_shape[0] + step - 1) // step, frame_shape[1]), grid_shape)
         self.vmax_abs = float(vmax_abs)
-        self._prev_mean: NDArray[np.float32] | None = None
+        self._prev_mean: F64 | None = None
         n_cells = grid_shape[0] * grid_shape[1]
         q = self.params.common_mode_quantile
         self._cm_rank = None if q is None else min(int(q * (n_cells - 1)), n_cells - 1)
+        # Two change buffers, alternating, so a frame's change image is not overwritten by the
+        # next frame's while someone still holds it, and nothing is allocated per frame.
+        rows = -(-frame_shape[0] // step)
+        self._diff = [np.empty((rows, frame_shape[1]), np.uint8) for _ in range(2)]
+        self._flip = 0
+        self._eq3_x, self._eq3_v = self._eq3_table()
+
+    def _eq3(self, v_abs: F64) -> F64:
+        p = self.params
+        out = np.where(v_abs > p.vth, p.plus1 * (v_abs - p.bia1), p.plus2 * (v_abs - p.bia2))
+        return np.clip(out, -self.vmax_abs, self.vmax_abs)
+
+    def _eq3_table(self) -> tuple[F64, F64]:
+        """Eq. 3 with its clipping is piecewise linear in V^: its breakpoints, so a frame's
+        pulses are one `np.interp` (one call instead of seven on a few cells)."""
+        p = self.params
+        vmax = self.vmax_abs
+
+        def kinks(gain: float, bias: float, lo: float, hi: float) -> list[float]:
+            if gain == 0:
+                return []
+            return sorted(x for x in (bias + vmax / gain, bias - vmax / gain) if lo < x < hi)
+
+        start = np.nextafter(max(p.vth, 0.0), np.inf)  # the first "strong" value
+        strong = kinks(p.plus1, p.bia1, start, np.inf)
+        xs = [0.0] + kinks(p.plus2, p.bia2, 0.0, p.vth) + [p.vth] if p.vth >= 0 else []
+        xs += [start, *strong, max([start, *strong]) + 1.0]  # constant (clipped) beyond
+        x = np.array(xs, np.float64)
+        return x, self._eq3(x)
 
     def pulses_for(self, v_abs: F64) -> F64:
         """Eq. 3 for given Eq. 2 values, clipped to the board's |V_gs| limit."""
-        p = self.params
-        strong = v_abs > p.vth
-        out = np.where(strong, p.plus1 * (v_abs - p.bia1), p.plus2 * (v_abs - p.bia2))
-        return np.clip(out, -self.vmax_abs, self.vmax_abs)
+        return np.interp(v_abs, self._eq3_x, self._eq3_v)
 
     def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
         p = self.params
         st = self._step
         absdiff = None
         if p.change == "mean-abs":
-            absdiff = cv2.absdiff(cur[::st], prev[::st])
+            self._flip ^= 1
+            absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])
             change = (self._sampled if st > 1 else self.grid).mean(absdiff)
         else:
             grid = self._sampled if st > 1 else self.grid
@@ -176,6 +208,7 @@ class Encoder:
             cm = 0.0
         else:
             cm = float(np.partition(change.ravel(), self._cm_rank)[self._cm_rank])
-        v = p.a * (change.astype(np.float64) - cm)
+        v = change - cm
+        v *= p.a
         v_abs = np.abs(v)
         return Encoded(change, cm, v, v_abs, self.pulses_for(v_abs), absdiff, st)
