@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,7 +15,7 @@ from neuroflow_hil.vision.colorwheel import flow_to_color, make_colorwheel
 from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, merge_rois
 from neuroflow_hil.vision.decoder import current_for_level, decode, decode_float
 from neuroflow_hil.vision.encoder import BlockGrid, Encoder, EncoderParams
-from neuroflow_hil.vision.flow import FarnebackEngine, make_engine
+from neuroflow_hil.vision.flow import DIS_PRESETS, FarnebackEngine, make_engine
 from neuroflow_hil.vision.middlebury import read_flo, write_flo
 from neuroflow_hil.vision.readout import TemporalArray
 from neuroflow_hil.vision.synthetic import SyntheticScene
@@ -217,6 +218,27 @@ def test_roi_flow_dis_is_close_to_full_frame(vehicle_pair):
     f0, _, part, full = _roi_and_full(vehicle_pair, "dis-fast")
     epe_roi = metrics.epe(part, f0.gt.flow, f0.gt.mask)
     assert epe_roi <= 1.5 * metrics.epe(full, f0.gt.flow, f0.gt.mask) + 0.05
+
+
+@pytest.mark.parametrize("preset", ["fast", "medium"])
+def test_dis_crops_on_a_shared_instance_equal_fresh_instances(vehicle_pair, preset):
+    """Crops share one DIS instance; a small crop (which lowers DIS's scales for good) must
+    not change what the next, larger crop gets: each equals a fresh instance's answer."""
+    f0, f1 = vehicle_pair
+    eng = make_engine(f"dis-{preset}")
+    rois = [Roi(300, 300, 620, 560), Roi(10, 10, 70, 60), Roi(100, 200, 360, 420),
+            Roi(400, 20, 440, 50), Roi(300, 300, 620, 560)]
+    for r in rois:
+        got = eng.calc_rois(f0.image, f1.image, [r])[r.slices()]
+        ys, xs = r.slices()
+        fresh = cv2.DISOpticalFlow_create(DIS_PRESETS[preset]).calc(
+            np.ascontiguousarray(f0.image[ys, xs]), np.ascontiguousarray(f1.image[ys, xs]), None)
+        np.testing.assert_array_equal(got, fresh)
+    assert eng.last_processed_px == rois[-1].area
+    full = eng.calc(f0.image, f1.image)
+    np.testing.assert_array_equal(full, cv2.DISOpticalFlow_create(DIS_PRESETS[preset]).calc(
+        f0.image, f1.image, None))
+    assert eng.last_processed_px == f0.image.size
 
 
 def test_farneback_min_side_keeps_the_frame_pyramid():

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.cues import roi_fraction
 from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
@@ -39,6 +40,10 @@ def _median(xs: Sequence[float]) -> float | None:
 def _mean(xs: Sequence[float | None]) -> float | None:
     vals = [x for x in xs if x is not None]
     return float(sum(vals) / len(vals)) if vals else None
+
+
+def _diff(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
 
 
 def _ratio(a: float, b: float) -> float | None:
@@ -92,15 +97,19 @@ def bench_engine(
     warm = WARMUP if len(frames) > WARMUP + 1 else 1
     neuro_res: list[FrameResult] = []
     conv_res: list[FrameResult] = []
+    processed: list[float] = []  # share of the frame the engine was given, per frame
     with open_chip(chip_url) as chip:
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
                          encoder_params=encoder_params)
         conv = Pipeline(conv_engine, mode="conventional")
         for frame in frames:
-            n, c = neuro.step(frame), conv.step(frame)
+            n = neuro.step(frame)
+            given = neuro_engine.last_processed_px / float(frame.image.shape[0] * frame.image.shape[1])
+            c = conv.step(frame)
             if n.primed and frame.index >= warm:
                 neuro_res.append(n)
                 conv_res.append(c)
+                processed.append(given)
             if on_frame:
                 on_frame()
     neuro_engine.close()
@@ -121,6 +130,8 @@ def bench_engine(
     recalls = [r.scores.get("recall") for r in neuro_res]
     known = [x for x in recalls if x is not None]
     fractions = [r.roi_fraction for r in neuro_res]
+    cue_fractions = [roi_fraction(r.task_rois, r.flow.shape[:2]) for r in neuro_res
+                     if r.flow is not None]
     epe_ratio = None
     if sn["epe_moving"] is not None and sc["epe_moving"]:
         epe_ratio = sn["epe_moving"] / sc["epe_moving"]
@@ -130,6 +141,13 @@ def bench_engine(
         "cue_only_ms": hot,
         "roi_fraction": float(sum(fractions) / len(fractions)),
         "roi_fraction_median": _median(fractions),
+        # What the flow engine was actually given (the ROI crops, grown to the engine's
+        # minimum size), and the cue boxes themselves (tight box + task margin): the
+        # inference ratio minus each says how much is crop growth and how much per-call cost.
+        "processed_fraction": _median(processed),
+        "cue_fraction": _median(cue_fractions),
+        "inference_ratio_minus_processed": _diff(_median(inf_ratios), _median(processed)),
+        "inference_ratio_minus_cue": _diff(_median(inf_ratios), _median(cue_fractions)),
         "recall": _mean(recalls),
         "recall_min": min(known) if known else None,
         "inference_ratio": _median(inf_ratios),

@@ -10,6 +10,7 @@ farneback, dis-ultrafast, dis-fast, dis-medium, and tvl1 / deepflow where opencv
 from __future__ import annotations
 
 import abc
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -37,6 +38,8 @@ class FlowEngine(abc.ABC):
         # `workers` > 1 computes several ROIs concurrently (OpenCV releases the GIL).
         self.workers = max(int(workers), 1)
         self._pool: ThreadPoolExecutor | None = None
+        #: Pixels the last `calc`/`calc_rois` passed to the engine (the crops' total area).
+        self.last_processed_px = 0
 
     @abc.abstractmethod
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
@@ -51,6 +54,7 @@ class FlowEngine(abc.ABC):
 
     def calc(self, prev: Grey, cur: Grey) -> Flow:
         """Dense flow from `prev` to `cur` over the whole frame (H x W x 2, px)."""
+        self.last_processed_px = prev.shape[0] * prev.shape[1]
         return self._flow(prev, cur, True)
 
     def _crop(self, prev: Grey, cur: Grey, r: Roi) -> Flow:
@@ -61,6 +65,7 @@ class FlowEngine(abc.ABC):
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
         """The flow inside each ROI (non-overlapping), zero elsewhere."""
         out = np.zeros((*prev.shape[:2], 2), np.float32)
+        self.last_processed_px = sum(r.area for r in rois)
         if not rois:
             return out
         if self.workers > 1 and len(rois) > 1:
@@ -121,9 +126,11 @@ DIS_PRESETS = {
 
 
 class DisEngine(FlowEngine):
-    """DIS. A DIS instance that has seen a small input keeps a lowered finest scale (then full
-    frames run ~10x slower), so the full-frame call keeps its own instance and each crop gets a
-    fresh one (creating one costs ~15 us)."""
+    """DIS. An input too small for the preset's scales makes a DIS instance lower its finest
+    scale and patch size for good (then full frames run ~10x slower), so the full-frame call
+    keeps its own instance. Crops share one instance per thread (creating one costs 15-140 us,
+    0.7 % of a full dis-fast frame on 800x800); one that a small crop has changed is dropped,
+    so every crop runs exactly as on a fresh instance."""
 
     min_pad_px = 32
 
@@ -140,6 +147,8 @@ class DisEngine(FlowEngine):
         # frame's coarser scales catch (a 12-21 px ball: EPE 1.70 -> 1.35 px at 192).
         self.two_scale_long_px = 144 if preset == "medium" else 192
         self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
+        self._preset_scales = (self._full.getFinestScale(), self._full.getPatchSize())
+        self._crop_dis = threading.local()  # one instance per worker thread
 
     def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
         long = max(frame_shape)
@@ -148,8 +157,15 @@ class DisEngine(FlowEngine):
         return min(self.min_long_px, long)
 
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
-        dis = self._full if full_frame else cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])
-        return dis.calc(prev, cur, None)
+        if full_frame:
+            return self._full.calc(prev, cur, None)
+        dis = getattr(self._crop_dis, "dis", None)
+        if dis is None:
+            dis = self._crop_dis.dis = cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])
+        flow = dis.calc(prev, cur, None)
+        if (dis.getFinestScale(), dis.getPatchSize()) != self._preset_scales:
+            self._crop_dis.dis = None  # this crop lowered its scales: not for the next one
+        return flow
 
 
 def contrib_available() -> bool:
