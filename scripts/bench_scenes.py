@@ -3,7 +3,8 @@
 Runs `neuroflow-hil bench` (the same code) on synthetic:vehicle, uav, pingpong and grasp for
 each flow engine, plus each scene without its moving object (lighting drift, noise and sway
 only) to count false ROIs, and prints one JSON document: the per-scene results and a summary
-of the numbers the targets are about.
+of the numbers the targets are about; each scene's text table (as `neuroflow-hil bench` prints
+it) goes to stderr.
 
     .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
 """
@@ -14,9 +15,10 @@ import argparse
 import json
 import os
 import statistics
+import sys
 
 from neuroflow_hil.driver.registry import open_chip
-from neuroflow_hil.vision.bench import run_bench
+from neuroflow_hil.vision.bench import format_table, run_bench
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
@@ -43,12 +45,15 @@ def main() -> None:
     ap.add_argument("--chip", default="sim://")
     args = ap.parse_args()
     engines = args.flow.split(",")
+    load_at_start = os.getloadavg()
     scenes = {}
     for kind in KINDS:
         scenes[kind] = run_bench(f"synthetic:{kind}", engines, chip_url=args.chip,
                                  frames=args.frames, threads=args.threads, progress=True)
         scenes[kind]["false_roi_frames_without_object"] = false_roi_frames(
             kind, args.frames, args.chip)
+        # The table `neuroflow-hil bench` prints for the same run, on stderr.
+        print(format_table(scenes[kind]), file=sys.stderr, flush=True)
     rows = [(k, name, e) for k, r in scenes.items() for name, e in r["engines"].items()]
 
     def mean(xs: list[float]) -> float:
@@ -56,16 +61,23 @@ def main() -> None:
 
     veh_fb = scenes["vehicle"]["engines"].get("farneback")
     summary = {
-        "load_average_1min": os.getloadavg()[0],
+        # 1, 5 and 15 min load averages when the run started and ended (2 cores here).
+        "load_average_at_start": [round(x, 2) for x in load_at_start],
+        "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
         "cue_ms_median_vehicle": veh_fb["cue_ms"] if veh_fb else None,
         "cue_only_ms_median_vehicle": veh_fb["cue_only_ms"] if veh_fb else None,
         "vehicle_farneback_inference_ratio": veh_fb["inference_ratio"] if veh_fb else None,
         "vehicle_farneback_epe_ratio": veh_fb["epe_ratio"] if veh_fb else None,
+        "cue_stages_ms_vehicle": veh_fb["cue_stages_ms"] if veh_fb else None,
         "mean_processing_ratio": mean([e["processing_ratio"] for _, _, e in rows]),
         "mean_inference_ratio": mean([e["inference_ratio"] for _, _, e in rows]),
         "inference_ratio_minus_roi_fraction": {
             f"{k}/{n}": round(e["inference_ratio"] - e["roi_fraction_median"], 3)
             for k, n, e in rows},
+        "inference_ratio_minus_processed_fraction": {
+            f"{k}/{n}": round(e["inference_ratio_minus_processed"], 3) for k, n, e in rows},
+        "inference_ratio_minus_cue_fraction": {
+            f"{k}/{n}": round(e["inference_ratio_minus_cue"], 3) for k, n, e in rows},
         "min_recall_after_two_frames": min(e["recall_min"] for _, _, e in rows),
         "false_roi_frames_without_object": {
             k: r["false_roi_frames_without_object"] for k, r in scenes.items()},

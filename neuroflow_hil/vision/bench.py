@@ -194,6 +194,10 @@ def run_bench(
     return out
 
 
+def _pct(v: float | None) -> float | None:
+    return None if v is None else 100.0 * v
+
+
 def _fmt(v: Any, spec: str = ".3f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -219,4 +223,7 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{'':<14}ratio neuromorphic/conventional: inference "
                      f"{_fmt(e['inference_ratio'])}, processing {_fmt(e['processing_ratio'])}; "
                      f"cue stage alone {_fmt(e['cue_only_ms'])} ms")
+        lines.append(f"{'':<14}frame share given to the engine "
+                     f"{_fmt(_pct(e.get('processed_fraction')), '.1f')}%, cue boxes "
+                     f"{_fmt(_pct(e.get('cue_fraction')), '.1f')}%")
     return "\n".join(lines)

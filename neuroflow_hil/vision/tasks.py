@@ -65,12 +65,13 @@ class Tasks:
         self._grid_cache: NDArray[np.float32] | None = None
 
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> NDArray[np.bool_]:
-        mask = np.zeros(flow.shape[:2], np.uint8)
+        # Thresholded region by region: no pass over the frame outside the ROIs.
+        mask = np.zeros(flow.shape[:2], np.bool_)
         for ys, xs in _regions(flow.shape[:2], rois):
             m = _speed_mask(flow[ys, xs], self.p)
             m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
-            mask[ys, xs] = m
-        return mask > 0
+            np.greater(m, 0, out=mask[ys, xs])
+        return mask
 
     def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> list[Box]:
         boxes: list[list[int]] = []
