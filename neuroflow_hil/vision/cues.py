@@ -103,12 +103,19 @@ def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
     first, last = int(idx[0]), int(idx[-1])
     if last - first < idx.size - 1 + gap:  # no room for a gap: one run, no diff needed
         return [(first, last)]
-    cut = np.flatnonzero(np.diff(idx) > gap)
-    if cut.size == 0:
-        return [(int(idx[0]), int(idx[-1]))]
-    starts = np.concatenate(([0], cut + 1))
-    ends = np.concatenate((cut, [idx.size - 1]))
+    # Plain array methods: this runs every frame, and numpy's Python wrappers (diff,
+    # flatnonzero, concatenate) cost more than the work on a few hundred indices.
+    cut = ((idx[1:] - idx[:-1]) > gap).nonzero()[0].tolist()
+    if not cut:
+        return [(first, last)]
+    starts = [0] + [c + 1 for c in cut]
+    ends = cut + [idx.size - 1]
     return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends, strict=True)]
+
+
+def _where(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Indices of the true entries of a 1-D mask (np.flatnonzero without its wrappers)."""
+    return mask.nonzero()[0]
 
 
 def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
@@ -209,22 +216,22 @@ class CueDetector:
         _, b = cv2.threshold(change[s0:s1, r.x0 : r.x1], level, 1, cv2.THRESH_BINARY)
         cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
         p = self.params
-        top = float(cols.max())
+        top = float(np.maximum.reduce(cols))
         col_min = p.min_count
-        xs = np.flatnonzero(cols >= max(col_min, floor))
+        xs = _where(cols >= max(col_min, floor))
         boxes = []
         for xa, xb in _runs(xs, p.split_gap_px):
             # Each band is trimmed against its own fullest column: a strongly swaying edge
             # elsewhere in the component must not hide a small object. Bands of a pixel or
             # two, or far fainter than the fullest, are edges swaying, not objects.
             band = cols[xa : xb + 1]
-            band_top = float(band.max())
+            band_top = float(np.maximum.reduce(band))
             if xb - xa + 1 < p.min_band_px or band_top < p.band_share * top:
                 continue
-            keep = np.flatnonzero(band >= max(col_min, p.min_share * band_top, floor))
+            keep = _where(band >= max(col_min, p.min_share * band_top, floor))
             xa, xb = xa + int(keep[0]), xa + int(keep[-1])
             rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-            ys = np.flatnonzero(rows >= max(p.min_count, p.min_share * rows.max()))
+            ys = _where(rows >= max(p.min_count, p.min_share * np.maximum.reduce(rows)))
             for ya, yb in _runs(ys, -(-p.split_gap_px // step)):
                 # A sampled row stands for the rows up to the next sampled one either side.
                 boxes.append(Roi(r.x0 + xa, max((s0 + ya) * step - step + 1, r.y0),
