@@ -1,7 +1,9 @@
 """Median cost of cue detection (frame -> grid -> Eq. 1-3 -> chip step -> Eq. 4 -> ROIs).
 
 Frames are pre-rendered and cycled so every step reads frames that are not hot in the cache,
-as a camera's would be. Prints JSON: per-stage and total medians in microseconds.
+as a camera's would be. Prints JSON: per-stage and total medians in microseconds, back to back
+("isolated") and, with `--in-loop N`, for N steps that each follow a full-frame Farneback call
+on the same pair as in `neuroflow-hil bench` ("in_loop").
 
     .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--threads 1]
 """
@@ -18,6 +20,7 @@ import cv2
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.cues import CueDetector, CueParams
 from neuroflow_hil.vision.encoder import Encoder
+from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.readout import TemporalArray
 from neuroflow_hil.vision.sources import open_source
 
@@ -28,6 +31,8 @@ def main() -> None:
     ap.add_argument("--chip", default="sim://")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--reps", type=int, default=1000)
+    ap.add_argument("--in-loop", type=int, default=100, metavar="N",
+                    help="steps measured after a full-frame Farneback call each (0: none)")
     ap.add_argument("--threads", type=int, default=1,
                     help="OpenCV threads (as neuroflow-hil bench; waking a second one costs "
                          "more than these small calls on a busy machine)")
@@ -39,22 +44,31 @@ def main() -> None:
         arr = TemporalArray(chip, enc)
         arr.calibrate()
         det = CueDetector(enc.grid, CueParams(pad_px=16, min_side_px=256))
-        t_enc, t_chip, t_cue, total, n_rois = [], [], [], [], []
-        for k in range(args.reps):
-            i = 1 + k % (len(frames) - 1)
-            a, b = frames[i - 1], frames[i]
-            t0 = perf_counter()
-            e = enc.encode(a, b)
-            t1 = perf_counter()
-            step = arr.step(e.pulses)
-            t2 = perf_counter()
-            rois = det.detect(step.active, e.absdiff, e.row_step, e.common_mode)
-            t3 = perf_counter()
-            t_enc.append(t1 - t0)
-            t_chip.append(t2 - t1)
-            t_cue.append(t3 - t2)
-            total.append(t3 - t0)
-            n_rois.append(len(rois))
+        flow = make_engine("farneback")
+
+        def run(reps: int, between: bool) -> tuple[list[float], ...]:
+            t_enc, t_chip, t_cue, total, n_rois = [], [], [], [], []
+            for k in range(reps):
+                i = 1 + k % (len(frames) - 1)
+                a, b = frames[i - 1], frames[i]
+                if between:
+                    flow.calc(a, b)
+                t0 = perf_counter()
+                e = enc.encode(a, b)
+                t1 = perf_counter()
+                step = arr.step(e.pulses)
+                t2 = perf_counter()
+                rois = det.detect(step.active, e.absdiff, e.row_step, e.common_mode)
+                t3 = perf_counter()
+                t_enc.append(t1 - t0)
+                t_chip.append(t2 - t1)
+                t_cue.append(t3 - t2)
+                total.append(t3 - t0)
+                n_rois.append(len(rois))
+            return t_enc, t_chip, t_cue, total, n_rois
+
+        t_enc, t_chip, t_cue, total, n_rois = run(args.reps, False)
+        loop = run(args.in_loop, True) if args.in_loop > 0 else None
 
     def us(xs: list[float]) -> float:
         return round(statistics.median(xs) * 1e6, 1)
@@ -63,6 +77,11 @@ def main() -> None:
     # steps is the stage's own cost more closely than the overall median.
     blocks = [total[i : i + 100] for i in range(0, len(total) - 99, 100)]
 
+    in_loop = None
+    if loop is not None:
+        in_loop = {"steps": args.in_loop, "grid_encode_us": us(loop[0]),
+                   "chip_step_us": us(loop[1]), "cues_us": us(loop[2]),
+                   "cue_detection_us": us(loop[3])}
     print(json.dumps({
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
         "threads": cv2.getNumThreads(),
@@ -71,6 +90,7 @@ def main() -> None:
         "cue_detection_us": us(total),
         "cue_detection_us_best_block_of_100": min(us(b) for b in blocks) if blocks else None,
         "mean_rois": sum(n_rois) / len(n_rois),
+        "in_loop": in_loop,
     }, indent=2))
 
 
