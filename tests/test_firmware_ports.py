@@ -314,8 +314,8 @@ class _Firmware:
         _, n = self._exact(2)
         return self._exact(n)
 
-    def hello(self) -> bytes:
-        self.send(0, 0, b"NFAB\x02\x00")
+    def hello(self, op: int = 0) -> bytes:
+        self.send(op, 0, b"NFAB\x03\x00")  # op 6: SYNC
         return self.reply()
 
     def spans(self) -> None:
@@ -327,7 +327,10 @@ class _Firmware:
     def _exact(self, n: int) -> bytes:
         buf = b""
         while len(buf) < n:
-            buf += self.sock.recv(n - len(buf))
+            chunk = self.sock.recv(n - len(buf))
+            if not chunk:
+                raise ConnectionError("the bridge closed the connection")
+            buf += chunk
         return buf
 
     def dac(self, dev: int, ch: int, volts: float, lo: float, hi: float) -> None:
@@ -348,7 +351,7 @@ def test_bridge_answers_datasheet_words_with_the_sim_physics() -> None:
     board = load_board("neuroflow-r1")  # serpentine channel map: cell != channel
     with BridgeServer(board, seed=5) as bridge:
         fw = _Firmware(bridge.port)
-        assert fw.hello() == b"NFAB\x02\x00\x10"
+        assert fw.hello() == b"NFAB\x03\x00\x10"
         fw.spans()
         for ch in range(16):
             fw.dac(0, ch, -7.5 if ch == 4 else 0.0, -15.0, 15.0)
@@ -408,6 +411,20 @@ def test_bridge_reuses_a_reading_while_the_firmware_autoranges() -> None:
             ok = (np.abs(per_gain[b]) < 32767) & (np.abs(per_gain[a]) > 200)
             np.testing.assert_allclose(per_gain[a][ok] / gains[a], per_gain[b][ok] / gains[b],
                                        rtol=0.01)
+
+
+def test_bridge_sync_answers_like_hello_and_changes_nothing() -> None:
+    """SYNC (a firmware finding its place in the answer stream again) leaves a gate that is on
+    on; HELLO (a rebooted firmware) opens every switch."""
+    with BridgeServer(load_board("qemu-mps2"), seed=1) as bridge:
+        fw = _Firmware(bridge.port)
+        fw.hello()
+        fw.spans()
+        fw.send(1, 2, b"\x00\x01", dt_ns=1000)  # close channel 0's switch
+        assert fw.hello(op=6) == b"NFAB\x03\x00\x10"
+        assert bridge.board_model.switch_word == 1 and bridge.resyncs == 1
+        fw.hello()
+        assert bridge.board_model.switch_word == 0 and bridge.resyncs == 1
 
 
 def test_bridge_skip_ages_the_chip_in_virtual_time() -> None:

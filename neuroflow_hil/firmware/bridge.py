@@ -32,9 +32,9 @@ from neuroflow_hil.physics.fgt import FloatingGateArray
 
 log = logging.getLogger(__name__)
 
-OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP = range(6)
+OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP, OP_SYNC = range(7)
 MAGIC = b"NFAB"
-VERSION = 2
+VERSION = 3
 
 
 class _Reader:
@@ -113,6 +113,7 @@ class BridgeServer:
         self._thread: threading.Thread | None = None
         self._conn: socket.socket | None = None
         self.connections = 0
+        self.resyncs = 0
         self.errors: list[str] = []
 
     # ----- lifecycle ----------------------------------------------------------------------
@@ -189,7 +190,7 @@ class BridgeServer:
                 if n != 8:
                     raise BridgeProtocolError("SKIP payload must be 8 bytes")
                 board.skip(struct.unpack("<Q", payload)[0], t_ns)
-            elif op == OP_HELLO:
+            elif op in (OP_HELLO, OP_SYNC):
                 if payload[:4] != MAGIC:
                     raise BridgeProtocolError(f"HELLO without magic: {payload!r}")
                 version = int.from_bytes(payload[4:6], "little")
@@ -197,7 +198,10 @@ class BridgeServer:
                     raise BridgeProtocolError(
                         f"firmware speaks bridge version {version}, this bridge {VERSION}"
                     )
-                board.hello(t_ns)
+                if op == OP_HELLO:
+                    board.hello(t_ns)
+                else:
+                    self.resyncs += 1  # the firmware lost step; its answer marks the place
                 rd.reply(tag, MAGIC + struct.pack("<HB", VERSION, board.n))
             else:
                 raise BridgeProtocolError(f"unknown bridge op {op}")

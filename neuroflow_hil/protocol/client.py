@@ -81,15 +81,22 @@ class ProtocolClient:
             expect = codec.OVERHEAD + reply_len + 2 if reply_len else 0
             attempt = 0
             busy_until: float | None = None
+            silent = 0  # tries that got no answer at all
+            started = time.monotonic()
             while attempt < tries:
                 attempt += 1
                 channel.send_raw(wire)
                 stats.sends += 1
-                deadline = time.monotonic() + wait_s
+                # Each silent try doubles the wait (up to 16x): a lost frame is re-sent soon,
+                # a board stalled by a loaded host (an emulator descheduled for a second) is
+                # still waited for before it is called gone.
+                try_s = wait_s * min(1 << min(silent, 4), 16)
+                deadline = time.monotonic() + try_s
                 while True:
                     body = channel.recv(deadline - time.monotonic(), expect)
                     if body is None:
                         stats.timeouts += 1
+                        silent += 1
                         break
                     try:
                         reply = codec.decode(body)
@@ -139,6 +146,6 @@ class ProtocolClient:
             self.last_activity = time.monotonic()
             raise ChipConnectionError(
                 f"the board on {self.name} did not answer {MsgType(type_).name} "
-                f"after {tries} tries ({wait_s * 1e3:.0f} ms each): unplugged, powered off "
+                f"in {tries} tries over {time.monotonic() - started:.2f} s: unplugged, powered off "
                 "or not running the neuroflow firmware?"
             )

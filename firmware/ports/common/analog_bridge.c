@@ -5,6 +5,14 @@
 #include "spi_bus.h"
 
 static uint32_t bridge_errors;
+static uint32_t bridge_resyncs;
+/* The answer stream is out of step (a lost or late byte): no answer can be trusted until a
+ * HELLO answer has been found in it again. */
+static int lost;
+/* A resynchronisation inside an operation found no answer: the rest of the operation fails
+ * fast instead of waiting a timeout per read; the main loop tries again (nf_bridge_poll). */
+static int resync_failed;
+static uint8_t bridge_channels;
 
 static uint64_t last_t_ns;
 
@@ -35,28 +43,81 @@ static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t 
     }
 }
 
-/* Reads the answer to (op, dev) into rx (n bytes); a mismatching answer counts an error and
- * leaves zeros, so a confused bridge reads as "no current", never as a gate command. */
-static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint8_t n)
+static void fail(uint8_t *rx, uint8_t n, uint8_t fill)
+{
+    for (uint16_t i = 0; i < n; i++) {
+        rx[i] = fill;
+    }
+}
+
+/* Reads the answer to (op, dev) into rx (n bytes). A late, missing or mismatching answer
+ * counts an error, marks the stream lost and leaves `fill` (chosen by the caller so that a
+ * failed read means "no data", never a gate command); no later answer is read until the
+ * stream is resynchronised. */
+static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint8_t n, uint8_t fill)
 {
     uint8_t head[2];
-    nf_bridge_port_read(head, sizeof head);
-    int ok = head[0] == (uint8_t)((op << 4) | (dev & 0x0Fu)) && head[1] == n;
-    for (uint16_t i = 0; i < head[1]; i++) {
-        uint8_t b;
-        nf_bridge_port_read(&b, 1);
-        if (ok) {
-            rx[i] = b;
-        }
+    if (lost) {
+        fail(rx, n, fill);
+        return -1;
     }
-    if (!ok) {
+    if (nf_bridge_port_read(head, sizeof head) != 0 ||
+        head[0] != (uint8_t)((op << 4) | (dev & 0x0Fu)) || head[1] != n ||
+        (n && nf_bridge_port_read(rx, n) != 0)) {
         bridge_errors++;
-        for (uint16_t i = 0; i < n; i++) {
-            rx[i] = 0;
-        }
+        lost = 1;
+        fail(rx, n, fill);
         return -1;
     }
     return 0;
+}
+
+static const uint8_t hello_req[6] = {'N', 'F', 'A', 'B', NF_BRIDGE_VERSION, 0};
+
+/* Find our place in the answer stream again: ask SYNC (or HELLO) and skip everything up to
+ * its answer (answers to earlier requests, the rest of a frame a lost byte cut short). The
+ * time count carries on, so the bridge's clock stays the firmware's. */
+static void resync_with(uint8_t op)
+{
+    const uint8_t want[8] = {(uint8_t)(op << 4), 7, 'N', 'F', 'A', 'B', NF_BRIDGE_VERSION, 0};
+    send_frame(op, 0, hello_req, sizeof hello_req);
+    uint16_t matched = 0;
+    while (matched < sizeof want) {
+        uint8_t b;
+        if (nf_bridge_port_read(&b, 1) != 0) {
+            resync_failed = 1;
+            return;
+        }
+        matched = b == want[matched] ? (uint16_t)(matched + 1u) : (b == want[0] ? 1u : 0u);
+    }
+    if (nf_bridge_port_read(&bridge_channels, 1) != 0) {
+        resync_failed = 1;
+        return;
+    }
+    lost = 0;
+    resync_failed = 0;
+    bridge_resyncs++;
+}
+
+/* SYNC changes nothing on the bridge (a gate that is on stays on); HELLO restarts it. */
+static void resync(void)
+{
+    resync_with(NF_BRIDGE_OP_SYNC);
+}
+
+/* Before requests that want an answer. */
+static void before_read(void)
+{
+    if (lost && !resync_failed) {
+        resync();
+    }
+}
+
+void nf_bridge_poll(void)
+{
+    if (lost) {
+        resync();
+    }
 }
 
 void nf_spi_write(uint8_t dev, const uint8_t *tx, uint16_t n)
@@ -77,8 +138,9 @@ void nf_spi_xfer(uint8_t dev, const uint8_t *tx, uint8_t *rx, uint16_t n)
         }
         return;
     }
+    before_read();
     send_frame(NF_BRIDGE_OP_SPI_XFER, dev, tx, (uint8_t)n);
-    recv_reply(NF_BRIDGE_OP_SPI_XFER, dev, rx, (uint8_t)n);
+    recv_reply(NF_BRIDGE_OP_SPI_XFER, dev, rx, (uint8_t)n, 0);
 }
 
 void nf_gpio_set(uint8_t line, int level)
@@ -90,14 +152,16 @@ void nf_gpio_set(uint8_t line, int level)
 int nf_gpio_get(uint8_t line)
 {
     uint8_t v = 0;
+    before_read();
     send_frame(NF_BRIDGE_OP_GPIO_GET, line, 0, 0);
-    recv_reply(NF_BRIDGE_OP_GPIO_GET, line, &v, 1);
+    recv_reply(NF_BRIDGE_OP_GPIO_GET, line, &v, 1, 1); /* lost: BUSY stays high, no data */
     return v != 0;
 }
 
 void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
 {
     static const uint8_t zeros[NF_BRIDGE_MAX_PAYLOAD];
+    before_read();
     for (uint8_t i = 0; i < count; i++) {
         const struct nf_bus_op *op = &ops[i];
         if (op->kind == NF_BUS_GPIO_GET) {
@@ -110,10 +174,10 @@ void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
         const struct nf_bus_op *op = &ops[i];
         if (op->kind == NF_BUS_GPIO_GET) {
             uint8_t v = 0;
-            recv_reply(NF_BRIDGE_OP_GPIO_GET, op->dev, &v, 1);
+            recv_reply(NF_BRIDGE_OP_GPIO_GET, op->dev, &v, 1, 1);
             op->rx[0] = v != 0;
         } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
-            recv_reply(NF_BRIDGE_OP_SPI_XFER, op->dev, op->rx, (uint8_t)op->n);
+            recv_reply(NF_BRIDGE_OP_SPI_XFER, op->dev, op->rx, (uint8_t)op->n, 0);
         } else {
             bridge_errors++;
             for (uint16_t k = 0; k < op->n; k++) {
@@ -121,24 +185,29 @@ void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
             }
         }
     }
+    if (lost) {
+        /* An answer of this batch went wrong, so an earlier one may have been read out of
+         * step: trust none of them. BUSY high tells the ADC driver there is no data yet. */
+        for (uint8_t i = 0; i < count; i++) {
+            if (ops[i].kind == NF_BUS_GPIO_GET) {
+                ops[i].rx[0] = 1;
+            }
+        }
+    }
 }
 
 int nf_bridge_hello(uint8_t *channels)
 {
-    static const uint8_t hello[6] = {'N', 'F', 'A', 'B', NF_BRIDGE_VERSION, 0};
-    uint8_t ans[7];
     last_t_ns = 0; /* a new connection counts time from the firmware's clock 0 */
-    send_frame(NF_BRIDGE_OP_HELLO, 0, hello, sizeof hello);
-    if (recv_reply(NF_BRIDGE_OP_HELLO, 0, ans, sizeof ans) != 0) {
+    resync_failed = 0;
+    lost = 1;      /* found by the same scan, so a late answer to an earlier try is skipped */
+    resync_with(NF_BRIDGE_OP_HELLO);
+    if (lost) {
         return -1;
     }
-    if (ans[0] != 'N' || ans[1] != 'F' || ans[2] != 'A' || ans[3] != 'B' ||
-        ans[4] != NF_BRIDGE_VERSION || ans[5] != 0) {
-        bridge_errors++;
-        return -1;
-    }
+    bridge_resyncs--; /* the first contact is no resynchronisation */
     if (channels) {
-        *channels = ans[6];
+        *channels = bridge_channels;
     }
     return 0;
 }
@@ -153,4 +222,9 @@ void nf_bridge_skip_ns(uint64_t ns)
 uint32_t nf_bridge_errors(void)
 {
     return bridge_errors;
+}
+
+uint32_t nf_bridge_resyncs(void)
+{
+    return bridge_resyncs;
 }

@@ -168,11 +168,26 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
 static uint8_t bridge_in[4096];
 static size_t bridge_in_pos, bridge_in_len;
 
-void nf_bridge_port_read(uint8_t *buf, uint16_t n)
+int nf_bridge_port_read(uint8_t *buf, uint16_t n)
 {
     bridge_flush();
+    int64_t deadline_ms = -1;
     while (n > 0) {
         if (bridge_in_pos == bridge_in_len) {
+            struct timespec ts;
+            clock_gettime(CLOCK_MONOTONIC, &ts);
+            int64_t now_ms = (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+            if (deadline_ms < 0) {
+                deadline_ms = now_ms + (int64_t)(NF_BRIDGE_TIMEOUT_NS / 1000000u);
+            }
+            if (now_ms >= deadline_ms) {
+                return -1;
+            }
+            struct pollfd pfd = {bridge_fd, POLLIN, 0};
+            int ready = poll(&pfd, 1, (int)(deadline_ms - now_ms));
+            if (ready == 0 || (ready < 0 && errno == EINTR)) {
+                continue;
+            }
             ssize_t r = read(bridge_fd, bridge_in, sizeof bridge_in);
             if (r == 0) {
                 fprintf(stderr, "error: the analog bridge closed the connection\n");
@@ -196,6 +211,7 @@ void nf_bridge_port_read(uint8_t *buf, uint16_t n)
         buf += take;
         n = (uint16_t)(n - take);
     }
+    return 0;
 }
 
 uint64_t nf_bridge_port_time_ns(void)
@@ -354,6 +370,9 @@ int main(int argc, char **argv)
             }
             timer_armed = 0;
             nf_core_timer_expired();
+        }
+        if (!nf_core_busy()) {
+            nf_bridge_poll(); /* a stream that lost step during an operation */
         }
         nf_core_poll();
         bridge_flush();

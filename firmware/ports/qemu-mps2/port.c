@@ -151,9 +151,18 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
     nf_uart_write(NF_UART1_BASE, buf, n);
 }
 
-void nf_bridge_port_read(uint8_t *buf, uint16_t n)
+/* On the hardware clock: the port's clock stands still while a gate is on. */
+static uint64_t bridge_deadline_ns;
+
+static int bridge_expired(void)
 {
-    nf_uart1_read_blocking(buf, n);
+    return hw_ns() >= bridge_deadline_ns;
+}
+
+int nf_bridge_port_read(uint8_t *buf, uint16_t n)
+{
+    bridge_deadline_ns = hw_ns() + NF_BRIDGE_TIMEOUT_NS;
+    return nf_uart1_read(buf, n, bridge_expired);
 }
 
 uint64_t nf_bridge_port_time_ns(void)
@@ -203,6 +212,9 @@ int main(void)
             nf_core_timer_expired();
         }
         release_clock();
+        if (!nf_core_busy()) {
+            nf_bridge_poll(); /* a stream that lost step during an operation */
+        }
         nf_core_poll();
         nf_irq_disable();
         if (!nf_uart0_pending() && !timer_due) {

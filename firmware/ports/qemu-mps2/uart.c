@@ -42,26 +42,27 @@ void nf_uart1_rx_handler(void)
     }
 }
 
-void nf_uart1_read_blocking(uint8_t *buf, size_t n)
+int nf_uart1_read(uint8_t *buf, size_t n, nf_deadline_fn expired)
 {
     /* Sleep until the interrupt has put the answer's bytes in the ring: a vCPU that spins
-     * (on the UART's status register or on RAM) keeps QEMU's I/O thread from delivering them. */
+     * (on the UART's status register or on RAM) keeps QEMU's I/O thread from delivering them.
+     * SysTick wakes the wait every millisecond to look at the deadline. */
     for (size_t i = 0; i < n; i++) {
-        nf_uart_wait_ring(&bring_head, &bring_tail);
+        nf_irq_disable();
+        while (bring_head == bring_tail) {
+            if (expired()) {
+                nf_irq_enable();
+                return -1;
+            }
+            nf_wfi();
+            nf_irq_enable();
+            nf_irq_disable();
+        }
+        nf_irq_enable();
         buf[i] = bring[bring_tail];
         bring_tail = (bring_tail + 1u) % BRIDGE_RING;
     }
-}
-
-void nf_uart_wait_ring(volatile uint32_t *head, volatile uint32_t *tail)
-{
-    nf_irq_disable();
-    while (*head == *tail) {
-        nf_wfi();
-        nf_irq_enable();
-        nf_irq_disable();
-    }
-    nf_irq_enable();
+    return 0;
 }
 
 void nf_uart0_rx_handler(void)
