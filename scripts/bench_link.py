@@ -1,12 +1,17 @@
 #!/usr/bin/env python3
-"""Host-to-firmware link: pulse-and-read round trips per second and host CPU per frame (JSON).
+"""Host-to-firmware link: pulse-and-read round trips per second and CPU per frame (JSON).
 
 Runs `McuChip.pulse_and_read` (host-side limit checks, codec, framing, one round trip) against
 the host-port firmware over a pty and against the firmware under QEMU over TCP. The analog
-bridge runs in its own process, so `time.process_time()` counts only the driver's CPU. Each
-target is measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
-`heartbeat_*` is the same for HEARTBEAT requests, which the firmware answers without touching
-the analog side: the cost of the link itself, without the (emulated) pulse and conversion.
+bridge runs in its own process, so `time.process_time()` counts only the driver's CPU; the
+firmware's and the bridge's CPU come from /proc (`*_cpu_us_per_frame`). Each target is
+measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
+
+Two encodings of the same frames are measured side by side, run for run interleaved:
+`uniform` (PULSE_READ_UNIFORM, one width for every cell, what the driver sends by default)
+and `per_cell` (PULSE_READ with a width per cell, the message before protocol revision d).
+`heartbeat_*` is HEARTBEAT requests, which the firmware answers without touching the analog
+side: the cost of the link itself, without the (emulated) pulse and conversion.
 
     .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu]
     .venv/bin/python scripts/bench_link.py --chip serial:///dev/ttyACM0   # a real board
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -33,39 +39,69 @@ TARGETS = {
     "pty": {"frames_per_s": 5000.0, "cpu_us_per_frame": 50.0},
     "qemu": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
 }
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
 def _url(em_url: str) -> str:
     return em_url if "://" in em_url else f"serial://{em_url}"
 
 
+def _proc_cpu_s(pid: int | None) -> float:
+    """User + system CPU of a process (and its reaped children), seconds; NaN if unknown."""
+    if pid is None:
+        return float("nan")
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return sum(int(x) for x in fields[11:15]) * _TICK_S
+
+
 def measure(kind: str, frames: int, runs: int) -> dict:
     emu = "host" if kind == "pty" else "qemu"
     with emulation(kind=emu, seed=1, bridge_process=True) as em:
-        res = measure_url(_url(em.url), frames, runs)
+        res = measure_url(_url(em.url), frames, runs, em.pid, em.bridge_pid)
     res["link"] = "pty (host-port firmware)" if kind == "pty" else "TCP (firmware under QEMU)"
     t = TARGETS[kind]
-    res["meets_frames_per_s"] = res["frames_per_s_median"] >= t["frames_per_s"]
-    res["meets_cpu_per_frame"] = res["cpu_us_per_frame_median"] <= t["cpu_us_per_frame"]
+    best = res["uniform"]
+    res["meets_frames_per_s"] = best["frames_per_s_median"] >= t["frames_per_s"]
+    res["meets_cpu_per_frame"] = best["cpu_us_per_frame_median"] <= t["cpu_us_per_frame"]
     return res
 
 
-def measure_url(url: str, frames: int, runs: int) -> dict:
+def _median(xs: list[float], nd: int = 2) -> float:
+    return round(statistics.median(xs), nd)
+
+
+def measure_url(
+    url: str, frames: int, runs: int, fw_pid: int | None = None, bridge_pid: int | None = None
+) -> dict:
     rng = np.random.default_rng(0)
     sep = "&" if "?" in url else "?"
+    variants = ("uniform", "per_cell")
     with open_chip(url + sep + "heartbeat=0") as chip:
         # small alternating pulses, every cell active, as in the vision loop
         amps = [rng.uniform(0.5, 2.0, chip.shape) * s for s in (1, -1) * 4]
         for a in amps:
             chip.pulse_and_read(a, 1e-5)  # warm-up
-        rates, cpus = [], []
+        per: dict[str, dict[str, list[float]]] = {
+            v: {"rate": [], "cpu": [], "fw": [], "bridge": []} for v in variants
+        }
         for _ in tqdm(range(runs), desc=f"pulse_and_read {url}", unit="run", leave=False):
-            t0, c0 = time.perf_counter(), time.process_time()
-            for k in range(frames):
-                chip.pulse_and_read(amps[k & 7], 1e-5)
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            rates.append(frames / wall)
-            cpus.append(cpu / frames * 1e6)
+            for v in variants:
+                chip.uniform_pulse_read = v == "uniform"
+                f0, b0 = _proc_cpu_s(fw_pid), _proc_cpu_s(bridge_pid)
+                t0, c0 = time.perf_counter(), time.process_time()
+                for k in range(frames):
+                    chip.pulse_and_read(amps[k & 7], 1e-5)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                m = per[v]
+                m["rate"].append(frames / wall)
+                m["cpu"].append(cpu / frames * 1e6)
+                m["fw"].append((_proc_cpu_s(fw_pid) - f0) / frames * 1e6)
+                m["bridge"].append((_proc_cpu_s(bridge_pid) - b0) / frames * 1e6)
+        chip.uniform_pulse_read = True
         hb_rates, hb_cpus = [], []
         request = chip.client.request
         for _ in tqdm(range(runs), desc=f"heartbeat {url}", unit="run", leave=False):
@@ -77,19 +113,28 @@ def measure_url(url: str, frames: int, runs: int) -> dict:
             hb_cpus.append(cpu / frames * 1e6)
         stats = chip.client.stats
         status = chip.status()
-    return {
-        "url": url,
-        "frames_per_run": frames,
-        "runs": runs,
-        "frames_per_s_median": round(statistics.median(rates), 1),
-        "frames_per_s_runs": [round(r, 1) for r in rates],
-        "cpu_us_per_frame_median": round(statistics.median(cpus), 2),
-        "cpu_us_per_frame_runs": [round(c, 2) for c in cpus],
-        "heartbeat_per_s_median": round(statistics.median(hb_rates), 1),
-        "heartbeat_cpu_us_median": round(statistics.median(hb_cpus), 2),
+    out: dict = {"url": url, "frames_per_run": frames, "runs": runs}
+    for v in variants:
+        m = per[v]
+        out[v] = {
+            "frames_per_s_median": _median(m["rate"], 1),
+            "frames_per_s_runs": [round(r, 1) for r in m["rate"]],
+            "cpu_us_per_frame_median": _median(m["cpu"]),
+            "cpu_us_per_frame_runs": [round(c, 2) for c in m["cpu"]],
+            # /proc counts in clock ticks (10 ms): medians of runs of a few seconds
+            "firmware_cpu_us_per_frame_median": _median(m["fw"], 1),
+            "bridge_cpu_us_per_frame_median": _median(m["bridge"], 1),
+        }
+    out["uniform_vs_per_cell_speedup"] = round(
+        out["uniform"]["frames_per_s_median"] / out["per_cell"]["frames_per_s_median"], 3
+    )
+    out |= {
+        "heartbeat_per_s_median": _median(hb_rates, 1),
+        "heartbeat_cpu_us_median": _median(hb_cpus),
         "retries": stats.sends - stats.requests,
         "firmware_frames_applied": status.frames_applied,
     }
+    return out
 
 
 def main() -> int:

@@ -62,6 +62,10 @@ def _request_payload(t: int, f: dict) -> bytes:
         return codec.read_bias(f["vds_mv"], f["vgs_mv"]) + codec.pulse_frame(
             np.array(f["amp_mv"]), np.array(f["width_us"])
         )
+    if t == MsgType.PULSE_READ_UNIFORM:
+        return codec.pulse_read_uniform(
+            f["vds_mv"], f["vgs_mv"], f["width_us"], np.array(f["amp_mv"])
+        )
     if t == MsgType.SWEEP:
         assert f["n"] == len(f["vgs_mv"])
         return codec.sweep(f["row"], f["col"], f["vds_mv"], f["dwell_us"], np.array(f["vgs_mv"]))
@@ -86,7 +90,7 @@ def _check_reply_fields(t: int, payload: bytes, f: dict) -> None:
                 assert i.compliance_a == pytest.approx(want, rel=1e-7)
             else:
                 assert getattr(i, k) == want, k
-    elif t in (MsgType.READ | 0x80, MsgType.PULSE_READ | 0x80):
+    elif t in (MsgType.READ | 0x80, MsgType.PULSE_READ | 0x80, MsgType.PULSE_READ_UNIFORM | 0x80):
         r = codec.parse_readout(payload, n)
         assert r.frames_applied == f["frames_applied"]
         np.testing.assert_array_equal(r.current_a, np.float32(f["current_a"]).astype(np.float64))

@@ -31,6 +31,7 @@ TYPES = {
     "SAFE": 0x09,
     "HEARTBEAT": 0x0A,
     "WAIT": 0x0B,
+    "PULSE_READ_UNIFORM": 0x0C,
 }
 ERROR_TYPE = 0xFF
 ERRORS = {
@@ -389,6 +390,22 @@ def frame_vectors() -> list[dict]:
             struct.pack("<Q", 10_000_000_000),
         ),
         entry("wait_reply", "reply", "WAIT", 0x0104, {}, b""),
+        entry(
+            "pulse_read_uniform_request",
+            "request",
+            "PULSE_READ_UNIFORM",
+            0x0106,
+            {"vds_mv": 1000, "vgs_mv": 0, "width_us": 10, "amp_mv": amps},
+            struct.pack("<hhI", 1000, 0, 10) + struct.pack(f"<{N}h", *amps),
+        ),
+        entry(
+            "pulse_read_uniform_reply",
+            "reply",
+            "PULSE_READ_UNIFORM",
+            0x0106,
+            {"frames_applied": 2, "current_a": currents, "range": ranges},
+            readout(2, currents, ranges),
+        ),
         entry(
             "error_limit_reply",
             "reply",

@@ -35,8 +35,8 @@ from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigEr
 from neuroflow_hil.driver.registry import query_params
 from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.client import ProtocolClient
-from neuroflow_hil.protocol.codec import Hello, Info, MsgType
-from neuroflow_hil.protocol.errors import AbortedError
+from neuroflow_hil.protocol.codec import ErrorCode, Hello, Info, MsgType
+from neuroflow_hil.protocol.errors import AbortedError, ProtocolMismatchError
 from neuroflow_hil.protocol.faults import FaultyLink, parse_faults
 from neuroflow_hil.protocol.framing import FrameChannel
 from neuroflow_hil.protocol.link import ByteLink, open_serial_link
@@ -136,6 +136,9 @@ class McuChip(Chip):
         self._hb_thread: threading.Thread | None = None
         self._hb_stop = threading.Event()
         self._unconfirmed = 0  # pulse frames whose request failed: applied or not, unknown
+        # PULSE_READ_UNIFORM (protocol 1 revision d) for frames with one width; off once an
+        # older firmware has said it does not know the type.
+        self.uniform_pulse_read = True
         try:
             self.hello = self._hello()
             self.fw_info = codec.parse_info(self.client.request(MsgType.INFO).payload)
@@ -320,6 +323,27 @@ class McuChip(Chip):
     def _pulse_and_read(
         self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
     ) -> NDArray[np.float64]:
+        if self.uniform_pulse_read:
+            # One width for every pulsed cell (the usual frame): the compact message, 2 bytes
+            # a cell instead of 6, which is what an emulated UART pays for byte by byte.
+            mv = np.rint(amps * 1e3).astype("<i2")
+            if widths is self._last_widths:  # a scalar width, as the base class keeps it
+                us: int | None = int(np.rint(self._last_width * 1e6))
+            else:
+                us = codec.uniform_width_us(mv, np.rint(widths * 1e6).astype(np.int64))
+            if us is not None:
+                payload = codec.pulse_read_uniform(codec.mv(vds_v), codec.mv(vgs_v), us, mv)
+                try:
+                    reply = self._pulse_request(
+                        MsgType.PULSE_READ_UNIFORM, payload, self._longest(widths),
+                        self._readout_len,
+                    )
+                except ProtocolMismatchError as exc:
+                    if exc.reply.code != ErrorCode.UNKNOWN_TYPE:
+                        raise
+                    self.uniform_pulse_read = False  # older firmware: nothing was applied
+                else:
+                    return self._readout(reply.payload, 1)
         payload = codec.read_bias(codec.mv(vds_v), codec.mv(vgs_v)) + codec.pulse_frame_si(
             amps, widths
         )

@@ -40,6 +40,7 @@ class MsgType(IntEnum):
     SAFE = 0x09
     HEARTBEAT = 0x0A
     WAIT = 0x0B
+    PULSE_READ_UNIFORM = 0x0C
     ERROR = 0xFF
 
 
@@ -138,6 +139,23 @@ def pulse_frame_si(amps_v: NDArray[np.float64], widths_s: NDArray[np.float64]) -
     us = np.rint(widths_s * 1e6).astype("<u4")
     us[mv == 0] = 0
     return mv.tobytes() + us.tobytes()
+
+
+_UNIFORM_HEAD = struct.Struct("<hhI")
+
+
+def uniform_width_us(amp_mv: NDArray[np.int64], width_us: NDArray[np.int64]) -> int | None:
+    """The one width of every pulsed cell (0 if none is pulsed), or None if they differ."""
+    w = width_us[amp_mv != 0]
+    if not w.size:
+        return 0
+    first = int(w[0])
+    return first if (w == first).all() else None
+
+
+def pulse_read_uniform(vds_mv: int, vgs_mv: int, width_us: int, amp_mv: NDArray[np.int64]) -> bytes:
+    """Section 4.3a: read bias, u32 width_us (every pulsed cell), i16 amp_mv[N]."""
+    return _UNIFORM_HEAD.pack(vds_mv, vgs_mv, width_us) + np.asarray(amp_mv, "<i2").tobytes()
 
 
 def mv(volts: float) -> int:

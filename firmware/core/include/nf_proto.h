@@ -23,6 +23,7 @@ enum nf_msg_type {
     NF_MSG_SAFE = 0x09,
     NF_MSG_HEARTBEAT = 0x0A,
     NF_MSG_WAIT = 0x0B,
+    NF_MSG_PULSE_READ_UNIFORM = 0x0C,
     NF_MSG_ERROR = 0xFF
 };
 

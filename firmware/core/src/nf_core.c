@@ -16,6 +16,7 @@
 #define NS_PER_MS 1000000ull
 #define WATCHDOG_NS ((uint64_t)NF_LIMIT_WATCHDOG_TIMEOUT_MS * NS_PER_MS)
 #define PULSE_READ_HEAD 4u
+#define UNIFORM_HEAD 8u /* read bias, then the one width */
 #define DAC_IDLE_NS (10ull * NS_PER_MS) /* a pause this long returns every gate DAC to 0 V */
 
 _Static_assert(NF_CELLS <= 0xFFFFu, "cell index must fit the u16 error index");
@@ -84,6 +85,7 @@ static bool is_cached_type(uint8_t type)
     case NF_MSG_PULSE:
     case NF_MSG_READ:
     case NF_MSG_PULSE_READ:
+    case NF_MSG_PULSE_READ_UNIFORM:
     case NF_MSG_SWEEP:
     case NF_MSG_SAFE:
     case NF_MSG_WAIT:
@@ -183,11 +185,13 @@ static int32_t us_value(uint32_t us)
     return us > (uint32_t)INT32_MAX ? INT32_MAX : (int32_t)us;
 }
 
-/* Decode and check a pulse frame into core.op (amplitudes, widths, longest width). */
-static bool check_pulse_frame(const uint8_t *p, struct refusal *r)
+/* Decode and check a pulse frame into core.op (amplitudes, widths, longest width): the
+ * amplitudes at amps, cell i's width at widths + stride * i (stride 0: one width for all). */
+static bool check_pulse(const uint8_t *amps, const uint8_t *widths, uint8_t stride,
+                        struct refusal *r)
 {
     for (uint16_t i = 0; i < NF_CELLS; i++) {
-        int32_t mv = nf_get_i16(p + 2u * i);
+        int32_t mv = nf_get_i16(amps + 2u * i);
         if (mv > NF_LIMIT_VGS_MAX_ABS_MV || mv < -NF_LIMIT_VGS_MAX_ABS_MV) {
             return refuse(r, NF_ERR_LIMIT, NF_FIELD_AMPLITUDE, i, mv);
         }
@@ -195,7 +199,7 @@ static bool check_pulse_frame(const uint8_t *p, struct refusal *r)
     }
     uint32_t longest = 0;
     for (uint16_t i = 0; i < NF_CELLS; i++) {
-        uint32_t us = nf_get_u32(p + 2u * NF_CELLS + 4u * i);
+        uint32_t us = nf_get_u32(widths + (uint32_t)stride * i);
         if (core.op.amp_mv[i] == 0) {
             us = 0; /* no pulse here: the width means nothing */
         } else if (!width_ok(us)) {
@@ -211,6 +215,11 @@ static bool check_pulse_frame(const uint8_t *p, struct refusal *r)
         return refuse(r, NF_ERR_DUTY, NF_FIELD_DUTY, NF_INDEX_NONE, us_value(longest));
     }
     return true;
+}
+
+static bool check_pulse_frame(const uint8_t *p, struct refusal *r)
+{
+    return check_pulse(p, p + 2u * NF_CELLS, 4u, r);
 }
 
 /* ----- operations ---------------------------------------------------------------------- */
@@ -525,6 +534,8 @@ static int32_t expected_len(uint8_t type)
         return 4;
     case NF_MSG_PULSE_READ:
         return (int32_t)(PULSE_READ_HEAD + 6u * NF_CELLS);
+    case NF_MSG_PULSE_READ_UNIFORM:
+        return (int32_t)(UNIFORM_HEAD + 2u * NF_CELLS);
     case NF_MSG_SWEEP:
         return -2;
     case NF_MSG_WAIT:
@@ -537,7 +548,8 @@ static int32_t expected_len(uint8_t type)
 static bool drives_analog(uint8_t type)
 {
     return type == NF_MSG_SET_VDS || type == NF_MSG_PULSE || type == NF_MSG_READ ||
-           type == NF_MSG_PULSE_READ || type == NF_MSG_SWEEP;
+           type == NF_MSG_PULSE_READ || type == NF_MSG_PULSE_READ_UNIFORM ||
+           type == NF_MSG_SWEEP;
 }
 
 static bool check_sweep(const uint8_t *p, struct refusal *r)
@@ -677,6 +689,14 @@ static void handle(const struct nf_frame *f)
         break;
     case NF_MSG_PULSE_READ:
         if (check_read_bias(p, &r) && check_pulse_frame(p + PULSE_READ_HEAD, &r)) {
+            core.op.read_vds_mv = nf_get_i16(p);
+            core.op.read_vgs_mv = nf_get_i16(p + 2);
+            start_pulse(OP_PULSE_READ, type, seq, crc);
+            return;
+        }
+        break;
+    case NF_MSG_PULSE_READ_UNIFORM:
+        if (check_read_bias(p, &r) && check_pulse(p + UNIFORM_HEAD, p + 4, 0, &r)) {
             core.op.read_vds_mv = nf_get_i16(p);
             core.op.read_vgs_mv = nf_get_i16(p + 2);
             start_pulse(OP_PULSE_READ, type, seq, crc);

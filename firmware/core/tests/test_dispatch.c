@@ -241,6 +241,43 @@ static void test_pulse_read_one_round_trip(void)
     NF_CHECK(!fake_reply(&f));
 }
 
+static void test_pulse_read_uniform(void)
+{
+    fake_boot();
+    uint8_t p[8 + 2 * NF_CELLS] = {0};
+    nf_put_i16(p, 1000);
+    nf_put_i16(p + 2, 0);
+    nf_put_u32(p + 4, 250);
+    nf_put_i16(p + 8 + 2 * 3, -7500);
+    nf_put_i16(p + 8 + 2 * 9, 5000);
+    fake_send(NF_MSG_PULSE_READ_UNIFORM, 11, p, sizeof p);
+    fake_run();
+    struct nf_frame f;
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_PULSE_READ_UNIFORM | NF_REPLY_BIT);
+    NF_CHECK_EQ(f.seq, 11);
+    NF_CHECK_EQ(f.len, 4 + 5 * NF_CELLS);
+    NF_CHECK_EQ(nf_get_u32(f.payload), 1);
+    NF_CHECK_EQ(fake.pulses[fake_channel(3)], 1);
+    NF_CHECK_EQ(fake.pulses[fake_channel(9)], 1);
+    NF_CHECK_EQ(fake.pulses[fake_channel(4)], 0);
+    NF_CHECK_EQ(fake.last_width_ns[fake_channel(3)], 250000);
+    NF_CHECK_EQ(fake.last_width_ns[fake_channel(9)], 250000);
+    /* the one width is checked for the first pulsed cell, like a per-cell width */
+    nf_put_u32(p + 4, 0);
+    fake_send(NF_MSG_PULSE_READ_UNIFORM, 12, p, sizeof p);
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.type, NF_MSG_ERROR);
+    NF_CHECK_EQ(f.payload[0], NF_ERR_LIMIT);
+    NF_CHECK_EQ(f.payload[2], NF_FIELD_WIDTH);
+    NF_CHECK_EQ(nf_get_u16(f.payload + 4), 3);
+    NF_CHECK_EQ(fake.pulses[fake_channel(3)], 1); /* nothing applied */
+    /* the wrong length for the type */
+    fake_send(NF_MSG_PULSE_READ_UNIFORM, 13, p, sizeof p - 2);
+    NF_CHECK(fake_reply(&f));
+    NF_CHECK_EQ(f.payload[0], NF_ERR_BAD_LENGTH);
+}
+
 static void test_sweep(void)
 {
     fake_boot();
@@ -442,6 +479,7 @@ int main(void)
     NF_RUN(test_set_vds_and_read);
     NF_RUN(test_under_and_over_range);
     NF_RUN(test_pulse_read_one_round_trip);
+    NF_RUN(test_pulse_read_uniform);
     NF_RUN(test_sweep);
     NF_RUN(test_compliance_interlock);
     NF_RUN(test_sweep_compliance_trips_the_interlock);
