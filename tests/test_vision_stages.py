@@ -290,6 +290,11 @@ def test_segmentation_and_tracking_find_the_moving_square():
     assert boxes == [(60, 80, 40, 30)]
     assert t.track(flow, [Roi(0, 0, 50, 50)]) == []  # nothing moves in that ROI
     assert not t.segment(flow, [Roi(0, 0, 50, 50)]).any()
+    # Inside an ROI around the square the mask is the full-frame one, outside it is empty.
+    roi = Roi(50, 70, 120, 130)
+    part = t.segment(flow, [roi])
+    assert part.dtype == np.bool_ and np.array_equal(part[roi.slices()], mask[roi.slices()])
+    assert part.sum() == part[roi.slices()].sum() > 0
 
 
 def test_prediction_moves_the_object():
