@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cobs.cobs import decode as cobs_decode
 
 from neuroflow_hil import open_chip
 from neuroflow_hil.backends import mcu
@@ -227,6 +228,36 @@ def test_sweep_outlasting_every_reply_timeout_is_waited_for(em, monkeypatch):
         assert stats.requests == requests + 1
         assert np.all(np.isfinite(reference)) and reference[-1] > 10 * reference[0]
         assert c.status().state == 0  # idle: nothing left running or queued
+
+
+def test_one_width_frames_go_as_the_compact_message_and_apply_the_same(chip, em):
+    """A scalar width (or equal widths on the pulsed cells) is sent as PULSE_READ_UNIFORM; the
+    bridge sees the same pulse as with per-cell widths, and different widths still work."""
+    model = em.bridge.board_model
+    amps = np.zeros(chip.shape)
+    amps[0, 1], amps[2, 3] = -7.5, 5.0
+    sent = []
+    send_raw = chip.channel.send_raw
+    chip.channel.send_raw = lambda data: (sent.append(data), send_raw(data))[1]
+    try:
+        for uniform, width in ((True, 2e-4), (True, np.where(amps != 0, 2e-4, 9.0)),
+                               (False, 2e-4), (True, np.where(amps < 0, 1e-4, 3e-4))):
+            chip.uniform_pulse_read = uniform
+            before = model.pulse_count
+            cur = chip.pulse_and_read(amps, width)
+            assert model.pulse_count == before + 1 and np.all(np.isfinite(cur))
+            applied = model.pulses[-1]
+            np.testing.assert_allclose(applied.amps_v, amps, atol=1e-3)
+            want = np.where(amps != 0, np.broadcast_to(width, amps.shape), 0.0)
+            # (edges are stamped on the host clock: a loaded machine stretches them a little)
+            np.testing.assert_allclose(applied.widths_s, want, rtol=0.05)
+    finally:
+        chip.channel.send_raw = send_raw
+        chip.uniform_pulse_read = True
+    kinds = [codec.decode(cobs_decode(w.strip(b"\x00"))).type for w in sent]
+    assert kinds == [MsgType.PULSE_READ_UNIFORM, MsgType.PULSE_READ_UNIFORM, MsgType.PULSE_READ,
+                     MsgType.PULSE_READ]
+    assert len(sent[0]) < len(sent[2]) / 2 + 1
 
 
 def test_silent_port_is_a_clear_connection_error():

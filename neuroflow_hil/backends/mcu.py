@@ -7,7 +7,8 @@ URLs (pyserial's, so anything `serial.serial_for_url` opens works):
     rfc2217://host:port          a networked serial server
 
 Options: `board` (board name or file; default the board the firmware names), `timeout`
-(seconds per try, default 0.05), `retries` (re-sends of one request, default 5), `heartbeat`
+(seconds of the first try, default 0.05, plus the operation's own time; each silent re-send
+waits twice as long, up to 16x), `retries` (re-sends of one request, default 5), `heartbeat`
 (1/0, keep the firmware watchdog fed while idle, default 1), `baud` (default 921600),
 `faults` (test the link's recovery: `corrupt=0.01,drop=0.001,duplicate=0,delay=0,seed=3`
 injects seeded byte faults both ways, see `protocol/faults.py`).
@@ -329,14 +330,15 @@ class McuChip(Chip):
             mv = np.rint(amps * 1e3).astype("<i2")
             if widths is self._last_widths:  # a scalar width, as the base class keeps it
                 us: int | None = int(np.rint(self._last_width * 1e6))
+                longest = min(self._last_width, self.limits.pulse_width_max_s)
             else:
                 us = codec.uniform_width_us(mv, np.rint(widths * 1e6).astype(np.int64))
+                longest = self._longest(widths)
             if us is not None:
                 payload = codec.pulse_read_uniform(codec.mv(vds_v), codec.mv(vgs_v), us, mv)
                 try:
                     reply = self._pulse_request(
-                        MsgType.PULSE_READ_UNIFORM, payload, self._longest(widths),
-                        self._readout_len,
+                        MsgType.PULSE_READ_UNIFORM, payload, longest, self._readout_len
                     )
                 except ProtocolMismatchError as exc:
                     if exc.reply.code != ErrorCode.UNKNOWN_TYPE:

@@ -247,10 +247,12 @@ class AnalogBoard:
             self._sync(t_ns)
             writes = bool(data) and data[0] != LTC_NOOP and not data[0] & LTC_READ
             if dev == DEV_GATE_DAC:
-                closed = [ch for ch in range(self.n) if self._since[ch] is not None]
                 out = self.gate_dac.frame(data)
                 if writes:
                     self._currents = None
+                if self._group_start is None:  # every gate is off (the usual DAC write)
+                    return out
+                closed = [ch for ch in range(self.n) if self._since[ch] is not None]
                 # A new voltage on a gate that is on ends that part of the pulse (the old
                 # voltage was recorded at the edge); writes to gates that are off do not.
                 if any(self.gate_dac.volts(ch) != self._amp_v[ch] for ch in closed):

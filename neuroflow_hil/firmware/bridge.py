@@ -32,65 +32,10 @@ from neuroflow_hil.physics.fgt import FloatingGateArray
 
 log = logging.getLogger(__name__)
 
-OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP, OP_SYNC = range(7)
+(OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP, OP_SYNC,
+ OP_SPI_READ) = range(8)
 MAGIC = b"NFAB"
-VERSION = 3
-
-
-class _Reader:
-    """Buffered reads from the firmware (one recv() serves many small frames) and answers
-    gathered until the next read would wait (a batch of reads gets one send())."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self.buf = bytearray()
-        self.pos = 0
-        self.out = bytearray()
-
-    def reply(self, tag: int, data: bytes) -> None:
-        self.out += bytes((tag, len(data)))
-        self.out += data
-
-    def _fill(self) -> bool:
-        if self.out:
-            self.sock.sendall(self.out)
-            self.out.clear()
-        if self.pos:
-            del self.buf[: self.pos]
-            self.pos = 0
-        chunk = self.sock.recv(65536)
-        if not chunk:
-            return False
-        self.buf += chunk
-        return True
-
-    def byte(self) -> int | None:
-        while self.pos >= len(self.buf):
-            if not self._fill():
-                return None
-        self.pos += 1
-        return self.buf[self.pos - 1]
-
-    def take(self, n: int) -> bytes | None:
-        while len(self.buf) - self.pos < n:
-            if not self._fill():
-                return None
-        out = bytes(self.buf[self.pos : self.pos + n])
-        self.pos += n
-        return out
-
-    def varint(self) -> int | None:
-        value = shift = 0
-        while True:
-            b = self.byte()
-            if b is None:
-                return None
-            value |= (b & 0x7F) << shift
-            if not b & 0x80:
-                return value
-            shift += 7
-            if shift > 63:
-                raise BridgeProtocolError("time delta varint longer than 64 bits")
+VERSION = 4
 
 
 class BridgeServer:
@@ -159,52 +104,97 @@ class BridgeServer:
                 self._conn = None
 
     def serve_connection(self, conn: socket.socket) -> None:
-        """Answer frames until the firmware hangs up."""
-        board = self.board_model
-        rd = _Reader(conn)
+        """Answer frames until the firmware hangs up.
+
+        The per-frame path is kept lean (a pulse-and-read is some twenty frames): every frame
+        already received is parsed from one buffer with local variables, and the answers to a
+        batch of reads go out in one send just before the next receive."""
+        board = self.board_model  # its handlers are looked up per frame: tests may wrap them
+        buf = b""
+        out = bytearray()
+        pos = 0
         t_ns = 0
         while True:
-            head = rd.take(2)
-            if head is None:
-                return
-            dt = rd.varint()
-            if dt is None:
-                return
-            tag, n = head
-            op, dev = tag >> 4, tag & 0x0F
-            payload = rd.take(n) if n else b""
-            if payload is None:
-                return
-            t_ns += dt
-            if op == OP_SPI_WRITE:
-                board.spi(dev, payload, t_ns)
-            elif op == OP_SPI_XFER:
-                rd.reply(tag, board.spi(dev, payload, t_ns))
-            elif op == OP_GPIO_SET:
-                if n != 1:
-                    raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
-                board.gpio_set(dev, payload[0], t_ns)
-            elif op == OP_GPIO_GET:
-                rd.reply(tag, bytes((board.gpio_get(dev, t_ns),)))
-            elif op == OP_SKIP:
-                if n != 8:
-                    raise BridgeProtocolError("SKIP payload must be 8 bytes")
-                board.skip(struct.unpack("<Q", payload)[0], t_ns)
-            elif op in (OP_HELLO, OP_SYNC):
-                if payload[:4] != MAGIC:
-                    raise BridgeProtocolError(f"HELLO without magic: {payload!r}")
-                version = int.from_bytes(payload[4:6], "little")
-                if version != VERSION:
-                    raise BridgeProtocolError(
-                        f"firmware speaks bridge version {version}, this bridge {VERSION}"
-                    )
-                if op == OP_HELLO:
-                    board.hello(t_ns)
+            # a frame: tag, len, varint dt (1..10 bytes), payload
+            end = len(buf)
+            if end - pos >= 3:
+                n = buf[pos + 1]
+                b = buf[pos + 2]
+                if b < 0x80:  # the usual one-byte time step
+                    start = pos + 3
+                    dt = b
                 else:
-                    self.resyncs += 1  # the firmware lost step; its answer marks the place
-                rd.reply(tag, MAGIC + struct.pack("<HB", VERSION, board.n))
+                    dt, shift, start = 0, 0, pos + 2
+                    while start < end:
+                        b = buf[start]
+                        start += 1
+                        dt |= (b & 0x7F) << shift
+                        if not b & 0x80:
+                            break
+                        shift += 7
+                        if shift > 63:
+                            raise BridgeProtocolError("time delta varint longer than 64 bits")
+                    else:
+                        start = -1  # the varint goes on in the next chunk
+                if start >= 0 and start + n <= end:
+                    tag = buf[pos]
+                    payload = buf[start : start + n]
+                    pos = start + n
+                    t_ns += dt
+                    op = tag >> 4
+                    if op == OP_SPI_WRITE:
+                        board.spi(tag & 0x0F, payload, t_ns)
+                    elif op == OP_SPI_XFER:
+                        miso = board.spi(tag & 0x0F, payload, t_ns)
+                        out += bytes((tag, len(miso)))
+                        out += miso
+                    elif op == OP_GPIO_SET:
+                        if n != 1:
+                            raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
+                        board.gpio_set(tag & 0x0F, payload[0], t_ns)
+                    else:
+                        self._rare(op, tag, payload, t_ns, out)
+                    continue
+            # not a whole frame left: answer what was asked, then wait for more
+            if out:
+                conn.sendall(out)
+                out.clear()
+            chunk = conn.recv(65536)
+            if not chunk:
+                return
+            buf = buf[pos:] + chunk
+            pos = 0
+
+    def _rare(self, op: int, tag: int, payload: bytes, t_ns: int, out: bytearray) -> None:
+        board = self.board_model
+        n = len(payload)
+        if op == OP_GPIO_GET:
+            out += bytes((tag, 1, board.gpio_get(tag & 0x0F, t_ns)))
+        elif op == OP_SPI_READ:
+            if n != 1:
+                raise BridgeProtocolError("SPI_READ payload must be 1 byte (the length)")
+            miso = board.spi(tag & 0x0F, bytes(payload[0]), t_ns)
+            out += bytes((tag, len(miso)))
+            out += miso
+        elif op == OP_SKIP:
+            if n != 8:
+                raise BridgeProtocolError("SKIP payload must be 8 bytes")
+            board.skip(struct.unpack("<Q", payload)[0], t_ns)
+        elif op in (OP_HELLO, OP_SYNC):
+            if payload[:4] != MAGIC:
+                raise BridgeProtocolError(f"HELLO without magic: {payload!r}")
+            version = int.from_bytes(payload[4:6], "little")
+            if version != VERSION:
+                raise BridgeProtocolError(
+                    f"firmware speaks bridge version {version}, this bridge {VERSION}"
+                )
+            if op == OP_HELLO:
+                board.hello(t_ns)
             else:
-                raise BridgeProtocolError(f"unknown bridge op {op}")
+                self.resyncs += 1  # the firmware lost step; its answer marks the place
+            out += bytes((tag, 7)) + MAGIC + struct.pack("<HB", VERSION, board.n)
+        else:
+            raise BridgeProtocolError(f"unknown bridge op {op}")
 
 
 @click.command()

@@ -23,10 +23,9 @@ static void put_le(uint8_t *p, uint64_t v, int n)
     }
 }
 
-static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n)
+static void emit(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n, uint64_t now)
 {
     uint8_t head[2 + 10];
-    uint64_t now = nf_bridge_port_time_ns();
     uint64_t dt = now > last_t_ns ? now - last_t_ns : 0; /* never backwards */
     last_t_ns += dt;
     uint16_t k = 0;
@@ -41,6 +40,11 @@ static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t 
     if (n) {
         nf_bridge_port_write(payload, n);
     }
+}
+
+static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n)
+{
+    emit(op, dev, payload, n, nf_bridge_port_time_ns());
 }
 
 static void fail(uint8_t *rx, uint8_t n, uint8_t fill)
@@ -160,14 +164,16 @@ int nf_gpio_get(uint8_t line)
 
 void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
 {
-    static const uint8_t zeros[NF_BRIDGE_MAX_PAYLOAD];
     before_read();
     for (uint8_t i = 0; i < count; i++) {
         const struct nf_bus_op *op = &ops[i];
         if (op->kind == NF_BUS_GPIO_GET) {
             send_frame(NF_BRIDGE_OP_GPIO_GET, op->dev, 0, 0);
+        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD && op->tx == 0) {
+            uint8_t len = (uint8_t)op->n; /* MOSI all zeros (an ADC readout): say only how many */
+            send_frame(NF_BRIDGE_OP_SPI_READ, op->dev, &len, 1);
         } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
-            send_frame(NF_BRIDGE_OP_SPI_XFER, op->dev, op->tx ? op->tx : zeros, (uint8_t)op->n);
+            send_frame(NF_BRIDGE_OP_SPI_XFER, op->dev, op->tx, (uint8_t)op->n);
         }
     }
     for (uint8_t i = 0; i < count; i++) {
@@ -177,7 +183,8 @@ void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
             recv_reply(NF_BRIDGE_OP_GPIO_GET, op->dev, &v, 1, 1);
             op->rx[0] = v != 0;
         } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
-            recv_reply(NF_BRIDGE_OP_SPI_XFER, op->dev, op->rx, (uint8_t)op->n, 0);
+            recv_reply(op->tx ? NF_BRIDGE_OP_SPI_XFER : NF_BRIDGE_OP_SPI_READ, op->dev, op->rx,
+                       (uint8_t)op->n, 0);
         } else {
             bridge_errors++;
             for (uint16_t k = 0; k < op->n; k++) {
