@@ -225,7 +225,10 @@ class AnalogBoard:
     def _set_switches(self, word: int, t_ns: int) -> None:
         if word == self.switch_word:
             return
+        changed = word ^ self.switch_word
         for ch in range(self.n):
+            if not changed >> ch & 1:
+                continue
             was, now = self.switch_word >> ch & 1, word >> ch & 1
             if now and not was:
                 if self._group_start is None:
@@ -320,7 +323,7 @@ class AnalogBoard:
     def _adc_read(self, index: int, nbytes: int) -> bytes:
         per = self.hw.adc.channels_per_device
         codes = self._adc_codes[index * per : (index + 1) * per]
-        raw = b"".join(int(c & 0xFFFF).to_bytes(2, "big") for c in codes)
+        raw = codes.astype(">i2").tobytes()  # the codes are clipped to the i16 range
         return (raw + bytes(max(0, nbytes - len(raw))))[:nbytes]
 
     def currents(self) -> NDArray[np.float64] | None:
