@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import re
-import socket
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
@@ -22,7 +21,7 @@ import pyvisa
 import pyvisa.errors
 
 from neuroflow_hil.driver.boards import Limits
-from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, LimitError
+from neuroflow_hil.driver.errors import ChipError, LimitError
 from neuroflow_hil.instruments.b1500 import commands as cmd
 from neuroflow_hil.instruments.b1500 import data as flex_data
 from neuroflow_hil.instruments.b1500.limits import (
@@ -31,6 +30,7 @@ from neuroflow_hil.instruments.b1500.limits import (
     check_pulse_width,
     module_limits,
 )
+from neuroflow_hil.instruments.visa_io import open_instrument, visa_call
 
 SIM_YAML = Path(__file__).with_name("sim.yaml")
 PA_MAX_S = 655.35
@@ -118,19 +118,6 @@ def parse_modules(unt: str) -> dict[int, str]:
     return out
 
 
-def _tcp_no_delay(res: pyvisa.resources.Resource) -> None:
-    """Commands are tiny and each is followed by ERRX?: Nagle would hold each one ~40 ms."""
-    try:
-        res.set_visa_attribute(pyvisa.constants.ResourceAttribute.tcpip_nodelay, True)
-        return
-    except Exception:  # noqa: BLE001 - pyvisa-py 0.8 registers no setter for this attribute
-        pass
-    sessions = getattr(res.visalib, "sessions", {})
-    sock = getattr(sessions.get(res.session), "interface", None)
-    if isinstance(sock, socket.socket):
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-
 def _finite(value: float, what: str) -> float:
     v = float(value)
     if not math.isfinite(v):
@@ -167,39 +154,14 @@ class B1500:
         guard: Guard | None = None,
     ) -> B1500:
         """Connect; `visa_library` is `@py` (pyvisa-py), `@sim` (the bundled YAML) or a path."""
-        lib = f"{SIM_YAML}@sim" if visa_library == "@sim" else visa_library
-        try:
-            rm = pyvisa.ResourceManager(lib)
-            res = rm.open_resource(
-                resource_name,
-                read_termination="\r\n",
-                write_termination="\r\n",
-                timeout=int(timeout_s * 1000),
-            )
-        except (pyvisa.errors.Error, OSError, ValueError) as exc:
-            raise ChipConnectionError(
-                f"cannot open VISA resource {resource_name!r} ({lib}): {exc}"
-            ) from None
-        try:
-            if "::SOCKET" in resource_name.upper():
-                _tcp_no_delay(res)
-            return cls(res, guard)  # type: ignore[arg-type]
-        except BaseException:
-            res.close()
-            raise
+        return open_instrument(
+            resource_name, visa_library, SIM_YAML, "\r\n", timeout_s, "VISA resource",
+            lambda res: cls(res, guard),  # type: ignore[arg-type]
+        )
 
     # ----- transport --------------------------------------------------------------------
     def _io(self, fn, *args):  # noqa: ANN001, ANN202 - thin wrapper
-        try:
-            return fn(*args)
-        except pyvisa.errors.VisaIOError as exc:
-            raise ChipConnectionError(
-                f"B1500 at {self.resource.resource_name} did not answer: {exc.description}"
-            ) from None
-        except (OSError, EOFError) as exc:
-            raise ChipConnectionError(
-                f"B1500 at {self.resource.resource_name}: connection failed: {exc}"
-            ) from None
+        return visa_call("B1500", self.resource.resource_name, fn, *args)
 
     def check_errors(self, after: str = "") -> None:
         reply = self._io(self.resource.query, cmd.error_query()).strip()

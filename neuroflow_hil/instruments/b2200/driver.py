@@ -11,9 +11,10 @@ from collections.abc import Sequence
 import pyvisa
 import pyvisa.errors
 
-from neuroflow_hil.driver.errors import ChipConnectionError, LimitError
-from neuroflow_hil.instruments.b1500.driver import SIM_YAML, InstrumentError, _tcp_no_delay
+from neuroflow_hil.driver.errors import LimitError
+from neuroflow_hil.instruments.b1500.driver import SIM_YAML, InstrumentError
 from neuroflow_hil.instruments.b2200.wiring import ArrayWiring
+from neuroflow_hil.instruments.visa_io import open_instrument, visa_call
 
 CARD = 0  # auto-config mode: all installed cards act as one
 
@@ -39,33 +40,13 @@ class SwitchMatrix:
     @classmethod
     def open(cls, resource_name: str, visa_library: str, wiring: ArrayWiring,
              timeout_s: float = 10.0) -> SwitchMatrix:
-        lib = f"{SIM_YAML}@sim" if visa_library == "@sim" else visa_library
-        try:
-            res = pyvisa.ResourceManager(lib).open_resource(
-                resource_name, read_termination="\n", write_termination="\n",
-                timeout=int(timeout_s * 1000))
-        except (pyvisa.errors.Error, OSError, ValueError) as exc:
-            raise ChipConnectionError(
-                f"cannot open switch matrix {resource_name!r} ({lib}): {exc}") from None
-        try:
-            if "::SOCKET" in resource_name.upper():
-                _tcp_no_delay(res)
-            return cls(res, wiring)  # type: ignore[arg-type]
-        except BaseException:
-            res.close()
-            raise
+        return open_instrument(
+            resource_name, visa_library, SIM_YAML, "\n", timeout_s, "switch matrix",
+            lambda res: cls(res, wiring),  # type: ignore[arg-type]
+        )
 
     def _io(self, fn, *args):  # noqa: ANN001, ANN202 - thin wrapper
-        try:
-            return fn(*args)
-        except pyvisa.errors.VisaIOError as exc:
-            raise ChipConnectionError(
-                f"switch matrix at {self.resource.resource_name} did not answer: "
-                f"{exc.description}") from None
-        except (OSError, EOFError) as exc:
-            raise ChipConnectionError(
-                f"switch matrix at {self.resource.resource_name}: connection failed: {exc}"
-            ) from None
+        return visa_call("switch matrix", self.resource.resource_name, fn, *args)
 
     def write(self, command: str) -> None:
         self._io(self.resource.write, command)
