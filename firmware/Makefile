@@ -66,7 +66,7 @@ test: vectors-check $(TEST_BINS) test-16x16
 	if [ $$fail -ne 0 ]; then echo "$$fail test program(s) failed"; exit 1; fi
 
 # The board-independent tests again on a 16x16 array (core/tests/big/board.h).
-BIG_TESTS := codec retry watchdog
+BIG_TESTS := codec retry watchdog pipeline
 BIG_BINS  := $(patsubst %,$(BUILD)/tests-16x16/test_%,$(BIG_TESTS))
 $(BUILD)/tests-16x16/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h) $(TEST_DIR)/big/board.h
 	@mkdir -p $(dir $@)

@@ -10,6 +10,14 @@
 #define NF_FRAME_OVERHEAD (NF_HEADER_SIZE + NF_CRC_SIZE)
 #define NF_SEQ_UNKNOWN 0xFFFFu
 #define NF_REPLY_BIT 0x80u
+/* Revision e: a pulse request with this bit set in its type is the next frame of a pipelined
+ * stream, applied only right after the request whose seq is one less (PROTOCOL.md 3a). */
+#define NF_STREAM_BIT 0x40u
+/* Requests a host may have outstanding at once (announced in HELLO); the retry cache keeps
+ * this many replies. */
+#define NF_PIPELINE_WINDOW 8u
+/* HELLO capability bit of the core itself (the port's bits come from hal_capabilities()). */
+#define NF_CAP_PIPELINE 0x02u
 
 enum nf_msg_type {
     NF_MSG_HELLO = 0x01,
@@ -41,7 +49,8 @@ enum nf_error_code {
     NF_ERR_DUTY = 0x0A,
     NF_ERR_ABORTED = 0x0B,
     NF_ERR_BAD_ARG = 0x0C,
-    NF_ERR_HARDWARE = 0x0D
+    NF_ERR_HARDWARE = 0x0D,
+    NF_ERR_ORDER = 0x0E
 };
 
 enum nf_error_field {

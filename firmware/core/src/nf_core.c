@@ -26,10 +26,22 @@ _Static_assert(SMALL_WIRE >= NF_COBS_MAX_ENCODED(NF_FRAME_OVERHEAD + 80u) + 1u,
 
 enum op_kind { OP_NONE, OP_PULSE, OP_PULSE_READ, OP_SWEEP };
 
-struct cache_key {
+/* One retry-cache entry: the request's (seq, crc) and the exact reply sent for it. */
+struct cache_entry {
     bool valid;
     uint16_t seq;
     uint32_t crc;
+    size_t len;
+    uint8_t wire[NF_MAX_WIRE];
+};
+
+/* The largest request a stream may carry (PULSE_READ); queued while an operation runs. */
+#define QUEUE_FRAME (NF_FRAME_OVERHEAD + PULSE_READ_HEAD + 6u * NF_CELLS)
+#define QUEUE_DEPTH (NF_PIPELINE_WINDOW - 1u)
+
+struct queued {
+    uint16_t len;
+    uint8_t frame[QUEUE_FRAME];
 };
 
 struct op {
@@ -61,10 +73,17 @@ static struct {
     uint8_t rx_buf[NF_MAX_WIRE];
     uint8_t decoded[NF_MAX_FRAME];
     uint8_t tx_frame[NF_MAX_FRAME];
-    uint8_t cache_wire[NF_MAX_WIRE];
-    size_t cache_len;
-    struct cache_key cache;
+    struct cache_entry cache[NF_PIPELINE_WINDOW];
+    unsigned cache_next; /* ring: the slot the next cached reply overwrites (the oldest) */
+    uint8_t tx_wire[NF_MAX_WIRE];
     uint8_t small_wire[SMALL_WIRE];
+    /* The last request accepted (passed every check and ran): a stream frame needs its seq
+     * to be one less than its own. */
+    bool accepted_valid;
+    uint16_t accepted_seq;
+    struct queued queue[QUEUE_DEPTH];
+    unsigned queue_head;
+    unsigned queue_count;
     struct op op;
     struct nf_core_status st;
     bool interlock;
@@ -96,26 +115,25 @@ static bool is_cached_type(uint8_t type)
     }
 }
 
-/* Finish the reply in tx_frame and send it; a cached request's reply becomes the cache. */
+/* Finish the reply in tx_frame and send it; a cached request's reply takes the oldest slot
+ * of the retry cache. */
 static void send_reply(uint8_t type, uint16_t seq, uint16_t len, bool cache_it, uint32_t req_crc)
 {
     if (cache_it) {
-        size_t n = nf_frame_finish(core.tx_frame, type, seq, len, core.cache_wire,
-                                   sizeof core.cache_wire);
-        core.cache_len = n;
-        core.cache.valid = n > 0;
-        core.cache.seq = seq;
-        core.cache.crc = req_crc;
+        struct cache_entry *e = &core.cache[core.cache_next];
+        core.cache_next = (core.cache_next + 1u) % NF_PIPELINE_WINDOW;
+        size_t n = nf_frame_finish(core.tx_frame, type, seq, len, e->wire, sizeof e->wire);
+        e->len = n;
+        e->valid = n > 0;
+        e->seq = seq;
+        e->crc = req_crc;
         if (n) {
-            hal_uart_write(core.cache_wire, n);
+            hal_uart_write(e->wire, n);
         }
         return;
     }
-    uint8_t *wire = len <= 80u ? core.small_wire : core.cache_wire;
-    size_t cap = len <= 80u ? sizeof core.small_wire : sizeof core.cache_wire;
-    if (wire == core.cache_wire) {
-        core.cache.valid = false; /* a large uncached reply reuses the cache buffer */
-    }
+    uint8_t *wire = len <= 80u ? core.small_wire : core.tx_wire;
+    size_t cap = len <= 80u ? sizeof core.small_wire : sizeof core.tx_wire;
     size_t n = nf_frame_finish(core.tx_frame, type, seq, len, wire, cap);
     if (n) {
         hal_uart_write(wire, n);
@@ -134,6 +152,58 @@ static void send_error(uint8_t code, uint8_t req_type, uint16_t seq, uint8_t fie
     nf_put_i32(p + 6, value);
     core.st.last_error = code;
     send_reply(NF_MSG_ERROR, seq, NF_ERROR_PAYLOAD_SIZE, cache_it, req_crc);
+}
+
+static const struct cache_entry *cache_find(uint16_t seq, uint32_t crc)
+{
+    for (unsigned i = 0; i < NF_PIPELINE_WINDOW; i++) {
+        const struct cache_entry *e = &core.cache[i];
+        if (e->valid && e->seq == seq && e->crc == crc) {
+            return e;
+        }
+    }
+    return NULL;
+}
+
+static void cache_clear(void)
+{
+    for (unsigned i = 0; i < NF_PIPELINE_WINDOW; i++) {
+        core.cache[i].valid = false;
+    }
+}
+
+/* ----- pipelined streams (PROTOCOL.md section 3a) ---------------------------------------- */
+static uint16_t seq_before(uint16_t seq)
+{
+    return seq == 0 ? (uint16_t)(NF_SEQ_UNKNOWN - 1u) : (uint16_t)(seq - 1u);
+}
+
+static void accept(uint16_t seq)
+{
+    core.accepted_valid = true;
+    core.accepted_seq = seq;
+}
+
+/* SAFE, the watchdog and HELLO end every stream: queued frames are dropped unanswered and the
+ * next stream frame, having no accepted predecessor, gets ORDER. */
+static void end_streams(void)
+{
+    core.accepted_valid = false;
+    core.queue_count = 0;
+    core.queue_head = 0;
+}
+
+static bool enqueue(const struct nf_frame *f)
+{
+    uint16_t n = (uint16_t)(NF_FRAME_OVERHEAD + f->len);
+    if (core.queue_count >= QUEUE_DEPTH || n > QUEUE_FRAME) {
+        return false;
+    }
+    struct queued *q = &core.queue[(core.queue_head + core.queue_count) % QUEUE_DEPTH];
+    memcpy(q->frame, f->payload - NF_HEADER_SIZE, n);
+    q->len = n;
+    core.queue_count++;
+    return true;
 }
 
 /* ----- request validation -------------------------------------------------------------- */
@@ -344,6 +414,7 @@ static void pulse_advance(void)
 
 static void start_pulse(enum op_kind kind, uint8_t type, uint16_t seq, uint32_t crc)
 {
+    accept(seq);
     core.op.kind = kind;
     core.op.req_type = type;
     core.op.seq = seq;
@@ -426,6 +497,7 @@ static void abort_op(void)
         finish_op();
         send_error(NF_ERR_ABORTED, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, 0, true, crc);
     }
+    end_streams();
     nf_analog_safe();
 }
 
@@ -447,9 +519,10 @@ static uint16_t put_hello(void)
     p[0] = NF_PROTOCOL_VERSION;
     p[1] = NF_BOARD_ROWS;
     p[2] = NF_BOARD_COLS;
-    p[3] = hal_capabilities();
+    p[3] = (uint8_t)(hal_capabilities() | NF_CAP_PIPELINE);
     nf_put_u16(p + 4, (uint16_t)NF_MAX_PAYLOAD);
-    nf_put_u16(p + 6, 0);
+    p[6] = NF_PIPELINE_WINDOW;
+    p[7] = 0;
     nf_put_u32(p + 8, (uint32_t)NF_BOARD_SERIAL);
     uint8_t *q = p + 12;
     put_string(&q, NF_FW_VERSION);
@@ -586,13 +659,22 @@ static bool check_sweep(const uint8_t *p, struct refusal *r)
     return true;
 }
 
+static bool streamable(uint8_t base)
+{
+    return base == NF_MSG_PULSE || base == NF_MSG_PULSE_READ || base == NF_MSG_PULSE_READ_UNIFORM;
+}
+
 static void handle(const struct nf_frame *f)
 {
+    /* `type` is what the frame says (replies echo it, stream bit included); `base` is the
+     * message it carries. */
     const uint8_t type = f->type;
+    const bool stream = (type & NF_STREAM_BIT) != 0 && streamable((uint8_t)(type & ~NF_STREAM_BIT));
+    const uint8_t base = stream ? (uint8_t)(type & ~NF_STREAM_BIT) : type;
     const uint16_t seq = f->seq;
     const uint32_t crc = f->crc;
     const uint8_t *p = f->payload;
-    int32_t need = expected_len(type);
+    int32_t need = expected_len(base);
 
     if (need == -1) {
         send_error(NF_ERR_UNKNOWN_TYPE, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, type, false, 0);
@@ -604,7 +686,7 @@ static void handle(const struct nf_frame *f)
         send_error(NF_ERR_BAD_LENGTH, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, f->len, false, 0);
         return;
     }
-    bool cached = is_cached_type(type);
+    bool cached = is_cached_type(base);
     if (core.op.kind != OP_NONE) {
         if (seq == core.op.seq && crc == core.op.crc) {
             /* A retry of the running request: say BUSY (not cached) so the host knows the
@@ -626,25 +708,38 @@ static void handle(const struct nf_frame *f)
             send_reply(NF_MSG_HEARTBEAT | NF_REPLY_BIT, seq, put_heartbeat(), false, 0);
             return;
         }
+        if (stream && enqueue(f)) {
+            return; /* handled, in arrival order, once the running operation has ended */
+        }
         send_error(NF_ERR_BUSY, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, 0, false, 0);
         return;
     }
-    if (cached && core.cache.valid && core.cache.seq == seq && core.cache.crc == crc) {
+    const struct cache_entry *hit = cached ? cache_find(seq, crc) : NULL;
+    if (hit) {
         core.st.retries_served++;
-        hal_uart_write(core.cache_wire, core.cache_len);
+        hal_uart_write(hit->wire, hit->len);
         return;
     }
-    if (core.interlock && drives_analog(type)) {
+    if (stream && !(core.accepted_valid && core.accepted_seq == seq_before(seq))) {
+        /* Its predecessor never ran (lost on the way, or refused): running this one now
+         * would apply the stream out of order. Not cached, nothing applied. */
+        int32_t last = core.accepted_valid ? core.accepted_seq : -1;
+        send_error(NF_ERR_ORDER, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, last, false, 0);
+        return;
+    }
+    if (core.interlock && drives_analog(base)) {
         send_error(NF_ERR_INTERLOCK, type, seq, NF_FIELD_NONE, NF_INDEX_NONE, 0, true, crc);
         return;
     }
     struct refusal r = {0, 0, NF_INDEX_NONE, 0};
-    switch (type) {
+    switch (base) {
     case NF_MSG_HELLO:
-        core.cache.valid = false; /* a new session is never a retry of an old one */
+        cache_clear(); /* a new session is never a retry of an old one */
+        end_streams();
         send_reply(NF_MSG_HELLO | NF_REPLY_BIT, seq, put_hello(), false, 0);
         return;
     case NF_MSG_INFO:
+        accept(seq);
         send_reply(NF_MSG_INFO | NF_REPLY_BIT, seq, put_info(), true, crc);
         return;
     case NF_MSG_STATUS:
@@ -661,6 +756,7 @@ static void handle(const struct nf_frame *f)
     case NF_MSG_WAIT: {
         uint64_t us = nf_get_u64(p);
         uint64_t ns = us > UINT64_MAX / NS_PER_US ? UINT64_MAX : us * NS_PER_US;
+        accept(seq);
         nf_analog_gates_off();
         hal_idle_ns(ns);
         feed_watchdog(); /* virtual time may have jumped past the deadline */
@@ -670,6 +766,7 @@ static void handle(const struct nf_frame *f)
     case NF_MSG_SET_VDS: {
         int32_t mv = nf_get_i16(p);
         if (check_vds(mv, &r) && nf_analog_set_bias(mv)) {
+            accept(seq);
             send_reply(NF_MSG_SET_VDS | NF_REPLY_BIT, seq, 0, true, crc);
             return;
         }
@@ -677,6 +774,7 @@ static void handle(const struct nf_frame *f)
     }
     case NF_MSG_READ:
         if (check_read_bias(p, &r)) {
+            accept(seq);
             read_and_reply(type, seq, crc, nf_get_i16(p), nf_get_i16(p + 2));
             return;
         }
@@ -709,6 +807,7 @@ static void handle(const struct nf_frame *f)
                 refuse(&r, NF_ERR_LIMIT, NF_FIELD_VDS, NF_INDEX_NONE, core.op.read_vds_mv);
                 break;
             }
+            accept(seq);
             core.op.kind = OP_SWEEP;
             core.op.req_type = type;
             core.op.seq = seq;
@@ -724,6 +823,22 @@ static void handle(const struct nf_frame *f)
         break;
     }
     send_error(r.code, type, seq, r.field, r.index, r.value, cached, crc);
+}
+
+/* Stream frames that arrived during an operation, in arrival order, once it has ended (each
+ * may start the next operation, which stops the loop until that one ends). */
+static void run_queue(void)
+{
+    while (core.op.kind == OP_NONE && core.queue_count > 0) {
+        struct queued *q = &core.queue[core.queue_head];
+        core.queue_head = (core.queue_head + 1u) % QUEUE_DEPTH;
+        core.queue_count--;
+        struct nf_frame f;
+        int32_t value = 0;
+        if (nf_frame_parse(q->frame, q->len, &f, &value) == NF_ERR_NONE) {
+            handle(&f); /* checked on arrival; parsed again only to point into the copy */
+        }
+    }
 }
 
 /* ----- frame intake -------------------------------------------------------------------- */
@@ -794,6 +909,7 @@ void nf_core_timer_expired(void)
     } else {
         pulse_advance();
     }
+    run_queue();
 }
 
 void nf_core_poll(void)
@@ -836,6 +952,7 @@ void nf_core_get_status(struct nf_core_status *out)
 
 void nf_core_safe(void)
 {
+    end_streams();
     if (core.op.kind != OP_NONE) {
         core.op.kind = OP_NONE;
         core.st.state = NF_STATE_IDLE;

@@ -120,8 +120,9 @@ static void test_hello_info(void)
     NF_CHECK_EQ(f.payload[0], 1);
     NF_CHECK_EQ(f.payload[1], NF_BOARD_ROWS);
     NF_CHECK_EQ(f.payload[2], NF_BOARD_COLS);
-    NF_CHECK_EQ(f.payload[3], NF_CAP_VIRTUAL_TIME);
+    NF_CHECK_EQ(f.payload[3], NF_CAP_VIRTUAL_TIME | NF_CAP_PIPELINE);
     NF_CHECK_EQ(nf_get_u16(f.payload + 4), NF_MAX_PAYLOAD);
+    NF_CHECK_EQ(f.payload[6], NF_PIPELINE_WINDOW);
     uint8_t fw_len = f.payload[12];
     NF_CHECK(fw_len == strlen(NF_FW_VERSION) && !memcmp(f.payload + 13, NF_FW_VERSION, fw_len));
     uint8_t board_len = f.payload[13 + fw_len];
