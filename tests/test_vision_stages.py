@@ -241,6 +241,35 @@ def test_dis_crops_on_a_shared_instance_equal_fresh_instances(vehicle_pair, pres
     assert eng.last_processed_px == f0.image.size
 
 
+def test_roi_fields_are_reused_only_when_released_and_stay_zero_outside(vehicle_pair):
+    """The assembled field comes from a pool: a field someone still holds (or a slice of it)
+    is never overwritten, a released one is reused with only the stale rectangles zeroed."""
+    f0, f1 = vehicle_pair
+    eng = make_engine("farneback")
+    a, b = Roi(300, 300, 600, 600), Roi(100, 50, 400, 350)
+    first = eng.calc_rois(f0.image, f1.image, [a])
+    kept = first.copy()
+    part = first[a.slices()]  # a view keeps the field alive too
+    del first
+    second = eng.calc_rois(f0.image, f1.image, [b])
+    assert not np.shares_memory(second, part)
+    np.testing.assert_array_equal(part, kept[a.slices()])
+    del part, second
+    third = eng.calc_rois(f0.image, f1.image, [b])  # one of the two released fields again
+    reused = eng._fields._fields  # noqa: SLF001 - the pool's own fields
+    assert any(np.shares_memory(third, f) for f in reused) and len(reused) == 2
+    outside = np.ones(f0.shape, bool)
+    outside[b.slices()] = False
+    assert not third[outside].any()  # a's old flow was zeroed where b does not cover it
+    # Farneback writes straight into the field from in-place crops: the same numbers as
+    # contiguous copies.
+    ys, xs = b.slices()
+    want = cv2.calcOpticalFlowFarneback(np.ascontiguousarray(f0.image[ys, xs]),
+                                        np.ascontiguousarray(f1.image[ys, xs]), None,
+                                        *eng.args)
+    np.testing.assert_array_equal(third[ys, xs], want)
+
+
 def test_farneback_min_side_keeps_the_frame_pyramid():
     eng = FarnebackEngine()
     assert eng.min_side_for((800, 800)) == 256  # 3 levels of 0.5 above 32 px

@@ -70,6 +70,14 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     return out
 
 
+def _light(res: FrameResult) -> FrameResult:
+    """The result without its images: the summary needs timings, scores and ROIs only, and a
+    flow field nobody holds goes back to the engine's pool (see `FieldPool`)."""
+    res.flow = res.prediction = res.mask = None
+    res.chip = None
+    return res
+
+
 def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str,
                  encoder_params: EncoderParams | None = None, reps: int = 3) -> float:
     """Median cue-stage time with nothing else running between frames (no flow engine
@@ -98,6 +106,7 @@ def bench_engine(
     neuro_res: list[FrameResult] = []
     conv_res: list[FrameResult] = []
     processed: list[float] = []  # share of the frame the engine was given, per frame
+    cue_fractions: list[float] = []
     with open_chip(chip_url) as chip:
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
                          encoder_params=encoder_params)
@@ -107,8 +116,9 @@ def bench_engine(
             given = neuro_engine.last_processed_px / float(frame.image.shape[0] * frame.image.shape[1])
             c = conv.step(frame)
             if n.primed and frame.index >= warm:
-                neuro_res.append(n)
-                conv_res.append(c)
+                cue_fractions.append(roi_fraction(n.task_rois, frame.image.shape[:2]))
+                neuro_res.append(_light(n))
+                conv_res.append(_light(c))
                 processed.append(given)
             if on_frame:
                 on_frame()
@@ -130,8 +140,6 @@ def bench_engine(
     recalls = [r.scores.get("recall") for r in neuro_res]
     known = [x for x in recalls if x is not None]
     fractions = [r.roi_fraction for r in neuro_res]
-    cue_fractions = [roi_fraction(r.task_rois, r.flow.shape[:2]) for r in neuro_res
-                     if r.flow is not None]
     epe_ratio = None
     if sn["epe_moving"] is not None and sc["epe_moving"]:
         epe_ratio = sn["epe_moving"] / sc["epe_moving"]

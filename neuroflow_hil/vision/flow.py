@@ -10,6 +10,7 @@ farneback, dis-ultrafast, dis-fast, dis-medium, and tvl1 / deepflow where opencv
 from __future__ import annotations
 
 import abc
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -25,6 +26,60 @@ Flow = NDArray[np.float32]
 Grey = NDArray[np.uint8]
 
 
+def _minus(a: Roi, b: Roi) -> list[Roi]:
+    """The parts of rectangle `a` outside rectangle `b` (at most four rectangles)."""
+    if not a.overlaps(b):
+        return [a]
+    out = []
+    if a.y0 < b.y0:
+        out.append(Roi(a.x0, a.y0, a.x1, b.y0))
+    if b.y1 < a.y1:
+        out.append(Roi(a.x0, b.y1, a.x1, a.y1))
+    y0, y1 = max(a.y0, b.y0), min(a.y1, b.y1)
+    if a.x0 < b.x0:
+        out.append(Roi(a.x0, y0, b.x0, y1))
+    if b.x1 < a.x1:
+        out.append(Roi(b.x1, y0, a.x1, y1))
+    return out
+
+
+class FieldPool:
+    """Assembled flow fields kept between frames. A field is handed out again only once
+    nothing outside the pool references it (no result, view or slice of it is alive), and
+    then only the rectangles it carried last time and the new ROIs do not cover are zeroed:
+    assembling costs in proportion to the ROI area, not to the frame. Whoever keeps a field
+    keeps it intact; the pool then allocates a fresh one."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self._fields: list[Flow] = []
+        self._written: list[list[Roi]] = []
+        self._free_refs: int | None = None  # the reference count of a field only we hold
+
+    def _refs(self, i: int) -> int:
+        return sys.getrefcount(self._fields[i])
+
+    def take(self, shape: tuple[int, int], rois: list[Roi]) -> Flow:
+        """A zero H x W x 2 field for flow in `rois` (remembered for the next reuse)."""
+        for i in range(len(self._fields)):
+            if self._fields[i].shape[:2] == shape and self._refs(i) == self._free_refs:
+                field = self._fields[i]
+                stale = self._written[i]
+                for new in rois:
+                    stale = [part for old in stale for part in _minus(old, new)]
+                for r in stale:
+                    field[r.y0 : r.y1, r.x0 : r.x1] = 0.0
+                self._written[i] = list(rois)
+                return field
+        if len(self._fields) >= self.size:
+            return np.zeros((*shape, 2), np.float32)
+        self._fields.append(np.zeros((*shape, 2), np.float32))
+        self._written.append(list(rois))
+        if self._free_refs is None:
+            self._free_refs = self._refs(len(self._fields) - 1)
+        return self._fields[-1]
+
+
 class FlowEngine(abc.ABC):
     """An optical-flow method. Subclasses implement `_flow` on one contiguous grey pair."""
 
@@ -33,6 +88,9 @@ class FlowEngine(abc.ABC):
     min_pad_px: int = 16
     #: Smallest ROI side (px) at which the engine still builds its full pyramid.
     min_side_px: int = 0
+    #: Whether `_flow_into` reads the crops in place and writes their flow straight into the
+    #: assembled field (no crop copies); else crops are copied to contiguous arrays.
+    writes_in_place: bool = False
 
     def __init__(self, workers: int = 1) -> None:
         # `workers` > 1 computes several ROIs concurrently (OpenCV releases the GIL).
@@ -40,9 +98,15 @@ class FlowEngine(abc.ABC):
         self._pool: ThreadPoolExecutor | None = None
         #: Pixels the last `calc`/`calc_rois` passed to the engine (the crops' total area).
         self.last_processed_px = 0
+        self._fields = FieldPool()
 
     @abc.abstractmethod
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
+
+    def _flow_into(self, prev: Grey, cur: Grey, out: Flow) -> Flow:
+        """Flow of a crop (views of the frames) into `out` (a view of the field); engines with
+        `writes_in_place` implement it and return what OpenCV wrote."""
+        raise NotImplementedError
 
     def min_side_for(self, frame_shape: tuple[int, int]) -> int:
         """Smallest ROI side (both ways) that gets the same treatment as the whole frame."""
@@ -57,26 +121,29 @@ class FlowEngine(abc.ABC):
         self.last_processed_px = prev.shape[0] * prev.shape[1]
         return self._flow(prev, cur, True)
 
-    def _crop(self, prev: Grey, cur: Grey, r: Roi) -> Flow:
+    def _crop_into(self, prev: Grey, cur: Grey, r: Roi, out: Flow) -> None:
         ys, xs = r.slices()
-        return self._flow(np.ascontiguousarray(prev[ys, xs]), np.ascontiguousarray(cur[ys, xs]),
-                          False)
+        view = out[ys, xs]
+        if self.writes_in_place:
+            got = self._flow_into(prev[ys, xs], cur[ys, xs], view)
+            if got is not view:  # OpenCV allocated after all
+                view[...] = got
+            return
+        view[...] = self._flow(np.ascontiguousarray(prev[ys, xs]),
+                               np.ascontiguousarray(cur[ys, xs]), False)
 
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
-        """The flow inside each ROI (non-overlapping), zero elsewhere."""
-        out = np.zeros((*prev.shape[:2], 2), np.float32)
+        """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
+        returned before that nothing references any more (see `FieldPool`)."""
+        out = self._fields.take(prev.shape[:2], rois)
         self.last_processed_px = sum(r.area for r in rois)
-        if not rois:
-            return out
         if self.workers > 1 and len(rois) > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.workers)
-            flows = list(self._pool.map(lambda r: self._crop(prev, cur, r), rois))
+            list(self._pool.map(lambda r: self._crop_into(prev, cur, r, out), rois))
         else:
-            flows = [self._crop(prev, cur, r) for r in rois]
-        for r, f in zip(rois, flows, strict=True):
-            ys, xs = r.slices()
-            out[ys, xs] = f
+            for r in rois:
+                self._crop_into(prev, cur, r, out)
         return out
 
     def close(self) -> None:
@@ -88,6 +155,9 @@ class FlowEngine(abc.ABC):
 class FarnebackEngine(FlowEngine):
     name = "farneback"
     min_pad_px = 16
+    # Farneback reads strided crops and writes into a strided view with results identical
+    # to contiguous copies (checked by the tests).
+    writes_in_place = True
     #: OpenCV builds no pyramid level smaller than this (px per side).
     PYRAMID_MIN_PX = 32
 
@@ -117,6 +187,9 @@ class FarnebackEngine(FlowEngine):
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow:
         return cv2.calcOpticalFlowFarneback(prev, cur, None, *self.args)
 
+    def _flow_into(self, prev: Grey, cur: Grey, out: Flow) -> Flow:
+        return cv2.calcOpticalFlowFarneback(prev, cur, out, *self.args)
+
 
 DIS_PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
@@ -130,7 +203,9 @@ class DisEngine(FlowEngine):
     scale and patch size for good (then full frames run ~10x slower), so the full-frame call
     keeps its own instance. Crops share one instance per thread (creating one costs 15-140 us,
     0.7 % of a full dis-fast frame on 800x800); one that a small crop has changed is dropped,
-    so every crop runs exactly as on a fresh instance."""
+    so every crop runs exactly as on a fresh instance. Crops are copied: DIS asserts
+    contiguous inputs, and handed an output array (even a zeroed one) it answers differently
+    from a fresh call (OpenCV 5.1)."""
 
     min_pad_px = 32
 
