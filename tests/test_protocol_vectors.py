@@ -122,10 +122,11 @@ def test_frames(v):
     payload = bytes.fromhex(v["payload_hex"])
     frame = bytes.fromhex(v["frame_hex"])
     wire = bytes.fromhex(v["wire_hex"])
+    base = t & ~codec.STREAM_BIT if t != MsgType.ERROR else t  # revision e stream frames
     if v["direction"] == "request":
-        assert _request_payload(t, v["fields"]) == payload
+        assert _request_payload(base, v["fields"]) == payload
     else:
-        _check_reply_fields(t, payload, v["fields"])
+        _check_reply_fields(base, payload, v["fields"])
     assert codec.encode(t, seq, payload) == frame
     assert encode_frame(frame) == wire
     got = codec.decode(decode_frame(wire[:-1]))

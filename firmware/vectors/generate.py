@@ -34,6 +34,8 @@ TYPES = {
     "PULSE_READ_UNIFORM": 0x0C,
 }
 ERROR_TYPE = 0xFF
+STREAM_BIT = 0x40  # revision e: the next frame of a pipelined stream (PULSE, PULSE_READ*)
+WINDOW = 8  # requests a host may have in flight, announced in HELLO
 ERRORS = {
     "FRAMING": 0x01,
     "BAD_CRC": 0x02,
@@ -48,6 +50,7 @@ ERRORS = {
     "ABORTED": 0x0B,
     "BAD_ARG": 0x0C,
     "HARDWARE": 0x0D,
+    "ORDER": 0x0E,
 }
 FIELDS = {
     "none": 0,
@@ -136,8 +139,12 @@ def readout(frames: int, currents: list[float], ranges: list[int]) -> bytes:
     return struct.pack(f"<I{N}f{N}B", frames, *currents, *ranges)
 
 
-def entry(name: str, direction: str, tname: str, seq: int, fields: dict, payload: bytes) -> dict:
+def entry(
+    name: str, direction: str, tname: str, seq: int, fields: dict, payload: bytes, stream: bool = False
+) -> dict:
     t = TYPES[tname] | (0x80 if direction == "reply" else 0) if tname != "ERROR" else ERROR_TYPE
+    if stream:
+        t |= STREAM_BIT
     dec = frame(t, seq, payload)
     return {
         "name": name,
@@ -216,7 +223,8 @@ def frame_vectors() -> list[dict]:
     ranges = [3, 3 | 0x40, 2, 1, 0, 3 | 0x40, 3 | 0x40, 0, 2, 3, 1, 0 | 0x80, 1, 3, 3, 2]
     gains = SIM["gains"]
     fw, board = b"0.1.0", b"sim"
-    hello = struct.pack("<BBBBHHI", 1, ROWS, COLS, 1, MAX_PAYLOAD, 0, 0x4E460001)
+    # capabilities: VIRTUAL_TIME | PIPELINE; then max_payload, window, reserved, serial
+    hello = struct.pack("<BBBBHBBI", 1, ROWS, COLS, 3, MAX_PAYLOAD, WINDOW, 0, 0x4E460001)
     hello += bytes([len(fw)]) + fw + bytes([len(board)]) + board
     info = struct.pack(
         "<HHhhIIfIIBBH",
@@ -251,8 +259,9 @@ def frame_vectors() -> list[dict]:
                 "protocol_version": 1,
                 "rows": ROWS,
                 "cols": COLS,
-                "capabilities": 1,
+                "capabilities": 3,
                 "max_payload": MAX_PAYLOAD,
+                "window": WINDOW,
                 "serial": 0x4E460001,
                 "firmware_version": "0.1.0",
                 "board": "sim",
@@ -405,6 +414,38 @@ def frame_vectors() -> list[dict]:
             0x0106,
             {"frames_applied": 2, "current_a": currents, "range": ranges},
             readout(2, currents, ranges),
+        ),
+        entry(
+            "pulse_read_uniform_stream_request",
+            "request",
+            "PULSE_READ_UNIFORM",
+            0x0107,
+            {"vds_mv": 1000, "vgs_mv": 0, "width_us": 10, "amp_mv": amps},
+            struct.pack("<hhI", 1000, 0, 10) + struct.pack(f"<{N}h", *amps),
+            stream=True,
+        ),
+        entry(
+            "pulse_read_uniform_stream_reply",
+            "reply",
+            "PULSE_READ_UNIFORM",
+            0x0107,
+            {"frames_applied": 3, "current_a": currents, "range": ranges},
+            readout(3, currents, ranges),
+            stream=True,
+        ),
+        entry(
+            "error_order_reply",
+            "reply",
+            "ERROR",
+            0x0108,
+            {
+                "code": ERRORS["ORDER"],
+                "request_type": TYPES["PULSE_READ_UNIFORM"] | STREAM_BIT,
+                "field": FIELDS["none"],
+                "index": 0xFFFF,
+                "value": 0x0106,
+            },
+            error_payload("ORDER", TYPES["PULSE_READ_UNIFORM"] | STREAM_BIT, "none", 0xFFFF, 0x0106),
         ),
         entry(
             "error_limit_reply",
@@ -576,6 +617,21 @@ def error_vectors() -> list[dict]:
     sw = struct.pack("<BBhIH", 1, 2, 1000, 0, 1) + struct.pack("<h", 0)
     add(
         "sweep_dwell_zero", wire(frame(TYPES["SWEEP"], 25, sw)), 25, "LIMIT", TYPES["SWEEP"], "dwell", value=0
+    )
+    # revision e: a stream frame needs its predecessor (seq - 1) to be the last request the
+    # board accepted; a freshly started board has accepted none (value -1)
+    stream_t = TYPES["PULSE_READ_UNIFORM"] | STREAM_BIT
+    uni = struct.pack("<hhI", 1000, 0, 10) + struct.pack(f"<{N}h", *([-1000] * N))
+    add("stream_without_predecessor", wire(frame(stream_t, 26, uni)), 26, "ORDER", stream_t, value=-1)
+    # the stream bit exists only on the pulse requests
+    read_t = TYPES["READ"] | STREAM_BIT
+    add(
+        "stream_bit_on_read",
+        wire(frame(read_t, 27, struct.pack("<hh", 1000, 0))),
+        27,
+        "UNKNOWN_TYPE",
+        read_t,
+        value=read_t,
     )
     return out
 

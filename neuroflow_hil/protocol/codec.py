@@ -26,6 +26,11 @@ OVERHEAD = HEADER_SIZE + CRC_SIZE
 SEQ_UNTRUSTED = 0xFFFF  # firmware error replies to frames whose header cannot be trusted
 SEQ_MODULO = 0xFFFF  # hosts wrap from 0xFFFE to 0x0000
 REPLY_BIT = 0x80
+# Revision e: set in a pulse request's type, the next frame of a pipelined stream (applied only
+# right after the request with seq - 1; PROTOCOL.md section 3a).
+STREAM_BIT = 0x40
+CAP_VIRTUAL_TIME = 0x01
+CAP_PIPELINE = 0x02
 
 
 class MsgType(IntEnum):
@@ -58,6 +63,7 @@ class ErrorCode(IntEnum):
     ABORTED = 0x0B
     BAD_ARG = 0x0C
     HARDWARE = 0x0D
+    ORDER = 0x0E
 
 
 class Field(IntEnum):
@@ -196,15 +202,22 @@ class Hello:
     serial: int
     firmware_version: str
     board: str
+    window: int = 1  # requests the host may have in flight (revision e; 1 before)
 
     @property
     def virtual_time(self) -> bool:
-        return bool(self.capabilities & 1)
+        return bool(self.capabilities & CAP_VIRTUAL_TIME)
+
+    @property
+    def pipeline(self) -> bool:
+        return bool(self.capabilities & CAP_PIPELINE) and self.window > 1
 
 
 def parse_hello(p: bytes) -> Hello:
     try:
-        ver, rows, cols, caps, max_payload, _res, serial = struct.unpack_from("<BBBBHHI", p)
+        ver, rows, cols, caps, max_payload, window, _res, serial = struct.unpack_from(
+            "<BBBBHBBI", p
+        )
         fw_len = p[12]
         fw = p[13 : 13 + fw_len]
         board_len = p[13 + fw_len]
@@ -213,8 +226,10 @@ def parse_hello(p: bytes) -> Hello:
         raise FrameError(f"HELLO reply of {len(p)} bytes is truncated") from None
     if len(fw) != fw_len or len(board) != board_len:
         raise FrameError("HELLO reply strings run past the payload")
+    if not caps & CAP_PIPELINE:
+        window = 1  # the byte was reserved (0) before revision e
     return Hello(ver, rows, cols, caps, max_payload, serial, fw.decode("ascii", "replace"),
-                 board.decode("ascii", "replace"))
+                 board.decode("ascii", "replace"), max(1, window))
 
 
 @dataclass(frozen=True)

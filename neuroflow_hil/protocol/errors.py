@@ -4,7 +4,7 @@ caller handles a refusal by the board exactly like one by the host-side checks."
 from __future__ import annotations
 
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, LimitError
-from neuroflow_hil.protocol.codec import ErrorCode, ErrorReply, Field, MsgType
+from neuroflow_hil.protocol.codec import STREAM_BIT, ErrorCode, ErrorReply, Field, MsgType
 
 _UNITS = {
     Field.AMPLITUDE: "mV", Field.WIDTH: "us", Field.VDS: "mV", Field.READ_VGS: "mV",
@@ -41,6 +41,10 @@ class AbortedError(FirmwareError):
     """The operation was stopped (SAFE or watchdog); pulses may be partly applied."""
 
 
+class OrderError(FirmwareError):
+    """A pipelined frame arrived before its predecessor had run; nothing was applied."""
+
+
 class HardwareFaultError(FirmwareError):
     """The board's hardware layer reported a fault."""
 
@@ -59,6 +63,7 @@ _CLASSES: dict[int, type[FirmwareError]] = {
     ErrorCode.BUSY: BusyError,
     ErrorCode.ABORTED: AbortedError,
     ErrorCode.HARDWARE: HardwareFaultError,
+    ErrorCode.ORDER: OrderError,
     ErrorCode.VERSION: ProtocolMismatchError,
     ErrorCode.UNKNOWN_TYPE: ProtocolMismatchError,
     ErrorCode.BAD_LENGTH: ProtocolMismatchError,
@@ -76,6 +81,8 @@ def _name(enum: type, value: int) -> str:
 
 def describe(e: ErrorReply, cols: int = 0) -> str:
     req = _name(MsgType, e.request_type) if e.request_type else "a request"
+    if e.request_type and e.request_type & STREAM_BIT and req.startswith("0x"):
+        req = f"{_name(MsgType, e.request_type & ~STREAM_BIT)} (stream)"
     text = f"the board refused {req}: {_name(ErrorCode, e.code)}"
     if e.field:
         fld = _name(Field, e.field).lower()
