@@ -87,7 +87,14 @@ class SimChip(Chip):
         self.model.pulse(amps, widths)
 
     def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]:
-        return np.minimum(self.model.read(vds_v, vgs_v), self._compliance)
+        return self.model.read(vds_v, vgs_v, ceiling_a=self._compliance)
+
+    def _pulse_and_read(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> NDArray[np.float64]:
+        # The frame step of the vision loop: straight to the model, no hook in between.
+        self.model.pulse(amps, widths)
+        return self.model.read(vds_v, vgs_v, ceiling_a=self._compliance)
 
     def _sweep_transfer(
         self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float

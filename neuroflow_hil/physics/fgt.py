@@ -31,6 +31,9 @@ F32 = NDArray[np.float32]
 _INV_LN10 = np.float32(1.0 / np.log(10.0))
 #: Wear changes over thousands of cycles; refreshing it every few pulses is exact enough.
 _WEAR_REFRESH_PULSES = 32
+#: Up to this many cells the noise pools are also kept pre-scaled (a few MB at most): one
+#: numpy call per noise term instead of two or three, which is most of a small array's step.
+_PRESCALED_MAX_CELLS = 4096
 
 
 class _NoisePool:
@@ -47,13 +50,26 @@ class _NoisePool:
         self._offsets = rng.integers(0, self._n, 4096).tolist()
         self._next = 0
 
+    def offset(self) -> int:
+        """The start of the next window (the same sequence `draw` uses)."""
+        off = self._offsets[self._next]
+        self._next = (self._next + 1) & 4095
+        return off
+
     def draw(self, shape: tuple[int, ...]) -> F32:
         n = 1
         for d in shape:
             n *= d
-        off = self._offsets[self._next]
-        self._next = (self._next + 1) & 4095
+        off = self.offset()
         return self._pool[off : off + n].reshape(shape)
+
+    def scaled(self, scale: np.float32, add: np.float32 | None = None) -> F32:
+        """The whole pool as `scale * deviate (+ add)`, element by element in float32, so a
+        window of it equals the same expression on a window of `draw`."""
+        out = scale * self._pool
+        if add is not None:
+            out += add
+        return out
 
 
 class FloatingGateArray:
@@ -68,6 +84,8 @@ class FloatingGateArray:
         self._noise = _NoisePool(op_rng, self.shape[0] * self.shape[1])
         self._draw_devices(np.random.default_rng(device_ss))
         self._constants()
+        self._prescale_noise()
+        self._width_key: float | None = None  # last uniform pulse width and what follows from it
         self.reset_state()
 
     # ----- construction -------------------------------------------------------------------
@@ -106,6 +124,31 @@ class FloatingGateArray:
         r = self.cal.retention
         self._ret_loss = f32(r.loss_per_decade * _INV_LN10)
         self._inv_t0 = 1.0 / r.t0_s
+
+    def _prescale_noise(self) -> None:
+        cells = self.shape[0] * self.shape[1]
+        self._cells = cells
+        if cells > _PRESCALED_MAX_CELLS:
+            self._pre = None
+            return
+        one = np.float32(1.0)
+        nz = self._noise
+        # rate and target noise of a pulse, multiplicative and additive noise of a read
+        self._pre = (nz.scaled(self._rate_sigma), nz.scaled(self._target_sigma),
+                     nz.scaled(self._read_sigma, one), nz.scaled(self._read_floor))
+
+    def _uniform_width(self, widths: F64 | float) -> tuple[float, F32] | None:
+        """(largest width, log width term) for a width matrix holding one value everywhere
+        (a broadcast scalar, as `Chip` passes it), cached per value; None otherwise."""
+        if not isinstance(widths, np.ndarray) or widths.shape != self.shape \
+                or any(widths.strides):
+            return None
+        value = widths.item(0)
+        if value != self._width_key:
+            w = np.full(self.shape, value, np.float32)
+            self._width_terms = (float(w.max()), np.log(np.maximum(w, np.float32(1e-12))))
+            self._width_key = value
+        return self._width_terms
 
     def reset_state(self, shift_v: float = 0.0) -> None:
         """Put every device at a given threshold shift with no wear (a fresh chip)."""
@@ -155,13 +198,18 @@ class FloatingGateArray:
     def pulse(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
         """Apply one pulse per cell (0 V = none), all at once, then advance the clock."""
         a = np.asarray(amps, dtype=np.float32)
-        w = np.asarray(widths, dtype=np.float32)
-        width_max = float(w.max())
-        active = a != 0.0
-        all_active = bool(active.all())
-        if not all_active and not active.any():
-            self.advance(width_max)
-            return
+        uniform = self._uniform_width(widths)
+        if uniform is None:
+            w = np.asarray(widths, dtype=np.float32)
+            width_max = float(w.max())
+        else:
+            width_max, log_w = uniform
+        all_active = bool(a.all())
+        if not all_active:
+            active = a != 0.0
+            if not active.any():
+                self.advance(width_max)
+                return
         if self._pulses_since_wear >= _WEAR_REFRESH_PULSES:
             self._refresh_wear()
         self._pulses_since_wear += 1
@@ -179,12 +227,21 @@ class FloatingGateArray:
         lograte -= self._fn / mag
         lograte += self._log_rate_ref
         if self._log_pos_scale != 0.0:
-            lograte += (a > 0.0) * self._log_pos_scale
-        lograte += np.log(np.maximum(w, np.float32(1e-12)) if w.ndim else w)
+            # += (a > 0) * scale: the same sums where a > 0, and x + 0 = x elsewhere
+            np.add(lograte, self._log_pos_scale, out=lograte, where=a > 0.0)
+        if uniform is None:
+            lograte += np.log(np.maximum(w, np.float32(1e-12)) if w.ndim else w)
+        else:
+            lograte += log_w
         if noisy:
-            n = self._noise.draw((2, *self.shape))
-            lograte += self._rate_sigma * n[0]
-            reach += self._target_sigma * n[1]
+            if self._pre is None:
+                n = self._noise.draw((2, *self.shape))
+                lograte += self._rate_sigma * n[0]
+                reach += self._target_sigma * n[1]
+            else:  # the same numbers from the pre-scaled pools
+                off, k = self._noise.offset(), self._cells
+                lograte += self._pre[0][off : off + k].reshape(self.shape)
+                reach += self._pre[1][off + k : off + 2 * k].reshape(self.shape)
         decay = np.exp(lograte, out=lograte)
         np.negative(decay, out=decay)
         np.exp(decay, out=decay)  # exp(-rate * width)
@@ -211,10 +268,13 @@ class FloatingGateArray:
         self.advance(width_max)
 
     # ----- readout ------------------------------------------------------------------------
-    def current(self, vgs: float, vds: float, noisy: bool = True) -> F64:
-        """Drain current of every device at gate bias `vgs` and drain bias `vds` (amperes)."""
+    def current(self, vgs: float, vds: float, noisy: bool = True,
+                ceiling_a: float | None = None) -> F64:
+        """Drain current of every device at gate bias `vgs` and drain bias `vds` (amperes),
+        at most `ceiling_a` if given (a compliance limit)."""
         over = self._vt0_minus - self._shift32()
-        over += np.float32(vgs)
+        if vgs != 0.0:  # adding 0 changes nothing that follows (not even a zero's sign)
+            over += np.float32(vgs)
         over *= self._inv_ss  # (V_gs - V_t) / ss
         # (ss * softplus(over))^alpha * k, in logs
         if over.size <= 4096:
@@ -234,16 +294,24 @@ class FloatingGateArray:
             i /= i * (self._rs / vds32) + np.float32(1.0)
         i += self._floor * vds32
         if noisy:
-            n = self._noise.draw((2, *self.shape))
-            i *= self._read_sigma * n[0] + np.float32(1.0)
-            i += self._read_floor * n[1]
+            if self._pre is None:
+                n = self._noise.draw((2, *self.shape))
+                i *= self._read_sigma * n[0] + np.float32(1.0)
+                i += self._read_floor * n[1]
+            else:  # the same numbers from the pre-scaled pools
+                off, k = self._noise.offset(), self._cells
+                i *= self._pre[2][off : off + k].reshape(self.shape)
+                i += self._pre[3][off + k : off + 2 * k].reshape(self.shape)
+        if ceiling_a is not None:  # float64 like astype, then the limit: one call
+            return np.minimum(i, ceiling_a, dtype=np.float64)
         return i.astype(np.float64)
 
-    def read(self, vds: float, vgs: float = 0.0, noisy: bool = True) -> F64:
+    def read(self, vds: float, vgs: float = 0.0, noisy: bool = True,
+             ceiling_a: float | None = None) -> F64:
         """A read holds `vgs` for the read time: large read biases disturb the state a little."""
         t = self.cal.transfer
         if vgs != 0.0:
             self.pulse(np.full(self.shape, vgs), t.read_time_s, noisy=False)
         else:
             self.advance(t.read_time_s)
-        return self.current(vgs, vds, noisy=noisy)
+        return self.current(vgs, vds, noisy=noisy, ceiling_a=ceiling_a)
