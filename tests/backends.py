@@ -60,10 +60,20 @@ def mcu_qemu_provider() -> Iterator[str]:
         yield url
 
 
+@contextlib.contextmanager
+def mcu_qemu_eth_provider() -> Iterator[str]:
+    """The firmware under QEMU over the emulated Ethernet link, the bridge on semihosting pipes."""
+    from neuroflow_hil.firmware.emulate import emulated_board
+
+    with emulated_board(kind="qemu", seed=7, link="eth") as url:
+        yield url
+
+
 PROVIDERS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "sim": sim_provider,
     "visa-b1500": visa_b1500_provider,
     "visa-b1500-matrix": visa_b1500_matrix_provider,
     "mcu-pty": mcu_pty_provider,
     "mcu-qemu": mcu_qemu_provider,
+    "mcu-qemu-eth": mcu_qemu_eth_provider,
 }

@@ -36,10 +36,12 @@ from pathlib import Path
 from neuroflow_hil.driver.boards import find_board_file, load_board
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
 from neuroflow_hil.firmware.bridge import BridgeServer
+from neuroflow_hil.firmware.bridge_pipe import PipeConnection, serve_pipes
 
 REPO = Path(__file__).resolve().parent.parent.parent
 FIRMWARE = REPO / "firmware"
 KINDS = ("qemu", "host")
+LINKS = ("uart", "eth")
 CPUS = {"cortex-m3": "mps2-an385", "cortex-m4": "mps2-an386"}
 
 # The protocol's HELLO request (seq 0) on the wire, with a leading delimiter that flushes
@@ -66,13 +68,15 @@ def firmware_dir() -> Path:
 def build(
     port: str = "qemu-mps2", cpu: str = "cortex-m3", quiet: bool = True,
     realtime_timer: bool = False, board: str | Path | None = None,
+    bridge_semihosting: bool = False,
 ) -> Path:
     """Build a port's firmware image with make (a no-op when up to date); returns its path.
 
     `board` (name or TOML file) is the board whose generated header the image is built with
     (default: the port's own board); other boards build in their own folder.
     `realtime_timer` builds the qemu-mps2 image whose pulse timer is the CMSDK TIMER0 in real
-    (emulated) time instead of virtual time."""
+    (emulated) time instead of virtual time; `bridge_semihosting` the qemu-mps2 image that
+    reaches the analog bridge through semihosting pipes instead of UART1."""
     fw = firmware_dir()
     default_board = {"qemu-mps2": "qemu-mps2", "stm32g4": "neuroflow-r1", "host": "qemu-mps2"}
     board_file = find_board_file(board if board is not None else default_board.get(port, ""))
@@ -97,13 +101,16 @@ def build(
     else:
         name = (f"qemu-mps2-{cpu}" if port == "qemu-mps2" else port) + tag
         name += "-rt" if realtime_timer else ""
+        name += "-sh" if bridge_semihosting else ""
         out = fw / "build" / name / "firmware.elf"
         args = ["make", "-C", str(fw / "ports" / port), f"BUILD={out.parent}",
                 f"BOARD_FILE={board_file.resolve()}"]
         if port == "qemu-mps2":
             args.append(f"CPU={cpu}")
-            if realtime_timer:
-                args.append("EXTRA_CFLAGS=-DNF_QEMU_REALTIME_TIMER")
+            defines = ["-DNF_QEMU_REALTIME_TIMER"] * realtime_timer
+            defines += ["-DNF_BRIDGE_SEMIHOSTING"] * bridge_semihosting
+            if defines:
+                args.append("EXTRA_CFLAGS=" + " ".join(defines))
     res = subprocess.run(args, capture_output=quiet, text=True)
     if res.returncode != 0:
         tail = (res.stderr or res.stdout or "").strip().splitlines()[-5:] if quiet else []
@@ -201,6 +208,20 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
     ]
 
 
+def _qemu_eth_cmd(elf: Path, machine: str, port: int, pipes: tuple[int, int]) -> list[str]:
+    """The host link on the LAN9118 (`-nic socket`), the bridge on two inherited pipes."""
+    to_bridge, from_bridge = pipes
+    return [
+        "qemu-system-arm", "-M", machine, "-display", "none", "-monitor", "none",
+        "-kernel", str(elf),
+        "-semihosting-config",
+        f"enable=on,target=native,arg=nf,arg=/proc/self/fd/{to_bridge},"
+        f"arg=/proc/self/fd/{from_bridge}",
+        "-serial", "null",
+        "-nic", f"socket,listen=127.0.0.1:{port},model=lan9118",
+    ]
+
+
 @contextlib.contextmanager
 def _qemu(
     bridge: BridgeServer | _BridgeProcess, cpu: str, timeout_s: float, realtime_timer: bool,
@@ -229,6 +250,53 @@ def _qemu(
             _kill_group(proc)
             guard.release()
     raise ChipConnectionError("could not find a free TCP port for QEMU's UART")
+
+
+@contextlib.contextmanager
+def _qemu_eth(
+    bridge: BridgeServer | _BridgeProcess, pipes: tuple[int, int], cpu: str, timeout_s: float,
+    realtime_timer: bool, board: str | Path,
+) -> Iterator[tuple[str, int]]:
+    if cpu not in CPUS:
+        raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
+    elf = build("qemu-mps2", cpu, realtime_timer=realtime_timer, board=board,
+                bridge_semihosting=True)
+    port = free_port()
+    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], port, pipes), pass_fds=pipes,
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE)
+    for fd in pipes:  # QEMU holds them now; the bridge sees end of file when QEMU is gone
+        os.close(fd)
+    try:
+        if not _wait_eth_hello(proc, port, timeout_s):
+            err = "; ".join(filter(None, [_stderr_tail(proc), *bridge.errors[-2:]]))
+            raise ChipConnectionError(
+                f"firmware under QEMU did not answer HELLO on its Ethernet link within "
+                f"{timeout_s:g} s" + (f": {err}" if err else "")
+            )
+        yield f"qemu-eth://127.0.0.1:{port}", proc.pid
+    finally:
+        _kill_group(proc)
+        guard.release()
+
+
+def _wait_eth_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool:
+    from neuroflow_hil.protocol.eth_link import QemuEthLink
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return False
+        try:
+            link = QemuEthLink("127.0.0.1", port, connect_timeout_s=0.5)
+        except ChipConnectionError:
+            time.sleep(0.02)
+            continue
+        try:
+            return _hello_over(link.read_some, link.write, deadline)
+        finally:
+            link.close()
+    return False
 
 
 def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool:
@@ -289,19 +357,26 @@ class _BridgeProcess:
 
     board_model = None
 
-    def __init__(self, board: str, seed: int, calibration: str | Path | None) -> None:
-        args = [sys.executable, "-m", "neuroflow_hil.firmware.bridge", "--board", board,
+    def __init__(
+        self, board: str, seed: int, calibration: str | Path | None,
+        pipes: tuple[int, int] | None = None,
+    ) -> None:
+        module = "bridge_pipe" if pipes else "bridge"
+        args = [sys.executable, "-m", f"neuroflow_hil.firmware.{module}", "--board", str(board),
                 "--seed", str(seed)]
         if calibration:
             args += ["--calibration", str(calibration)]
+        if pipes:
+            args += ["--fds", f"{pipes[0]},{pipes[1]}"]
         self._log = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed in stop()
         self.proc, self._guard = _start(args, stdout=subprocess.PIPE, stderr=self._log,
-                                        text=True)
+                                        text=True, pass_fds=pipes or ())
         line = self.proc.stdout.readline().strip() if self.proc.stdout else ""
-        if not line.startswith("bridge listening on "):
+        ready = "bridge serving pipes" if pipes else "bridge listening on "
+        if not line.startswith(ready):
             self.stop()
             raise ChipConnectionError(f"analog bridge did not start: {self._tail() or line}")
-        self.port = int(line.rsplit(":", 1)[1])
+        self.port = 0 if pipes else int(line.rsplit(":", 1)[1])
 
     def _tail(self) -> str:
         self._log.seek(0)
@@ -351,6 +426,7 @@ def emulation(
     timeout_s: float = 30.0,
     bridge_process: bool = False,
     realtime_timer: bool = False,
+    link: str = "uart",
 ) -> Iterator[Emulation]:
     """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid).
 
@@ -360,16 +436,30 @@ def emulation(
     emulator's latency."""
     if kind not in KINDS:
         raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
+    if link not in LINKS or (link == "eth" and kind != "qemu"):
+        raise ConfigError(f"unknown link {link!r} for kind {kind!r}; choose uart, or eth (qemu)")
+    fw_pipes: tuple[int, int] | None = None
+    bridge_pipes: tuple[int, int] | None = None
+    if link == "eth":
+        to_bridge, from_fw = os.pipe()[::-1]
+        from_bridge, to_fw = os.pipe()
+        fw_pipes, bridge_pipes = (to_bridge, from_bridge), (from_fw, to_fw)
     if bridge_process:
         load_board(board)  # a bad board name is the caller's one-line error, not the child's
-        bridge_cm = _BridgeProcess(board, seed, calibration)
+        bridge_cm = _BridgeProcess(board, seed, calibration, bridge_pipes)
+        for fd in bridge_pipes or ():
+            os.close(fd)
     else:
         bridge_cm = BridgeServer(load_board(board), seed=seed, calibration_path=calibration)
     with bridge_cm as bridge:
-        runner = (
-            _qemu(bridge, cpu, timeout_s, realtime_timer, board) if kind == "qemu"
-            else _host(bridge, timeout_s, board)
-        )
+        if bridge_pipes and isinstance(bridge, BridgeServer):
+            serve_pipes(bridge, PipeConnection(*bridge_pipes))
+        if fw_pipes:
+            runner = _qemu_eth(bridge, fw_pipes, cpu, timeout_s, realtime_timer, board)
+        elif kind == "qemu":
+            runner = _qemu(bridge, cpu, timeout_s, realtime_timer, board)
+        else:
+            runner = _host(bridge, timeout_s, board)
         with runner as (url, pid):
             if isinstance(bridge, _BridgeProcess):
                 yield Emulation(url, None, pid, kind, bridge.proc.pid)
@@ -386,6 +476,7 @@ def emulated_board(
     cpu: str = "cortex-m3",
     timeout_s: float = 30.0,
     bridge_process: bool = False,
+    link: str = "uart",
 ) -> Iterator[str]:
     """Start the firmware (`kind` "qemu" or "host") with its analog bridge; yield its chip URL.
 
@@ -394,7 +485,10 @@ def emulated_board(
     the bridge emulates; `cpu` picks the QEMU machine
     (cortex-m3 = mps2-an385, cortex-m4 = mps2-an386). Everything started is stopped on exit.
     Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|);
-    `bridge_process=True` runs the bridge in its own process.
+    `bridge_process=True` runs the bridge in its own process. `link="eth"` (QEMU only) puts
+    the host link on the emulated Ethernet controller (URL `qemu-eth://127.0.0.1:PORT`) and
+    the analog bridge on semihosting pipes: per packet instead of per byte, ~10x faster.
     """
-    with emulation(kind, seed, calibration, board, cpu, timeout_s, bridge_process) as em:
+    with emulation(kind, seed, calibration, board, cpu, timeout_s, bridge_process,
+                   link=link) as em:
         yield em.url

@@ -22,7 +22,7 @@ LDFLAGS := $(ARCH) -nostartfiles -T mps2.ld -Wl,--gc-sections
 CORE_SRC   := $(wildcard $(FW)/core/src/*.c)
 COMMON_SRC := $(addprefix $(FW)/ports/common/,analog_bridge.c analog_board.c hal_analog.c \
               ltc2688.c adg1414.c ad7606.c)
-PORT_SRC   := startup.c uart.c port.c
+PORT_SRC   := startup.c uart.c eth.c semihost.c port.c
 TEST_SRC   := $(wildcard $(FW)/core/tests/test_*.c)
 TEST_LIB   := $(filter-out $(TEST_SRC),$(wildcard $(FW)/core/tests/*.c))
 TEST_ELFS  := $(patsubst $(FW)/core/tests/%.c,$(BUILD)/tests/%.elf,$(TEST_SRC))

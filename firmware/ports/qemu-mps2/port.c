@@ -1,5 +1,5 @@
 /* The qemu-mps2 port: hal.h on the mps2-an385/an386 CMSDK peripherals. UART0 carries the host
- * protocol, UART1 the analog bridge to the simulated chip (firmware/BRIDGE.md), TIMER1 is a
+ * protocol (or the LAN9118 Ethernet controller does, eth.c), UART1 the analog bridge to the simulated chip (firmware/BRIDGE.md), TIMER1 is a
  * free-running 25 MHz clock extended to 64 bits, SysTick wakes the main loop every 1 ms for
  * the watchdog, and the pulse timer is TIMER0 (NF_QEMU_REALTIME_TIMER) or virtual time.
  *
@@ -15,8 +15,10 @@
 #include "analog_bridge.h"
 #include "board.h"
 #include "cmsdk.h"
+#include "eth.h"
 #include "hal.h"
 #include "nf_core.h"
+#include "semihost.h"
 #include "uart.h"
 
 #define TIMER1_BASE 0x40001000u
@@ -136,7 +138,22 @@ void hal_timer_cancel(void)
 /* ----- host link, watchdog --------------------------------------------------------------- */
 void hal_uart_write(const uint8_t *buf, size_t n)
 {
-    nf_uart_write(NF_UART0_BASE, buf, n);
+    if (nf_host_on_eth) {
+        nf_eth_write(buf, n);
+    } else {
+        nf_uart_write(NF_UART0_BASE, buf, n);
+    }
+}
+
+static void from_eth(const uint8_t *buf, size_t n)
+{
+    nf_host_on_eth = 1;
+    nf_host_ring_put(buf, n);
+}
+
+void nf_eth_handler(void)
+{
+    nf_eth_drain(from_eth);
 }
 
 void hal_wdt_kick(void)
@@ -146,6 +163,58 @@ void hal_wdt_kick(void)
 }
 
 /* ----- analog bridge transport ----------------------------------------------------------- */
+#ifdef NF_BRIDGE_SEMIHOSTING
+/* The bridge's two pipes, named by the launcher as `-semihosting-config ...,arg=nf,
+ * arg=PATH_TO_BRIDGE,arg=PATH_FROM_BRIDGE` (e.g. /proc/self/fd/N of pipes QEMU inherited). */
+static int to_bridge = -1, from_bridge = -1;
+
+static void bridge_pipes_open(void)
+{
+    static char cmd[256];
+    if (nf_sh_cmdline(cmd, (int)sizeof cmd) != 0) {
+        return;
+    }
+    char *word[3] = {0, 0, 0};
+    int count = 0;
+    for (char *c = cmd; *c && count < 3;) {
+        while (*c == ' ') {
+            *c++ = 0;
+        }
+        if (*c) {
+            word[count++] = c;
+        }
+        while (*c && *c != ' ') {
+            c++;
+        }
+    }
+    if (count == 3) {
+        to_bridge = nf_sh_open(word[1], 1);
+        from_bridge = nf_sh_open(word[2], 0);
+    }
+}
+
+void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
+{
+    if (to_bridge >= 0) {
+        (void)nf_sh_write(to_bridge, buf, n);
+    }
+}
+
+int nf_bridge_port_read(uint8_t *buf, uint16_t n)
+{
+    /* A pipe loses nothing and the bridge answers every read it is sent, so this blocks
+     * (QEMU stands still meanwhile); the bridge gone (end of file) is a lost answer. */
+    size_t got = 0;
+    while (got < n && from_bridge >= 0) {
+        int left = nf_sh_read(from_bridge, buf + got, n - got);
+        if (left < 0 || (size_t)left == n - got) {
+            return -1;
+        }
+        got = n - (size_t)left;
+    }
+    return got == n ? 0 : -1;
+}
+#else
 void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
 {
     nf_uart_write(NF_UART1_BASE, buf, n);
@@ -164,6 +233,7 @@ int nf_bridge_port_read(uint8_t *buf, uint16_t n)
     bridge_deadline_ns = hw_ns() + NF_BRIDGE_TIMEOUT_NS;
     return nf_uart1_read(buf, n, bridge_expired);
 }
+#endif
 
 uint64_t nf_bridge_port_time_ns(void)
 {
@@ -187,7 +257,11 @@ static void clocks_init(void)
 
 int main(void)
 {
+#ifdef NF_BRIDGE_SEMIHOSTING
+    bridge_pipes_open();
+#else
     nf_uart_init(NF_UART1_BASE, NF_IRQ_UART1_RX);
+#endif
     clocks_init();
     uint8_t channels = 0;
     while (nf_bridge_hello(&channels) != 0) {
@@ -195,6 +269,7 @@ int main(void)
     }
     nf_core_init();
     nf_uart_init(NF_UART0_BASE, NF_IRQ_UART0_RX);
+    (void)nf_eth_init(); /* the host may speak on UART0 or on the Ethernet link */
     uint8_t chunk[256];
     for (;;) {
         size_t n = nf_uart0_take(chunk, sizeof chunk);

@@ -17,6 +17,7 @@ void nf_systick_handler(void) __attribute__((weak, alias("nf_default_handler")))
 void nf_uart0_rx_handler(void) __attribute__((weak, alias("nf_default_handler")));
 void nf_uart1_rx_handler(void) __attribute__((weak, alias("nf_default_handler")));
 void nf_timer0_handler(void) __attribute__((weak, alias("nf_default_handler")));
+void nf_eth_handler(void) __attribute__((weak, alias("nf_default_handler")));
 
 /* crti/crtn are not linked (-nostartfiles): the C library's init hooks are empty here. */
 void _init(void);
@@ -74,5 +75,7 @@ __attribute__((section(".vectors"), used)) static const nf_vector vectors[16 + 3
     [16 + 6] = nf_default_handler,
     [16 + 7] = nf_default_handler,
     [16 + 8] = nf_timer0_handler,
-    [16 + 9 ... 16 + 31] = nf_default_handler,
+    [16 + 9 ... 16 + 12] = nf_default_handler,
+    [16 + 13] = nf_eth_handler,
+    [16 + 14 ... 16 + 31] = nf_default_handler,
 };

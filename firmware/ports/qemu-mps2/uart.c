@@ -65,8 +65,23 @@ int nf_uart1_read(uint8_t *buf, size_t n, nf_deadline_fn expired)
     return 0;
 }
 
+volatile uint8_t nf_host_on_eth;
+
+void nf_host_ring_put(const uint8_t *buf, size_t n)
+{
+    for (size_t i = 0; i < n; i++) {
+        uint32_t next = (ring_head + 1u) % RING_SIZE;
+        if (next == ring_tail) {
+            return; /* dropped: the protocol's CRC and retries recover */
+        }
+        ring[ring_head] = buf[i];
+        ring_head = next;
+    }
+}
+
 void nf_uart0_rx_handler(void)
 {
+    nf_host_on_eth = 0;
     /* Clear first: a byte that lands while we drain raises the interrupt again instead of
      * being stranded until the next one. */
     NF_UART_INT(NF_UART0_BASE) = NF_UART_INT_RX;

@@ -14,6 +14,11 @@ typedef int (*nf_deadline_fn)(void);
 int nf_uart1_read(uint8_t *buf, size_t n, nf_deadline_fn expired);
 /* UART0 receive ring: bytes the interrupt handler took off the UART, in order. */
 size_t nf_uart0_take(uint8_t *buf, size_t max);
+/* Bytes of the host link that came another way (the Ethernet link) join the same ring; from
+ * an interrupt handler. nf_host_on_eth says which link the host spoke on last: the replies
+ * go back that way. */
+void nf_host_ring_put(const uint8_t *buf, size_t n);
+extern volatile uint8_t nf_host_on_eth;
 int nf_uart0_pending(void);
 
 #endif
