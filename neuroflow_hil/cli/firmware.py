@@ -11,7 +11,7 @@ import click
 
 from neuroflow_hil.driver.errors import ChipError
 from neuroflow_hil.firmware import boardgen
-from neuroflow_hil.firmware.emulate import CPUS, KINDS, build, emulation, firmware_dir
+from neuroflow_hil.firmware.emulate import CPUS, KINDS, LINKS, build, emulation, firmware_dir
 
 PORTS = ("qemu-mps2", "stm32g4", "host")
 
@@ -68,13 +68,19 @@ def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
 @click.option("--cpu", type=click.Choice(sorted(CPUS)), default="cortex-m3", show_default=True)
 @click.option("--board", default="qemu-mps2", show_default=True,
               help="board name or TOML file: the firmware's header and the emulated parts")
-def emulate_cmd(kind: str, seed: int, calibration: str | None, cpu: str, board: str) -> None:
+@click.option("--link", type=click.Choice(LINKS), default="uart", show_default=True,
+              help="qemu only: eth puts the host link on the emulated Ethernet controller "
+                   "(qemu-eth:// URL, ~10x faster than the UART) and the bridge on pipes")
+def emulate_cmd(
+    kind: str, seed: int, calibration: str | None, cpu: str, board: str, link: str
+) -> None:
     """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
     # Stop cleanly on Ctrl-C and on `kill`, also when started in the background (where the
     # shell leaves SIGINT ignored).
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _interrupt)
-    with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board) as em:
+    with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board,
+                   link=link) as em:
         click.echo(em.url)
         click.echo(f"emulated board running ({kind}, seed {seed}); try: "
                    f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)
