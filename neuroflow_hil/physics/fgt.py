@@ -273,7 +273,9 @@ class FloatingGateArray:
         """Drain current of every device at gate bias `vgs` and drain bias `vds` (amperes),
         at most `ceiling_a` if given (a compliance limit)."""
         over = self._vt0_minus - self._shift32()
-        if vgs != 0.0:  # adding 0 changes nothing that follows (not even a zero's sign)
+        # adding 0 changes nothing that follows (not even a zero's sign); an array is one gate
+        # bias per device (the emulated board's gates behind their own switches)
+        if not isinstance(vgs, float) or vgs != 0.0:
             over += np.float32(vgs)
         over *= self._inv_ss  # (V_gs - V_t) / ss
         # (ss * softplus(over))^alpha * k, in logs
