@@ -75,6 +75,20 @@ def test_encoder_paper_literal_block_mean_mode():
         Encoder(a.shape, (4, 4), EncoderParams(change="bogus"))
 
 
+def test_encoder_cells_equal_the_array_formulas():
+    """The per-frame path works on plain floats; it must agree with Eq. 1-3 on arrays."""
+    a, b = _square_pair(x0=215, dx=12)
+    b = np.clip(b.astype(int) + 3, 0, 255).astype(np.uint8)  # some drift for a common mode
+    enc = Encoder(a.shape, (4, 4), EncoderParams(a=1.5))
+    out = enc.encode(a, b)
+    want = enc._sampled.mean(cv2.absdiff(b[::4], a[::4]))  # noqa: SLF001 - the sampled grid
+    np.testing.assert_allclose(out.change, want, rtol=1e-12)
+    assert out.common_mode == np.sort(want.ravel())[3] > 2.0
+    np.testing.assert_allclose(out.v, 1.5 * (want - out.common_mode), rtol=1e-12)
+    np.testing.assert_allclose(out.pulses, enc.pulses_for(out.v_abs), rtol=0, atol=1e-9)
+    assert (out.pulses < 0).sum() == 1
+
+
 def test_pulses_follow_eq3_piecewise():
     p = EncoderParams(a=1.0, vth=2.0, plus1=-1.0, bia1=-10.0, plus2=-0.5, bia2=30.0)
     enc = Encoder((4, 4), (4, 4), p)
@@ -435,3 +449,18 @@ def test_runs_split_exactly_at_gaps(values, gap):
     if start is not None:
         want.append((start, int(idx[-1])))
     assert _runs(idx, gap) == want
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 6), st.integers(0, 2**32 - 1), st.sampled_from([4, 8]))
+def test_grid_components_equal_opencv(rows, cols, seed, connectivity):
+    """The per-frame components on the array grid (plain Python) give OpenCV's boxes (the
+    order may differ at 8-connectivity; ROIs are merged and sorted afterwards)."""
+    from neuroflow_hil.vision.cues import _grid_components
+
+    cells = np.random.default_rng(seed).random((rows, cols)) < 0.45
+    n, _, stats, _ = cv2.connectedComponentsWithStats(cells.astype(np.uint8),
+                                                      connectivity=connectivity)
+    want = [(int(s[1]), int(s[0]), int(s[1] + s[3] - 1), int(s[0] + s[2] - 1))
+            for s in stats[1:n]]
+    assert sorted(_grid_components(cells.tolist(), connectivity)) == sorted(want)

@@ -16,6 +16,7 @@ afterwards gives the flow engine the context it needs at the ROI border (>= 16 p
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -96,26 +97,60 @@ def _grow_span(a: int, b: int, side: int, limit: int) -> tuple[int, int]:
     return a, b
 
 
-def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
+# The per-frame work below runs on a few hundred column/row counts and a 4 x 4 grid as plain
+# Python ints: right after the flow engine has had the caches, every numpy call starts cold
+# (several microseconds each), more than the loop over the values costs.
+
+def _runs(idx: Sequence[int], gap: int) -> list[tuple[int, int]]:
     """Runs (first, last) of sorted indices, split where consecutive ones are > gap apart."""
-    if idx.size == 0:
+    if len(idx) == 0:
         return []
     first, last = int(idx[0]), int(idx[-1])
-    if last - first < idx.size - 1 + gap:  # no room for a gap: one run, no diff needed
+    if last - first < len(idx) - 1 + gap:  # no room for a gap: one run
         return [(first, last)]
-    # Plain array methods: this runs every frame, and numpy's Python wrappers (diff,
-    # flatnonzero, concatenate) cost more than the work on a few hundred indices.
-    cut = ((idx[1:] - idx[:-1]) > gap).nonzero()[0].tolist()
-    if not cut:
-        return [(first, last)]
-    starts = [0] + [c + 1 for c in cut]
-    ends = cut + [idx.size - 1]
-    return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends, strict=True)]
+    out = []
+    start = prev = first
+    for x in idx[1:]:
+        x = int(x)
+        if x - prev > gap:
+            out.append((start, prev))
+            start = x
+        prev = x
+    out.append((start, prev))
+    return out
 
 
-def _where(mask: NDArray[np.bool_]) -> NDArray[np.intp]:
-    """Indices of the true entries of a 1-D mask (np.flatnonzero without its wrappers)."""
-    return mask.nonzero()[0]
+def _at_least(values: list[int], level: float) -> list[int]:
+    """Indices of the values >= level."""
+    return [i for i, v in enumerate(values) if v >= level]
+
+
+def _grid_components(cells: list[list[bool]], connectivity: int) -> list[tuple[int, int, int, int]]:
+    """Bounding cells (r0, c0, r1, c1) of the connected true regions, in raster order of
+    their first cell (the boxes cv2.connectedComponentsWithStats finds; merging the ROIs
+    afterwards does not depend on their order)."""
+    R, C = len(cells), len(cells[0])
+    seen = [[False] * C for _ in range(R)]
+    steps = [(-1, 0), (1, 0), (0, -1), (0, 1)]
+    if connectivity == 8:
+        steps += [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+    out = []
+    for r in range(R):
+        for c in range(C):
+            if not cells[r][c] or seen[r][c]:
+                continue
+            seen[r][c] = True
+            todo, r0, c0, r1, c1 = [(r, c)], r, c, r, c
+            while todo:
+                i, j = todo.pop()
+                r0, r1, c0, c1 = min(r0, i), max(r1, i), min(c0, j), max(c1, j)
+                for di, dj in steps:
+                    y, x = i + di, j + dj
+                    if 0 <= y < R and 0 <= x < C and cells[y][x] and not seen[y][x]:
+                        seen[y][x] = True
+                        todo.append((y, x))
+            out.append((r0, c0, r1, c1))
+    return out
 
 
 def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
@@ -197,9 +232,9 @@ class CueDetector:
 
     def components(self, active: NDArray[np.bool_]) -> list[tuple[int, int, int, int]]:
         """Cell rectangles (r0, c0, r1, c1), inclusive, of the connected active regions."""
-        a = active.astype(np.uint8)
-        if self.params.expand_cells:
-            a = cv2.dilate(a, self._kernel)
+        if not self.params.expand_cells:
+            return _grid_components(active.tolist(), self.params.connectivity)
+        a = cv2.dilate(active.astype(np.uint8), self._kernel)
         n, _, stats, _ = cv2.connectedComponentsWithStats(a, connectivity=self.params.connectivity)
         return [(int(s[1]), int(s[0]), int(s[1] + s[3] - 1), int(s[0] + s[2] - 1))
                 for s in stats[1:n]]
@@ -214,40 +249,41 @@ class CueDetector:
         if s1 <= s0:
             return [], 0.0
         _, b = cv2.threshold(change[s0:s1, r.x0 : r.x1], level, 1, cv2.THRESH_BINARY)
-        cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+        cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
         p = self.params
-        top = float(np.maximum.reduce(cols))
+        top = float(max(cols))
         col_min = p.min_count
-        xs = _where(cols >= max(col_min, floor))
+        xs = _at_least(cols, max(col_min, floor))
         boxes = []
         for xa, xb in _runs(xs, p.split_gap_px):
             # Each band is trimmed against its own fullest column: a strongly swaying edge
             # elsewhere in the component must not hide a small object. Bands of a pixel or
             # two, or far fainter than the fullest, are edges swaying, not objects.
             band = cols[xa : xb + 1]
-            band_top = float(np.maximum.reduce(band))
+            band_top = float(max(band))
             if xb - xa + 1 < p.min_band_px or band_top < p.band_share * top:
                 continue
-            keep = _where(band >= max(col_min, p.min_share * band_top, floor))
-            xa, xb = xa + int(keep[0]), xa + int(keep[-1])
-            rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
-            ys = _where(rows >= max(p.min_count, p.min_share * np.maximum.reduce(rows)))
+            keep = _at_least(band, max(col_min, p.min_share * band_top, floor))
+            xa, xb = xa + keep[0], xa + keep[-1]
+            rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM,
+                              dtype=cv2.CV_32S).ravel().tolist()
+            ys = _at_least(rows, max(p.min_count, p.min_share * max(rows)))
             for ya, yb in _runs(ys, -(-p.split_gap_px // step)):
                 # A sampled row stands for the rows up to the next sampled one either side.
                 boxes.append(Roi(r.x0 + xa, max((s0 + ya) * step - step + 1, r.y0),
                                  r.x0 + xb + 1, min((s0 + yb + 1) * step, r.y1)))
         return boxes, top
 
-    def _on_active(self, box: Roi, active: NDArray[np.bool_]) -> bool:
+    def _on_active(self, box: Roi, active: list[list[bool]]) -> bool:
         """Whether `box` overlaps a cell the chip flagged."""
         g = self.grid
         R, C = g.grid_shape
         r0, r1 = min(box.y0 // g.m, R - 1), min((box.y1 - 1) // g.m, R - 1)
         c0, c1 = min(box.x0 // g.n, C - 1), min((box.x1 - 1) // g.n, C - 1)
-        return bool(active[r0 : r1 + 1, c0 : c1 + 1].any())
+        return any(any(row[c0 : c1 + 1]) for row in active[r0 : r1 + 1])
 
     def _tighten_grow(self, cells: tuple[int, int, int, int], change: NDArray[np.uint8],
-                      step: int, level: float, active: NDArray[np.bool_]) -> list[Roi]:
+                      step: int, level: float, active: list[list[bool]]) -> list[Roi]:
         """Tighten inside the component's cells; where the moving pixels come within
         `grow_margin_px` of the edge of those cells next to an unflagged cell (an object
         straddling into a cell whose share stayed under the chip's threshold), tighten in that
@@ -312,15 +348,17 @@ class CueDetector:
     ) -> tuple[list[Roi], list[Roi]]:
         """The flow ROIs and, inside them, the padded cue boxes before growing to the
         engine's minimum side (where the tasks look for the moving objects)."""
-        if not active.any():
+        cells = active.tolist()
+        if not any(map(any, cells)):
             return [], []
         p = self.params
         H, W = self.grid.frame_shape
         level = max(p.min_level, p.noise_factor * common_mode)
         rois, cores = [], []
-        for r0, c0, r1, c1 in self.components(active):
+        for r0, c0, r1, c1 in (self.components(active) if p.expand_cells
+                               else _grid_components(cells, p.connectivity)):
             if p.tighten and change is not None:
-                boxes = self._tighten_grow((r0, c0, r1, c1), change, row_step, level, active)
+                boxes = self._tighten_grow((r0, c0, r1, c1), change, row_step, level, cells)
             else:
                 boxes = [Roi(*self.grid.cell_rect(r0, c0, r1, c1))]
             for box in boxes:

@@ -22,6 +22,7 @@ depressed again and the array forgets old motion: the ROI follows the object.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -88,27 +89,35 @@ class BlockGrid:
         # Pixel edges of each cell; the last row/column of cells also takes the remainder.
         self.y_edges = [i * self.m for i in range(R)] + [H]
         self.x_edges = [j * self.n for j in range(C)] + [W]
-        # Summing the m runs of each block row is one small matrix product (cheaper than a
-        # strided numpy sum): ones where image row k belongs to cell row i, over the area.
-        rows = np.arange(R * self.m) // self.m
-        self._rows_to_cells = (rows[None, :] == np.arange(R)[:, None]) / float(self.m * self.n)
-        # Row-run sums of uint8 images go into this buffer (no allocation per frame).
+        self._inv_area = 1.0 / float(self.m * self.n)
+        # Row-run sums of uint8 images go into these buffers (no allocation per frame).
         self._runs = np.empty((R * self.m * C, 1), np.int32)
+        self._sums = np.empty((R, C), np.int32)
 
-    def mean(self, img: NDArray) -> NDArray[np.float64]:
-        """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
+    def _sums_of(self, img: NDArray) -> NDArray:
+        """Sum of each m x n block (the remainder rows/columns are left out)."""
         R, C = self.grid_shape
         m, n = self.m, self.n
         core = img[: R * m, : C * n]
         if core.strides[1] != core.itemsize or core.strides[0] != core.shape[1] * core.itemsize:
             core = np.ascontiguousarray(core)
-        # Each image row split into C runs of n pixels; summing a run is one reduce.
+        # Each image row split into C runs of n pixels; summing a run is one reduce, and the
+        # m runs of a block one more (exact in int32 for uint8 images).
         if img.dtype == np.uint8:
             runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dst=self._runs,
                               dtype=cv2.CV_32S)
-        else:
-            runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
-        return np.matmul(self._rows_to_cells, runs.reshape(R * m, C), dtype=np.float64)
+            return np.add.reduce(runs.reshape(R, m, C), axis=1, out=self._sums)
+        runs = cv2.reduce(core.reshape(R * m * C, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
+        return np.add.reduce(runs.reshape(R, m, C), axis=1)
+
+    def mean(self, img: NDArray) -> NDArray[np.float64]:
+        """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
+        return self._sums_of(img) * self._inv_area
+
+    def mean_list(self, img: NDArray) -> list[float]:
+        """`mean` as a row-major list of Python floats (what the per-frame path works on)."""
+        inv = self._inv_area
+        return [s * inv for s in self._sums_of(img).ravel().tolist()]
 
     def cell_rect(self, r0: int, c0: int, r1: int, c1: int) -> tuple[int, int, int, int]:
         """Pixel rectangle (x0, y0, x1, y1), exclusive ends, of cells r0..r1 x c0..c1."""
@@ -117,17 +126,33 @@ class BlockGrid:
 
 @dataclass
 class Encoded:
-    """One frame through Eq. 1-3."""
+    """One frame through Eq. 1-3. `change`, `v` and `v_abs` are built when asked: the
+    per-frame path works on the cells as plain floats."""
 
-    change: F64  # per cell, grey levels (before common-mode rejection)
+    cells: list[float]  # change per cell, row-major, grey levels (before common mode)
+    grid_shape: tuple[int, int]
+    a: float  # Eq. 1 gain (V per grey level)
     common_mode: float  # grey levels
-    v: F64  # Eq. 1 (V)
-    v_abs: F64  # Eq. 2 (V)
     pulses: F64  # Eq. 3, clipped to the board limit (V)
     # |I(t) - I(t-1)| of every row_step-th row ("mean-abs"). It lives in one of the encoder's
     # two buffers: valid until the encode after next.
     absdiff: NDArray[np.uint8] | None
     row_step: int
+
+    @cached_property
+    def change(self) -> F64:
+        """Per cell, grey levels (before common-mode rejection)."""
+        return np.array(self.cells).reshape(self.grid_shape)
+
+    @cached_property
+    def v(self) -> F64:
+        """Eq. 1 (V)."""
+        return (self.change - self.common_mode) * self.a
+
+    @cached_property
+    def v_abs(self) -> F64:
+        """Eq. 2 (V)."""
+        return np.abs(self.v)
 
 
 class Encoder:
@@ -152,7 +177,7 @@ class Encoder:
         # The same cells over the row-sampled image.
         self._sampled = BlockGrid(((frame_shape[0] + step - 1) // step, frame_shape[1]), grid_shape)
         self.vmax_abs = float(vmax_abs)
-        self._prev_mean: F64 | None = None
+        self._prev_mean: list[float] | None = None
         n_cells = grid_shape[0] * grid_shape[1]
         q = self.params.common_mode_quantile
         self._cm_rank = None if q is None else min(int(q * (n_cells - 1)), n_cells - 1)
@@ -190,25 +215,34 @@ class Encoder:
         """Eq. 3 for given Eq. 2 values, clipped to the board's |V_gs| limit."""
         return np.interp(v_abs, self._eq3_x, self._eq3_v)
 
+    def _pulses_of(self, cells: list[float], cm: float) -> F64:
+        """Eq. 1-3 of one frame's cells, as plain floats: on a few cells a handful of float
+        operations cost less than the numpy calls they replace (each one a cold start right
+        after the flow engine has had the caches). The same branches as `_eq3`."""
+        p = self.params
+        a, vth, vmax = p.a, p.vth, self.vmax_abs
+        g1, b1, g2, b2 = p.plus1, p.bia1, p.plus2, p.bia2
+        out = []
+        for c in cells:
+            v_abs = abs((c - cm) * a)
+            x = g1 * (v_abs - b1) if v_abs > vth else g2 * (v_abs - b2)
+            out.append(vmax if x > vmax else -vmax if x < -vmax else x)
+        return np.array(out).reshape(self.grid.grid_shape)
+
     def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
         p = self.params
         st = self._step
         absdiff = None
+        grid = self._sampled if st > 1 else self.grid
         if p.change == "mean-abs":
             self._flip ^= 1
             absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])
-            change = (self._sampled if st > 1 else self.grid).mean(absdiff)
+            cells = grid.mean_list(absdiff)
         else:
-            grid = self._sampled if st > 1 else self.grid
-            m = grid.mean(cur[::st])
-            prev_m = self._prev_mean if self._prev_mean is not None else grid.mean(prev[::st])
-            change = np.abs(m - prev_m)
+            m = grid.mean_list(cur[::st])
+            prev_m = self._prev_mean if self._prev_mean is not None else grid.mean_list(prev[::st])
+            cells = [abs(x - y) for x, y in zip(m, prev_m, strict=True)]
             self._prev_mean = m
-        if self._cm_rank is None:
-            cm = 0.0
-        else:
-            cm = float(np.partition(change.ravel(), self._cm_rank)[self._cm_rank])
-        v = change - cm
-        v *= p.a
-        v_abs = np.abs(v)
-        return Encoded(change, cm, v, v_abs, self.pulses_for(v_abs), absdiff, st)
+        cm = 0.0 if self._cm_rank is None else sorted(cells)[self._cm_rank]
+        return Encoded(cells, self.grid.grid_shape, p.a, cm, self._pulses_of(cells, cm),
+                       absdiff, st)
