@@ -353,6 +353,31 @@ def test_prediction_moves_the_object():
     assert metrics.ssim(pred, cur) > metrics.ssim(prev, cur)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.5, 8.0))
+def test_prediction_splat_equals_the_plain_scatter(seed, spread):
+    """Frame t's flow grid is made by splatting each moving pixel's flow to where it lands,
+    later pixels winning collisions: the 8-byte-item scatter must equal the plain one."""
+    rng = np.random.default_rng(seed)
+    prev = rng.integers(0, 256, (60, 80), dtype=np.uint8)
+    flow = rng.normal(0, spread, (60, 80, 2)).astype(np.float32)
+    flow[rng.random((60, 80)) < 0.3] = 0.0
+    roi = Roi(5, 7, 71, 52)
+    ys, xs = roi.slices()
+    f = flow[ys, xs]
+    h, w = f.shape[:2]
+    back = f.copy()
+    yy, xx = np.nonzero(cv2.magnitude(f[..., 0], f[..., 1]) >= 0.5)
+    tx = np.clip(np.rint(xx + f[yy, xx, 0]).astype(np.intp), 0, w - 1)
+    ty = np.clip(np.rint(yy + f[yy, xx, 1]).astype(np.intp), 0, h - 1)
+    back[ty, tx] = f[yy, xx]
+    grid = np.dstack(np.meshgrid(np.arange(80, dtype=np.float32), np.arange(60, dtype=np.float32)))
+    want = prev.copy()
+    want[ys, xs] = cv2.remap(prev, grid[ys, xs] - back, None, cv2.INTER_LANCZOS4,
+                             borderMode=cv2.BORDER_REPLICATE)
+    np.testing.assert_array_equal(Tasks().predict(prev, flow, [roi]), want)
+
+
 # ----- metrics, formats --------------------------------------------------------------------
 def test_metrics_known_values():
     f = np.zeros((4, 4, 2), np.float32)

@@ -108,16 +108,22 @@ class Tasks:
         H, W = prev.shape[:2]
         grid = self._grid(H, W)
         for ys, xs in _regions((H, W), rois):
-            f = flow[ys, xs]
-            h, w = f.shape[:2]
-            back = f.copy()
-            mag2 = cv2.magnitude(f[..., 0], f[..., 1])
-            yy, xx = np.nonzero(mag2 >= 0.5)
-            if yy.size:
-                fu, fv = f[yy, xx, 0], f[yy, xx, 1]
-                tx = np.clip(np.rint(xx + fu).astype(np.intp), 0, w - 1)
-                ty = np.clip(np.rint(yy + fv).astype(np.intp), 0, h - 1)
-                back[ty, tx] = f[yy, xx]
+            back = flow[ys, xs].copy()
+            h, w = back.shape[:2]
+            moving = np.flatnonzero(cv2.magnitude(back[..., 0], back[..., 1]) >= 0.5)
+            if moving.size:
+                # A pixel's (u, v) as one 8-byte item: gathering and scattering 1-D items is
+                # several times faster than (N, 2) rows. Later pixels win where two land on
+                # the same target, in raster order as before.
+                items = back.view(np.uint64).reshape(-1)
+                src = items[moving]
+                uv = src.view(np.float32).reshape(-1, 2)
+                yy, xx = np.divmod(moving, w)
+                tx = np.clip(np.rint(xx + uv[:, 0]).astype(np.intp), 0, w - 1)
+                target = np.clip(np.rint(yy + uv[:, 1]).astype(np.intp), 0, h - 1)
+                target *= w
+                target += tx
+                items[target] = src
             # One two-channel map (absolute source coordinates) for the whole region.
             out[ys, xs] = cv2.remap(prev, grid[ys, xs] - back, None, cv2.INTER_LANCZOS4,
                                     borderMode=cv2.BORDER_REPLICATE)
