@@ -270,8 +270,8 @@ def test_roi_fields_are_reused_only_when_released_and_stay_zero_outside(vehicle_
     np.testing.assert_array_equal(part, kept[a.slices()])
     del part, second
     third = eng.calc_rois(f0.image, f1.image, [b])  # one of the two released fields again
-    reused = eng._fields._fields  # noqa: SLF001 - the pool's own fields
-    assert any(np.shares_memory(third, f) for f in reused) and len(reused) == 2
+    pool = eng._fields  # noqa: SLF001 - the engine's pool
+    assert pool.holds(third) and len(pool) == 2
     outside = np.ones(f0.shape, bool)
     outside[b.slices()] = False
     assert not third[outside].any()  # a's old flow was zeroed where b does not cover it
@@ -338,6 +338,12 @@ def test_segmentation_and_tracking_find_the_moving_square():
     part = t.segment(flow, [roi])
     assert part.dtype == np.bool_ and np.array_equal(part[roi.slices()], mask[roi.slices()])
     assert part.sum() == part[roi.slices()].sum() > 0
+    # Masks come from a pool: a released one, reused for another ROI, is empty outside it.
+    del part
+    other = Roi(0, 0, 60, 60)
+    again = t.segment(flow, [other])
+    assert t._masks.holds(again) and len(t._masks) == 1  # noqa: SLF001 - the task's pool
+    assert again.sum() == again[other.slices()].sum() and not again[roi.slices()].any()
 
 
 def test_prediction_moves_the_object():

@@ -72,7 +72,7 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
 
 def _light(res: FrameResult) -> FrameResult:
     """The result without its images: the summary needs timings, scores and ROIs only, and a
-    flow field nobody holds goes back to the engine's pool (see `FieldPool`)."""
+    flow field nobody holds goes back to the engine's pool (see `vision.buffers.ZeroPool`)."""
     res.flow = res.prediction = res.mask = None
     res.chip = None
     return res

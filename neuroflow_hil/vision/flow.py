@@ -10,7 +10,6 @@ farneback, dis-ultrafast, dis-fast, dis-medium, and tvl1 / deepflow where opencv
 from __future__ import annotations
 
 import abc
-import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -20,64 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.vision.buffers import ZeroPool
 from neuroflow_hil.vision.cues import Roi
 
 Flow = NDArray[np.float32]
 Grey = NDArray[np.uint8]
-
-
-def _minus(a: Roi, b: Roi) -> list[Roi]:
-    """The parts of rectangle `a` outside rectangle `b` (at most four rectangles)."""
-    if not a.overlaps(b):
-        return [a]
-    out = []
-    if a.y0 < b.y0:
-        out.append(Roi(a.x0, a.y0, a.x1, b.y0))
-    if b.y1 < a.y1:
-        out.append(Roi(a.x0, b.y1, a.x1, a.y1))
-    y0, y1 = max(a.y0, b.y0), min(a.y1, b.y1)
-    if a.x0 < b.x0:
-        out.append(Roi(a.x0, y0, b.x0, y1))
-    if b.x1 < a.x1:
-        out.append(Roi(b.x1, y0, a.x1, y1))
-    return out
-
-
-class FieldPool:
-    """Assembled flow fields kept between frames. A field is handed out again only once
-    nothing outside the pool references it (no result, view or slice of it is alive), and
-    then only the rectangles it carried last time and the new ROIs do not cover are zeroed:
-    assembling costs in proportion to the ROI area, not to the frame. Whoever keeps a field
-    keeps it intact; the pool then allocates a fresh one."""
-
-    def __init__(self, size: int = 8) -> None:
-        self.size = size
-        self._fields: list[Flow] = []
-        self._written: list[list[Roi]] = []
-        self._free_refs: int | None = None  # the reference count of a field only we hold
-
-    def _refs(self, i: int) -> int:
-        return sys.getrefcount(self._fields[i])
-
-    def take(self, shape: tuple[int, int], rois: list[Roi]) -> Flow:
-        """A zero H x W x 2 field for flow in `rois` (remembered for the next reuse)."""
-        for i in range(len(self._fields)):
-            if self._fields[i].shape[:2] == shape and self._refs(i) == self._free_refs:
-                field = self._fields[i]
-                stale = self._written[i]
-                for new in rois:
-                    stale = [part for old in stale for part in _minus(old, new)]
-                for r in stale:
-                    field[r.y0 : r.y1, r.x0 : r.x1] = 0.0
-                self._written[i] = list(rois)
-                return field
-        if len(self._fields) >= self.size:
-            return np.zeros((*shape, 2), np.float32)
-        self._fields.append(np.zeros((*shape, 2), np.float32))
-        self._written.append(list(rois))
-        if self._free_refs is None:
-            self._free_refs = self._refs(len(self._fields) - 1)
-        return self._fields[-1]
 
 
 class FlowEngine(abc.ABC):
@@ -98,7 +44,7 @@ class FlowEngine(abc.ABC):
         self._pool: ThreadPoolExecutor | None = None
         #: Pixels the last `calc`/`calc_rois` passed to the engine (the crops' total area).
         self.last_processed_px = 0
-        self._fields = FieldPool()
+        self._fields = ZeroPool(np.float32, channels=2)
 
     @abc.abstractmethod
     def _flow(self, prev: Grey, cur: Grey, full_frame: bool) -> Flow: ...
@@ -134,7 +80,7 @@ class FlowEngine(abc.ABC):
 
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
         """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
-        returned before that nothing references any more (see `FieldPool`)."""
+        returned before that nothing references any more (see `ZeroPool`)."""
         out = self._fields.take(prev.shape[:2], rois)
         self.last_processed_px = sum(r.area for r in rois)
         if self.workers > 1 and len(rois) > 1:

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from neuroflow_hil.vision.buffers import ZeroPool
 from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.frames import Box
 
@@ -63,10 +64,13 @@ class Tasks:
         self._k_seg = np.ones((self.p.kernel, self.p.kernel), np.uint8)
         self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.open_kernel,) * 2)
         self._grid_cache: NDArray[np.float32] | None = None
+        self._masks = ZeroPool(np.bool_)
 
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> NDArray[np.bool_]:
-        # Thresholded region by region: no pass over the frame outside the ROIs.
-        mask = np.zeros(flow.shape[:2], np.bool_)
+        # Thresholded region by region: no pass over the frame outside the ROIs (the mask
+        # there is zero from the pool; the whole frame is one region, written in full).
+        shape = flow.shape[:2]
+        mask = np.empty(shape, np.bool_) if rois is None else self._masks.take(shape, list(rois))
         for ys, xs in _regions(flow.shape[:2], rois):
             m = _speed_mask(flow[ys, xs], self.p)
             m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
@@ -104,7 +108,9 @@ class Tasks:
         moving pixels' flow is first splatted to where they land (nearest pixel), then frame
         t-1 is sampled with Lanczos interpolation at x - flow.
         """
-        out = prev.copy()
+        # Outside the ROIs the prediction is frame t-1; the whole frame is one region, written
+        # in full.
+        out = np.empty_like(prev) if rois is None else prev.copy()
         H, W = prev.shape[:2]
         grid = self._grid(H, W)
         for ys, xs in _regions((H, W), rois):
