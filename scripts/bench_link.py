@@ -7,16 +7,22 @@ bridge runs in its own process, so `time.process_time()` counts only the driver'
 firmware's and the bridge's CPU come from /proc (`*_cpu_us_per_frame`). Each target is
 measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
 
-Two encodings of the same frames are measured side by side, run for run interleaved:
-`uniform` (PULSE_READ_UNIFORM, one width for every cell, what the driver sends by default)
-and `per_cell` (PULSE_READ with a width per cell, the message before protocol revision d).
+Three ways of sending the same frames are measured side by side, run for run interleaved:
+`pipelined` (`pulse_and_read_many`: PULSE_READ_UNIFORM frames with up to the firmware's
+window in flight, protocol revision e), and stop-and-wait `pulse_and_read` calls with
+`uniform` (PULSE_READ_UNIFORM, one width for every cell, what a single call sends) and
+`per_cell` (PULSE_READ with a width per cell, the message before protocol revision d). Each
+reports frames/s, the driver's CPU per frame (`cpu_us_per_frame_*`), the firmware's and the
+bridge's. `meets_*` are judged on the pipelined figures; the stop-and-wait ones stand beside
+them.
 `heartbeat_*` is HEARTBEAT requests, which the firmware answers without touching the analog
 side: the cost of the link itself, without the (emulated) pulse and conversion.
 
     .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu]
     .venv/bin/python scripts/bench_link.py --chip serial:///dev/ttyACM0   # a real board
 
-Targets: >= 5000 frames/s over the pty, >= 500 frames/s under QEMU, <= 50 us CPU per frame.
+Targets: >= 5000 frames/s over the pty, >= 500 frames/s under QEMU, <= 50 us CPU per frame
+(judged on `pipelined`).
 """
 
 from __future__ import annotations
@@ -64,7 +70,7 @@ def measure(kind: str, frames: int, runs: int) -> dict:
         res = measure_url(_url(em.url), frames, runs, em.pid, em.bridge_pid)
     res["link"] = "pty (host-port firmware)" if kind == "pty" else "TCP (firmware under QEMU)"
     t = TARGETS[kind]
-    best = res["uniform"]
+    best = res["pipelined"]
     res["meets_frames_per_s"] = best["frames_per_s_median"] >= t["frames_per_s"]
     res["meets_cpu_per_frame"] = best["cpu_us_per_frame_median"] <= t["cpu_us_per_frame"]
     return res
@@ -79,22 +85,27 @@ def measure_url(
 ) -> dict:
     rng = np.random.default_rng(0)
     sep = "&" if "?" in url else "?"
-    variants = ("uniform", "per_cell")
+    variants = ("pipelined", "uniform", "per_cell")
     with open_chip(url + sep + "heartbeat=0") as chip:
         # small alternating pulses, every cell active, as in the vision loop
         amps = [rng.uniform(0.5, 2.0, chip.shape) * s for s in (1, -1) * 4]
         for a in amps:
             chip.pulse_and_read(a, 1e-5)  # warm-up
+        stream = np.stack([amps[k & 7] for k in range(frames)])
+        chip.pulse_and_read_many(stream[:64], 1e-5)
         per: dict[str, dict[str, list[float]]] = {
             v: {"rate": [], "cpu": [], "fw": [], "bridge": []} for v in variants
         }
         for _ in tqdm(range(runs), desc=f"pulse_and_read {url}", unit="run", leave=False):
             for v in variants:
-                chip.uniform_pulse_read = v == "uniform"
+                chip.uniform_pulse_read = v != "per_cell"
                 f0, b0 = _proc_cpu_s(fw_pid), _proc_cpu_s(bridge_pid)
                 t0, c0 = time.perf_counter(), time.process_time()
-                for k in range(frames):
-                    chip.pulse_and_read(amps[k & 7], 1e-5)
+                if v == "pipelined":
+                    chip.pulse_and_read_many(stream, 1e-5)
+                else:
+                    for k in range(frames):
+                        chip.pulse_and_read(amps[k & 7], 1e-5)
                 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 m = per[v]
                 m["rate"].append(frames / wall)
@@ -113,6 +124,7 @@ def measure_url(
             hb_cpus.append(cpu / frames * 1e6)
         stats = chip.client.stats
         status = chip.status()
+        window = getattr(chip, "window", 1)
     out: dict = {"url": url, "frames_per_run": frames, "runs": runs}
     for v in variants:
         m = per[v]
@@ -128,6 +140,10 @@ def measure_url(
     out["uniform_vs_per_cell_speedup"] = round(
         out["uniform"]["frames_per_s_median"] / out["per_cell"]["frames_per_s_median"], 3
     )
+    out["pipelined_vs_stop_and_wait_speedup"] = round(
+        out["pipelined"]["frames_per_s_median"] / out["uniform"]["frames_per_s_median"], 3
+    )
+    out["window"] = window
     out |= {
         "heartbeat_per_s_median": _median(hb_rates, 1),
         "heartbeat_cpu_us_median": _median(hb_cpus),

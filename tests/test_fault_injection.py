@@ -81,6 +81,76 @@ def test_10000_frames_at_1_percent_corruption(board):
         chip.close()
 
 
+def test_pipelined_frames_at_1_percent_corruption_drops_and_duplicates(board):
+    """The same claim for `pulse_and_read_many` (up to 8 frames in flight, protocol revision
+    e): 1 % of the bytes corrupted, plus dropped and doubled bytes, both ways. Every frame is
+    applied exactly once and in order (the applied-frame counter of each reply is checked one
+    by one), whatever was lost, re-sent, refused as out of order or answered from the cache."""
+    model = board.bridge.board_model
+    rates = FaultRates(corrupt=0.01, drop=0.002, duplicate=0.002)
+    chip, faulty = _faulty_chip(board, rates, seed=13, retries=300, timeout_s=0.005,
+                                pyserial_like=False)
+    try:
+        assert chip.window == 8
+        n, chunk = 4000, 200
+        start_fw = chip.status().frames_applied
+        start_phys = model.pulse_count
+        amps = _pulses(chip.shape, chunk)
+        for _ in range(n // chunk):
+            cur = chip.pulse_and_read_many(amps, 1e-5)
+            assert cur.shape == (chunk, *chip.shape) and np.all(np.isfinite(cur))
+        faulty.enabled = False
+        st = chip.status()
+        assert st.frames_applied - start_fw == n
+        assert model.pulse_count - start_phys == n
+        # every pulse the bridge saw is one of ours, in our order: +2 V, -2 V, +2 V, ...
+        signs = [np.sign(p.amps_v[0, 0]) for p in list(model.pulses)[-n:]]
+        assert signs == [1.0, -1.0] * (n // 2)
+        stats = chip.client.stats
+        c = faulty.counts
+        assert c.corrupted > 0.005 * c.bytes_seen and c.dropped and c.duplicated
+        assert stats.sends > 1.5 * stats.requests
+        assert st.retries_served > 0  # frames whose reply was lost, answered from the cache
+        print(
+            f"\n{n} pipelined frames: {stats.sends} sends, {stats.timeouts} timeouts, "
+            f"{stats.garbled_replies} garbled replies, {stats.stale_replies} stale, "
+            f"{st.retries_served} served from the retry cache, {c}"
+        )
+    finally:
+        chip.close()
+
+
+def test_pipelined_failures_are_clear_and_accounted(board):
+    """Too few retries: some streams fail part way, each with a `ChipConnectionError`
+    carrying the readouts of the frames confirmed before it; the frames that reached the
+    devices are at least those and at most everything sent."""
+    model = board.bridge.board_model
+    chip, faulty = _faulty_chip(board, FaultRates(corrupt=0.002), seed=8, retries=1,
+                                faults_during_open=False)
+    ok = failed = confirmed = 0
+    try:
+        start_phys = model.pulse_count
+        amps = _pulses(chip.shape, 10)
+        for _ in range(30):
+            try:
+                chip.pulse_and_read_many(amps, 1e-5)
+                ok += 1
+                confirmed += 10
+            except ChipConnectionError as exc:
+                assert "PULSE_READ_UNIFORM frame" in str(exc)
+                confirmed += exc.readouts.shape[0]
+                failed += 1
+        faulty.enabled = False
+        chip.client.retries = 20
+        chip.pulse_and_read(np.zeros(chip.shape), 1e-5)  # a clean exchange to settle the count
+        applied = model.pulse_count - start_phys
+        assert ok > 0 and failed > 0
+        assert confirmed <= applied <= 30 * 10
+        assert chip.status().frames_applied == chip.frames_applied
+    finally:
+        chip.close()
+
+
 def test_drops_duplicates_and_delays(board):
     model = board.bridge.board_model
     rates = FaultRates(corrupt=0.002, drop=0.002, duplicate=0.002, delay=0.01, delay_s=0.004)

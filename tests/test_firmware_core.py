@@ -177,10 +177,11 @@ def test_hello_and_info_state_the_board_file(host_fw) -> None:
     em, link = host_fw
     t, p = link.call(T["HELLO"], 1)
     assert t == T["HELLO"] | 0x80
-    version, rows, cols, caps, max_payload = struct.unpack_from("<BBBBH", p)
+    version, rows, cols, caps, max_payload, window = struct.unpack_from("<BBBBHB", p)
     fw_len = p[12]
     board = p[14 + fw_len : 14 + fw_len + p[13 + fw_len]].decode()
-    assert (version, rows, cols, caps, max_payload) == (1, 4, 4, 1, 1024)
+    # capabilities VIRTUAL_TIME | PIPELINE, and the pipelining window (protocol revision e)
+    assert (version, rows, cols, caps, max_payload, window) == (1, 4, 4, 3, 1024, 8)
     lim = load_board(board).limits
     t, p = link.call(T["INFO"], 2)
     vgs, read_vgs, vds_min, vds_max, wmin, wmax, compliance, duty, wd = struct.unpack_from("<HHhhIIfII", p)

@@ -10,8 +10,10 @@ Options: `board` (board name or file; default the board the firmware names), `ti
 (seconds of the first try, default 0.05, plus the operation's own time; each silent re-send
 waits twice as long, up to 16x), `retries` (re-sends of one request, default 5), `heartbeat`
 (1/0, keep the firmware watchdog fed while idle, default 1), `baud` (default 921600),
-`faults` (test the link's recovery: `corrupt=0.01,drop=0.001,duplicate=0,delay=0,seed=3`
-injects seeded byte faults both ways, see `protocol/faults.py`).
+`window` (most pulse frames `pulse_and_read_many` keeps in flight, default what the firmware
+announces; 1 sends one at a time), `faults` (test the link's recovery:
+`corrupt=0.01,drop=0.001,duplicate=0,delay=0,seed=3` injects seeded byte faults both ways,
+see `protocol/faults.py`).
 
 At open the driver says HELLO (which also clears the firmware's retry cache), reads the limits
 the firmware enforces (INFO) and refuses to run unless they are at least as strict as the host
@@ -37,10 +39,16 @@ from neuroflow_hil.driver.registry import query_params
 from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.client import ProtocolClient
 from neuroflow_hil.protocol.codec import ErrorCode, Hello, Info, MsgType
-from neuroflow_hil.protocol.errors import AbortedError, ProtocolMismatchError
+from neuroflow_hil.protocol.errors import (
+    AbortedError,
+    FirmwareError,
+    InterlockError,
+    ProtocolMismatchError,
+)
 from neuroflow_hil.protocol.faults import FaultyLink, parse_faults
 from neuroflow_hil.protocol.framing import FrameChannel
 from neuroflow_hil.protocol.link import ByteLink, open_serial_link
+from neuroflow_hil.protocol.pipeline import run_stream
 
 DEFAULT_TIMEOUT_S = 0.05
 DEFAULT_RETRIES = 5
@@ -51,7 +59,7 @@ POINT_COST_S = 0.002
 EMULATED_POINT_COST_S = 0.02
 URL_OPTIONS: dict[str, type] = {
     "board": str, "timeout": float, "retries": int, "heartbeat": int, "baud": int,
-    "faults": str,
+    "faults": str, "window": int,
 }
 
 
@@ -124,11 +132,13 @@ class McuChip(Chip):
         timeout_s: float = DEFAULT_TIMEOUT_S,
         retries: int = DEFAULT_RETRIES,
         heartbeat: bool = True,
+        window: int | None = None,
     ) -> None:
-        if not timeout_s > 0 or retries < 0:
+        if not timeout_s > 0 or retries < 0 or (window is not None and window < 1):
             link.close()
             raise ConfigError(
-                f"timeout must be positive and retries 0 or more, got {timeout_s!r}, {retries!r}"
+                "timeout must be positive, retries 0 or more and window 1 or more, got "
+                f"{timeout_s!r}, {retries!r}, {window!r}"
             )
         self.link = link
         # A lost delimiter shows as silence inside a frame; give that up well before the timeout.
@@ -159,6 +169,8 @@ class McuChip(Chip):
             link.close()
             raise
         self.max_sweep_points = self.hello.max_payload // 5
+        # Frames in flight for pulse_and_read_many (protocol 1 revision e); 1 = one at a time.
+        self.window = min(window or self.hello.window, self.hello.window)
         if heartbeat:
             self._start_heartbeat()
 
@@ -186,6 +198,7 @@ class McuChip(Chip):
             timeout_s=float(opts.get("timeout", DEFAULT_TIMEOUT_S)),
             retries=int(opts.get("retries", DEFAULT_RETRIES)),
             heartbeat=bool(opts.get("heartbeat", 1)),
+            window=int(opts["window"]) if "window" in opts else None,
         )
 
     def _hello(self) -> Hello:
@@ -304,6 +317,10 @@ class McuChip(Chip):
         except (ChipConnectionError, AbortedError):
             self._unconfirmed += 1
             raise
+        except InterlockError as exc:
+            if exc.reply.code == ErrorCode.COMPLIANCE:
+                self._unconfirmed += 1  # applied, then the read tripped the compliance
+            raise
 
     def _apply_pulses(self, amps: NDArray[np.float64], widths: NDArray[np.float64]) -> None:
         reply = self._pulse_request(
@@ -312,9 +329,12 @@ class McuChip(Chip):
         self._account(codec.parse_pulse_reply(reply.payload).frames_applied, 1)
 
     def _readout(self, payload: bytes, pulses: int) -> NDArray[np.float64]:
-        r = codec.parse_readout(payload, self._n)
-        self._account(r.frames_applied, pulses)
-        return r.current_a.reshape(self.shape)
+        # codec.parse_readout without the range bytes and the dataclass: once per frame
+        if len(payload) != self._readout_len:
+            codec.parse_readout(payload, self._n)  # raises, naming the sizes
+        self._account(int.from_bytes(payload[:4], "little"), pulses)
+        cur = np.frombuffer(payload, dtype="<f4", count=self._n, offset=4)
+        return cur.astype(np.float64).reshape(self.shape)
 
     def _read_currents(self, vds_v: float, vgs_v: float) -> NDArray[np.float64]:
         bias = codec.read_bias(codec.mv(vds_v), codec.mv(vgs_v))
@@ -353,6 +373,70 @@ class McuChip(Chip):
             MsgType.PULSE_READ, payload, self._longest(widths), self._readout_len
         )
         return self._readout(reply.payload, 1)
+
+    def _stream_payloads(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> tuple[int, list[bytes], float]:
+        """The request type, one payload per frame and the longest pulse of a frame."""
+        n = amps.shape[0]
+        mv = np.rint(amps.reshape(n, -1) * 1e3).astype("<i2")
+        vds, vgs = codec.mv(vds_v), codec.mv(vgs_v)
+        us: int | None
+        if widths is self._last_widths:  # a scalar width, as the base class keeps it
+            us = int(np.rint(self._last_width * 1e6))
+            longest = min(self._last_width, self.limits.pulse_width_max_s)
+        else:
+            cell_us = np.rint(widths.ravel() * 1e6).astype(np.int64)
+            us = codec.uniform_width_us((mv != 0).any(axis=0), cell_us)
+            longest = self._longest(widths)
+        if us is not None and self.uniform_pulse_read:
+            head = codec.pulse_read_uniform(vds, vgs, us, mv[:0].ravel())
+            return MsgType.PULSE_READ_UNIFORM, [head + row.tobytes() for row in mv], longest
+        per_cell = np.rint(widths.ravel() * 1e6).astype("<u4")
+        cell_w = np.where(mv != 0, per_cell, 0).astype("<u4")
+        head = codec.read_bias(vds, vgs)
+        return (
+            MsgType.PULSE_READ,
+            [head + a.tobytes() + w.tobytes() for a, w in zip(mv, cell_w, strict=True)],
+            longest,
+        )
+
+    def _pulse_and_read_many(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> NDArray[np.float64]:
+        n = amps.shape[0]
+        if self.window <= 1 or n == 1:
+            return super()._pulse_and_read_many(amps, widths, vds_v, vgs_v)
+        type_, payloads, longest = self._stream_payloads(amps, widths, vds_v, vgs_v)
+        outcome = run_stream(self.client, type_, payloads, self.window, self._readout_len, longest)
+        m = len(outcome.replies)
+        err = outcome.error
+        out = np.empty((m, *self.shape))
+        if m:
+            raw = np.frombuffer(b"".join(outcome.replies), dtype=np.uint8)
+            raw = raw.reshape(m, self._readout_len)
+            counts = raw[:, :4].copy().view("<u4").ravel().astype(np.int64)
+            out[:] = raw[:, 4 : 4 + 4 * self._n].copy().view("<f4").reshape(m, *self.shape)
+            self._account(int(counts[0]), 1)
+            steps = np.diff(counts) % (1 << 32)
+            self.frames_applied = int(counts[-1])
+            if (steps != 1).any():
+                k = int(np.flatnonzero(steps != 1)[0])
+                raise FrameAccountingError(
+                    f"the board's applied-frame counter moved by {int(steps[k])} between frames "
+                    f"{k} and {k + 1} of a stream: a pulse frame was lost or applied twice"
+                )
+        if err is None:
+            return out
+        self._unconfirmed += outcome.unconfirmed
+        if isinstance(err, AbortedError) or (
+            isinstance(err, InterlockError) and err.reply.code == ErrorCode.COMPLIANCE
+        ):
+            self._unconfirmed += 1  # the failing frame itself may have been applied
+        if isinstance(err, (FirmwareError, ChipConnectionError)):
+            # the readouts of the frames that were applied before it, for a caller that wants them
+            err.readouts = out  # type: ignore[attr-defined]
+        raise err
 
     def _sweep_transfer(
         self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float

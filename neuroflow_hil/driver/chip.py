@@ -100,6 +100,38 @@ class Chip(abc.ABC):
         self._check_read_bias(vds_v, vgs_v)
         return self._pulse_and_read(amps, widths, float(vds_v), float(vgs_v))
 
+    def pulse_and_read_many(
+        self,
+        amplitudes_seq: ArrayLike,
+        width_s: ArrayLike,
+        vds_v: float = 1.0,
+        vgs_v: float = 0.0,
+    ) -> NDArray[np.float64]:
+        """N frame steps in a row: `amplitudes_seq` is [N, rows, cols], `width_s` a scalar or
+        per cell (the same for every frame); returns the N readouts, [N, rows, cols].
+
+        Equivalent to N `pulse_and_read` calls, but every frame is checked against the limits
+        before the first is sent, and a backend may keep several frames in flight (the board
+        link pipelines them). If frame k fails, frames 0..k-1 have been applied and nothing
+        after k; the exception says why."""
+        self._check_open()
+        amps = np.asarray(amplitudes_seq, dtype=np.float64)
+        if amps.ndim != 3 or amps.shape[1:] != self.shape:
+            raise LimitError(
+                f"amplitude sequence has shape {amps.shape}, expected (N, {self.shape[0]}, "
+                f"{self.shape[1]})"
+            )
+        if amps.shape[0] == 0:
+            return np.empty(amps.shape)
+        # One check for all frames: the envelope holds each cell's largest |amplitude| (so the
+        # peak of every frame) and is non-zero wherever any frame pulses (so the shared widths
+        # of every pulsed cell are checked).
+        lo, hi = amps.min(axis=0), amps.max(axis=0)
+        envelope = np.where(np.isnan(lo) | np.isnan(hi), np.nan, np.where(hi > -lo, hi, lo))
+        _, widths = self._check_pulses(envelope, width_s)
+        self._check_read_bias(vds_v, vgs_v)
+        return self._pulse_and_read_many(amps, widths, float(vds_v), float(vgs_v))
+
     def sweep_transfer(
         self,
         cell: tuple[int, int],
@@ -249,6 +281,15 @@ class Chip(abc.ABC):
         """Backends with a combined command override this to save a round trip."""
         self._apply_pulses(amps, widths)
         return self._read_currents(vds_v, vgs_v)
+
+    def _pulse_and_read_many(
+        self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
+    ) -> NDArray[np.float64]:
+        """Frames one after the other; backends that can keep several in flight override it."""
+        out = np.empty(amps.shape)
+        for k in range(amps.shape[0]):
+            out[k] = self._pulse_and_read(amps[k], widths, vds_v, vgs_v)
+        return out
 
     @abc.abstractmethod
     def _sweep_transfer(

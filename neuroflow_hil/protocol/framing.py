@@ -50,6 +50,34 @@ class FrameChannel:
         self._buf.clear()
         self.link.discard_input()
 
+    def recv_all(self, timeout_s: float, expect: int = 0) -> list[bytes] | None:
+        """Every frame body that has arrived (at least one; b"" for each damaged one), in
+        order; None when nothing arrived in time. One call per wake-up of the link instead of
+        one per frame, for a pipelined stream whose replies arrive several at a time."""
+        buf = self._buf
+        if buf.find(0) < 0:
+            body = self.recv(timeout_s, expect)
+            if body is None:
+                return None
+            out = [body]
+            if buf.find(0) < 0:
+                return out
+        else:
+            out = []
+        # everything up to the last delimiter, in one split
+        end = buf.rfind(0)
+        parts = bytes(buf[:end]).split(b"\x00")
+        del buf[: end + 1]
+        decode = cobs.decode
+        for encoded in parts:
+            if encoded:
+                try:
+                    out.append(decode(encoded))
+                except cobs.DecodeError:
+                    self.bad_frames += 1
+                    out.append(b"")
+        return out
+
     def recv(self, timeout_s: float, expect: int = 0) -> bytes | None:
         """The next frame body; b"" for a damaged one (invalid COBS, overlong, or cut short by
         silence), so the caller can ask again at once; None when nothing arrived in time.
