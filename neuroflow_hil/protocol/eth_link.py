@@ -40,19 +40,22 @@ class QemuEthLink:
         self._stream = bytearray()  # received bytes not yet parsed into frames
 
     def write(self, data: bytes) -> None:
-        out = bytearray()
-        for start in range(0, len(data), MAX_PAYLOAD):
-            part = data[start : start + MAX_PAYLOAD]
-            out += _LEN.pack(len(_HEADER) + len(part))
-            out += _HEADER
-            out += part
+        if len(data) <= MAX_PAYLOAD:  # the usual request: one frame
+            out = _LEN.pack(len(_HEADER) + len(data)) + _HEADER + data
+        else:
+            parts = [data[i : i + MAX_PAYLOAD] for i in range(0, len(data), MAX_PAYLOAD)]
+            out = b"".join(_LEN.pack(len(_HEADER) + len(p)) + _HEADER + p for p in parts)
+        view = memoryview(out)
         try:
-            self._sock.setblocking(True)
-            self._sock.sendall(out)
+            while view:
+                try:
+                    view = view[self._sock.send(view) :]
+                except BlockingIOError:
+                    select.select([], [self._sock], [], 1.0)
         except OSError as exc:
-            raise ChipConnectionError(f"lost the connection to the board on {self.name}: {exc}") from None
-        finally:
-            self._sock.setblocking(False)
+            raise ChipConnectionError(
+                f"lost the connection to the board on {self.name}: {exc}"
+            ) from None
 
     def _payloads(self) -> bytes:
         """Our frames' payloads among the complete frames received so far."""
