@@ -18,7 +18,7 @@ import statistics
 import sys
 
 from neuroflow_hil.driver.registry import open_chip
-from neuroflow_hil.vision.bench import format_table, run_bench
+from neuroflow_hil.vision.bench import PASSES, format_table, run_bench
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
@@ -43,13 +43,16 @@ def main() -> None:
     ap.add_argument("--flow", default="farneback,dis-ultrafast,dis-fast,dis-medium")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--chip", default="sim://")
+    ap.add_argument("--passes", choices=PASSES, default="interleaved",
+                    help="as neuroflow-hil bench --passes")
     args = ap.parse_args()
     engines = args.flow.split(",")
     load_at_start = os.getloadavg()
     scenes = {}
     for kind in KINDS:
         scenes[kind] = run_bench(f"synthetic:{kind}", engines, chip_url=args.chip,
-                                 frames=args.frames, threads=args.threads, progress=True)
+                                 frames=args.frames, threads=args.threads, progress=True,
+                                 passes=args.passes)
         scenes[kind]["false_roi_frames_without_object"] = false_roi_frames(
             kind, args.frames, args.chip)
         # The table `neuroflow-hil bench` prints for the same run, on stderr.
@@ -64,6 +67,7 @@ def main() -> None:
         # 1, 5 and 15 min load averages when the run started and ended (2 cores here).
         "load_average_at_start": [round(x, 2) for x in load_at_start],
         "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
+        "passes": args.passes,
         "cue_ms_median_vehicle": veh_fb["cue_ms"] if veh_fb else None,
         "cue_only_ms_median_vehicle": veh_fb["cue_only_ms"] if veh_fb else None,
         "vehicle_farneback_inference_ratio": veh_fb["inference_ratio"] if veh_fb else None,

@@ -7,7 +7,7 @@ import json
 import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
-from neuroflow_hil.vision.bench import format_table, run_bench
+from neuroflow_hil.vision.bench import PASSES, format_table, run_bench
 from neuroflow_hil.vision.encoder import EncoderParams
 
 
@@ -28,14 +28,17 @@ from neuroflow_hil.vision.encoder import EncoderParams
 @click.option("--encoder", "encoder", default="", metavar="KEY=VALUE,...",
               help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, "
                    "row_step, common_mode_quantile.")
+@click.option("--passes", type=click.Choice(PASSES), default="interleaved", show_default=True,
+              help="interleaved: both modes frame by frame; separate: all frames through the "
+                   "neuromorphic loop, then all through the conventional one.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
-          roi_workers: int, encoder: str, as_json: bool) -> None:
+          roi_workers: int, encoder: str, passes: str, as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
     engines = [e.strip() for e in flow.split(",") if e.strip()]
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
                        threads=threads, roi_workers=roi_workers, progress=not as_json,
-                       encoder_params=EncoderParams.parse(encoder))
+                       encoder_params=EncoderParams.parse(encoder), passes=passes)
     if encoder:
         result["encoder"] = encoder
     if as_json:

@@ -29,6 +29,7 @@ from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 
 SCORE_KEYS = ("epe_moving", "ssim", "pa", "iou")
+PASSES = ("interleaved", "separate")
 #: Frames that only prime the loop (the array starts from rest, the first flow needs two).
 WARMUP = 2
 
@@ -98,37 +99,64 @@ def bench_engine(
     roi_workers: int = 1,
     on_frame: Callable[[], None] | None = None,
     encoder_params: EncoderParams | None = None,
+    passes: str = "interleaved",
 ) -> dict[str, Any]:
-    """Run both modes of one engine over `frames`; the summary for the JSON `engines` table."""
+    """Run both modes of one engine over `frames`; the summary for the JSON `engines` table.
+
+    `passes="interleaved"`: per frame the neuromorphic step, then the conventional one.
+    `"separate"`: every frame through the neuromorphic loop, then every frame through the
+    conventional one, so each mode runs after its own previous frame as when deployed (and
+    not right after the other mode's full-frame work)."""
+    if passes not in PASSES:
+        raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     neuro_engine = make_engine(engine_name, workers=roi_workers)
     conv_engine = make_engine(engine_name)
     warm = WARMUP if len(frames) > WARMUP + 1 else 1
-    neuro_res: list[FrameResult] = []
-    conv_res: list[FrameResult] = []
-    processed: list[float] = []  # share of the frame the engine was given, per frame
-    cue_fractions: list[float] = []
+    neuro_all: list[FrameResult | None] = []
+    conv_all: list[FrameResult | None] = []
+    given_all: list[float] = []  # share of the frame the engine was given, per frame
+
+    def kept(res: FrameResult, frame: Frame) -> FrameResult | None:
+        return _light(res) if res.primed and frame.index >= warm else None
+
     with open_chip(chip_url) as chip:
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
                          encoder_params=encoder_params)
         conv = Pipeline(conv_engine, mode="conventional")
-        for frame in frames:
-            n = neuro.step(frame)
-            given = neuro_engine.last_processed_px / float(frame.image.shape[0] * frame.image.shape[1])
-            c = conv.step(frame)
-            if n.primed and frame.index >= warm:
-                cue_fractions.append(roi_fraction(n.task_rois, frame.image.shape[:2]))
-                neuro_res.append(_light(n))
-                conv_res.append(_light(c))
-                processed.append(given)
+
+        def neuro_step(frame: Frame) -> None:
+            neuro_all.append(kept(neuro.step(frame), frame))
+            given_all.append(neuro_engine.last_processed_px / float(frame.image.size))
+
+        def conv_step(frame: Frame) -> None:
+            conv_all.append(kept(conv.step(frame), frame))
             if on_frame:
                 on_frame()
+
+        if passes == "interleaved":
+            for frame in frames:
+                neuro_step(frame)
+                conv_step(frame)
+        else:
+            for frame in frames:
+                neuro_step(frame)
+            for frame in frames:
+                conv_step(frame)
     neuro_engine.close()
+    keep = [i for i, (n, c) in enumerate(zip(neuro_all, conv_all, strict=True))
+            if n is not None and c is not None]
+    neuro_res = [r for r in (neuro_all[i] for i in keep) if r is not None]
+    conv_res = [r for r in (conv_all[i] for i in keep) if r is not None]
+    processed = [given_all[i] for i in keep]
+    cue_fractions = [roi_fraction(n.task_rois, frames[i].image.shape[:2])
+                     for i, n in zip(keep, neuro_res, strict=True)]
     hot = _cue_only_ms(frames, engine_name, chip_url, encoder_params)
     if not neuro_res:
         raise ConfigError("no frames left to measure after the warm-up")
     sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
-    # Per frame the two modes run back to back, so a per-frame ratio sees the same machine
-    # load on both sides; its median is robust to the load spikes of a shared machine.
+    # Interleaved, the two modes of a frame run back to back, so a per-frame ratio sees the
+    # same machine load on both sides; its median is robust to the load spikes of a shared
+    # machine (separate passes are seconds apart: load changes weigh more).
     inf_ratios = [n.inference_ms / c.inference_ms for n, c in zip(neuro_res, conv_res, strict=True)
                   if c.inference_ms > 0]
     proc_ratios = [n.processing_ms / c.processing_ms
@@ -166,6 +194,7 @@ def bench_engine(
         "frames_measured": len(neuro_res),
         "threads": cv2.getNumThreads(),
         "roi_workers": roi_workers,
+        "passes": passes,
         "conventional": sc,
         "neuromorphic": sn,
     }
@@ -181,10 +210,13 @@ def run_bench(
     roi_workers: int = 1,
     progress: bool = True,
     encoder_params: EncoderParams | None = None,
+    passes: str = "interleaved",
 ) -> dict[str, Any]:
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
     if not engines:
         raise ConfigError("name at least one flow engine")
+    if passes not in PASSES:
+        raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     for name in engines:  # fail on a bad name or chip before any long work
         make_engine(name).close()
     open_chip(chip_url).close()
@@ -192,13 +224,13 @@ def run_bench(
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
-                           "threads": cv2.getNumThreads(), "engines": {}}
+                           "threads": cv2.getNumThreads(), "passes": passes, "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
               leave=False, delay=1.0) as bar:
         for name in engines:
             bar.set_postfix_str(name)
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
-                                                encoder_params)
+                                                encoder_params, passes)
     return out
 
 
@@ -213,7 +245,9 @@ def _fmt(v: Any, spec: str = ".3f") -> str:
 def format_table(result: dict[str, Any]) -> str:
     """The benchmark as a text table like the paper's STable 2/3."""
     lines = [f"source {result['source']}  frames {result['frames']}  chip {result['chip']}  "
-             f"OpenCV threads {result['threads']}"]
+             f"OpenCV threads {result['threads']}"
+             + (f"  passes {result['passes']}" if result.get("passes", "interleaved") != "interleaved"
+                else "")]
     head = (f"{'engine':<14}{'mode':<13}{'cue ms':>8}{'flow ms':>9}{'proc ms':>9}"
             f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'IoU':>7}")
     lines += [head, "-" * len(head)]
