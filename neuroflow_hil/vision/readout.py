@@ -65,7 +65,10 @@ class TemporalArray:
         self.chip = chip
         self.encoder = encoder
         self.vds_v = vds_v
-        self.width_s = encoder.params.width_s
+        # A numpy scalar: `Chip` asks np.ndim of the width every frame, which for a Python
+        # float goes through an exception and an array conversion (measured 38 -> 19 us
+        # right after a flow call).
+        self.width_s = np.float64(encoder.params.width_s)
         self.calibration: ChipCalibration | None = None
 
     def _full(self, sign: float) -> NDArray[np.float64]:
