@@ -1,6 +1,7 @@
 # Firmware: host build, core unit tests (ASan/UBSan), fuzzing, vector check.
 #   make -C firmware host          the host-port firmware (build/host/nf_host)
-#   make -C firmware test          core unit tests with -fsanitize=address,undefined (also on 16x16)
+#   make -C firmware test          core unit tests with -fsanitize=address,undefined (also on 16x16),
+#                                  the analog drivers and the bridge client
 #   make -C firmware fuzz          libFuzzer on the frame decoder + dispatcher, FUZZ_SECONDS=60
 #   make -C firmware fuzz-smoke    the same for 20 s (part of `make test`)
 #   make -C firmware fuzz-16x16    the fuzzer on a 16x16 build of the core
@@ -59,8 +60,18 @@ $(BUILD)/tests/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard
 	@mkdir -p $(dir $@)
 	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) $(TEST_FLAGS) -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
 
-test: vectors-check $(TEST_BINS) test-16x16
-	@fail=0; for t in $(TEST_BINS); do \
+# The shared analog drivers and the bridge client on the host, with the host port's board.h.
+PORT_TEST_DIR  := $(COMMON)/tests
+PORT_TEST_LIB  := $(addprefix $(COMMON)/,analog_bridge.c hal_analog.c ltc2688.c adg1414.c ad7606.c analog_board.c)
+PORT_TEST_BINS := $(BUILD)/port-tests/test_drivers $(BUILD)/port-tests/test_bridge_client
+$(BUILD)/port-tests/test_drivers: PORT_TEST_SRC := $(filter-out %/analog_bridge.c %/hal_analog.c,$(PORT_TEST_LIB))
+$(BUILD)/port-tests/test_bridge_client: PORT_TEST_SRC := $(PORT_TEST_LIB)
+$(BUILD)/port-tests/%: $(PORT_TEST_DIR)/%.c $(PORT_TEST_LIB) $(wildcard $(COMMON)/*.h) $(BUILD)/host/board.h
+	@mkdir -p $(dir $@)
+	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -I$(BUILD)/host -I$(COMMON) $(CORE_INC) $< $(PORT_TEST_SRC) -o $@
+
+test: vectors-check $(TEST_BINS) test-16x16 $(PORT_TEST_BINS)
+	@fail=0; for t in $(TEST_BINS) $(PORT_TEST_BINS); do \
 	    echo "== $$(basename $$t)"; $$t || fail=$$((fail+1)); \
 	done; \
 	if [ $$fail -ne 0 ]; then echo "$$fail test program(s) failed"; exit 1; fi
