@@ -315,7 +315,7 @@ class _Firmware:
         return self._exact(n)
 
     def hello(self, op: int = 0) -> bytes:
-        self.send(op, 0, b"NFAB\x04\x00")  # op 6: SYNC
+        self.send(op, 0, b"NFAB\x05\x00")  # op 6: SYNC
         return self.reply()
 
     def spans(self) -> None:
@@ -351,7 +351,7 @@ def test_bridge_answers_datasheet_words_with_the_sim_physics() -> None:
     board = load_board("neuroflow-r1")  # serpentine channel map: cell != channel
     with BridgeServer(board, seed=5) as bridge:
         fw = _Firmware(bridge.port)
-        assert fw.hello() == b"NFAB\x04\x00\x10"
+        assert fw.hello() == b"NFAB\x05\x00\x10"
         fw.spans()
         for ch in range(16):
             fw.dac(0, ch, -7.5 if ch == 4 else 0.0, -15.0, 15.0)
@@ -421,7 +421,7 @@ def test_bridge_sync_answers_like_hello_and_changes_nothing() -> None:
         fw.hello()
         fw.spans()
         fw.send(1, 2, b"\x00\x01", dt_ns=1000)  # close channel 0's switch
-        assert fw.hello(op=6) == b"NFAB\x04\x00\x10"
+        assert fw.hello(op=6) == b"NFAB\x05\x00\x10"
         assert bridge.board_model.switch_word == 1 and bridge.resyncs == 1
         fw.hello()
         assert bridge.board_model.switch_word == 0 and bridge.resyncs == 1

@@ -60,12 +60,16 @@ class BridgeRecorder:
         self.lock = threading.Lock()
         self.bias_ch = model.hw.bias_dac.channel
         self.reset()
-        spi, gpio_set = model.spi, model.gpio_set
+        spi, spi_words, gpio_set = model.spi, model.spi_words, model.gpio_set
 
         def rec_spi(dev, data, t_ns):
             out = spi(dev, data, t_ns)
             self._note(t_ns)
             return out
+
+        def rec_words(dev, payload, t_ns):  # a burst of words (one DAC update per channel)
+            spi_words(dev, payload, t_ns)
+            self._note(t_ns)
 
         def rec_gpio(line, level, t_ns):
             if level:
@@ -75,7 +79,7 @@ class BridgeRecorder:
             gpio_set(line, level, t_ns)
             self._note(t_ns)
 
-        model.spi, model.gpio_set = rec_spi, rec_gpio
+        model.spi, model.spi_words, model.gpio_set = rec_spi, rec_words, rec_gpio
 
     def reset(self) -> None:
         with getattr(self, "lock", threading.Lock()):

@@ -138,9 +138,10 @@ def test_lost_or_late_bridge_bytes_cost_a_resync_never_a_hang_or_a_wrong_current
     with relayed_board(kind) as (url, bridge, relay), open_chip(url + "?heartbeat=0") as chip:
         amps = [rng.uniform(0.5, 2.0, chip.shape) * s for s in (1, -1) * 4]
         assert_reads_what_was_measured(chip.pulse_and_read(amps[0], 1e-5), bridge)
-        # header bytes, inside an ADC answer, the very last byte of a batch (the firmware
-        # then waits for a byte that never comes: its bridge timeout)
-        offsets = [0, 1, 2, 3, 9, 20, 37]
+        # a conversion's answers are [tag, len, BUSY, ADC0 x 16] [tag, len, ADC1 x 16]: header
+        # bytes, BUSY, inside the first ADC's data, the second header, the very last byte of a
+        # batch (the firmware then waits for a byte that never comes: its bridge timeout)
+        offsets = [0, 1, 2, 3, 9, 20, 36]
         for k, off in enumerate(offsets):
             relay.drop(off)
             got = chip.pulse_and_read(amps[k & 7], 1e-5)

@@ -33,9 +33,25 @@ from neuroflow_hil.physics.fgt import FloatingGateArray
 log = logging.getLogger(__name__)
 
 (OP_HELLO, OP_SPI_WRITE, OP_SPI_XFER, OP_GPIO_SET, OP_GPIO_GET, OP_SKIP, OP_SYNC,
- OP_SPI_READ) = range(8)
+ OP_SPI_READ, OP_SPI_WRITES, OP_READS) = range(10)
 MAGIC = b"NFAB"
-VERSION = 4
+VERSION = 5
+
+
+def _varint(buf: bytes, at: int, end: int) -> tuple[int, int]:
+    """An unsigned LEB128 at buf[at:]: (value, index after it), or (0, -1) if it goes on past
+    `end` (the rest is in the next chunk)."""
+    value, shift = 0, 0
+    while at < end:
+        b = buf[at]
+        at += 1
+        value |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return value, at
+        shift += 7
+        if shift > 63:
+            raise BridgeProtocolError("time delta varint longer than 64 bits")
+    return 0, -1
 
 
 class BridgeServer:
@@ -106,7 +122,7 @@ class BridgeServer:
     def serve_connection(self, conn: socket.socket) -> None:
         """Answer frames until the firmware hangs up.
 
-        The per-frame path is kept lean (a pulse-and-read is some twenty frames): every frame
+        The per-frame path is kept lean (a pulse-and-read is a handful of frames): every frame
         already received is parsed from one buffer with local variables, and the answers to a
         batch of reads go out in one send just before the next receive."""
         board = self.board_model  # its handlers are looked up per frame: tests may wrap them
@@ -115,46 +131,36 @@ class BridgeServer:
         pos = 0
         t_ns = 0
         while True:
-            # a frame: tag, len, varint dt (1..10 bytes), payload
             end = len(buf)
-            if end - pos >= 3:
+            while end - pos >= 3:  # a frame: tag, len, varint dt (1..10 bytes), payload
                 n = buf[pos + 1]
                 b = buf[pos + 2]
                 if b < 0x80:  # the usual one-byte time step
                     start = pos + 3
                     dt = b
                 else:
-                    dt, shift, start = 0, 0, pos + 2
-                    while start < end:
-                        b = buf[start]
-                        start += 1
-                        dt |= (b & 0x7F) << shift
-                        if not b & 0x80:
-                            break
-                        shift += 7
-                        if shift > 63:
-                            raise BridgeProtocolError("time delta varint longer than 64 bits")
-                    else:
-                        start = -1  # the varint goes on in the next chunk
-                if start >= 0 and start + n <= end:
-                    tag = buf[pos]
-                    payload = buf[start : start + n]
-                    pos = start + n
-                    t_ns += dt
-                    op = tag >> 4
-                    if op == OP_SPI_WRITE:
-                        board.spi(tag & 0x0F, payload, t_ns)
-                    elif op == OP_SPI_XFER:
-                        miso = board.spi(tag & 0x0F, payload, t_ns)
-                        out += bytes((tag, len(miso)))
-                        out += miso
-                    elif op == OP_GPIO_SET:
-                        if n != 1:
-                            raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
-                        board.gpio_set(tag & 0x0F, payload[0], t_ns)
-                    else:
-                        self._rare(op, tag, payload, t_ns, out)
-                    continue
+                    dt, start = _varint(buf, pos + 2, end)
+                    if start < 0:
+                        break  # the varint goes on in the next chunk
+                if start + n > end:
+                    break
+                tag = buf[pos]
+                payload = buf[start : start + n]
+                pos = start + n
+                t_ns += dt
+                op = tag >> 4
+                if op == OP_SPI_WRITES:
+                    board.spi_words(tag & 0x0F, payload, t_ns)
+                elif op == OP_READS:
+                    out += self._reads(tag, payload, t_ns)
+                elif op == OP_SPI_WRITE:
+                    board.spi(tag & 0x0F, payload, t_ns)
+                elif op == OP_GPIO_SET:
+                    if n != 1:
+                        raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
+                    board.gpio_set(tag & 0x0F, payload[0], t_ns)
+                else:
+                    self._rare(op, tag, payload, t_ns, out)
             # not a whole frame left: answer what was asked, then wait for more
             if out:
                 conn.sendall(out)
@@ -162,13 +168,57 @@ class BridgeServer:
             chunk = conn.recv(65536)
             if not chunk:
                 return
-            buf = buf[pos:] + chunk
+            buf = buf[pos:] + chunk if pos < end else chunk
             pos = 0
+
+    def _reads(self, tag: int, payload: bytes, t_ns: int) -> bytes:
+        """A READS frame: each item read in order at `t_ns`. One answer frame per SPI item,
+        led by the levels of the GPIO_GET items before it (a last frame for levels after the
+        last SPI item), so that the firmware sees a lost byte at the next frame's header."""
+        board = self.board_model
+        out = bytearray()
+        levels = bytearray()
+        i, n = 0, len(payload)
+        try:
+            while i < n:
+                item = payload[i]
+                op, dev = item >> 4, item & 0x0F
+                if op == OP_GPIO_GET:
+                    levels.append(board.gpio_get(dev, t_ns))
+                    i += 1
+                    continue
+                if op == OP_SPI_READ:
+                    miso = board.spi(dev, bytes(payload[i + 1]), t_ns)
+                    i += 2
+                elif op == OP_SPI_XFER:
+                    k = payload[i + 1]
+                    if i + 2 + k > n:
+                        raise IndexError
+                    miso = board.spi(dev, payload[i + 2 : i + 2 + k], t_ns)
+                    i += 2 + k
+                else:
+                    raise BridgeProtocolError(f"READS item with op {op}")
+                if len(levels) + len(miso) > 255:
+                    raise BridgeProtocolError("READS answer frame over 255 bytes")
+                out += bytes((tag, len(levels) + len(miso)))
+                out += levels
+                out += miso
+                levels.clear()
+        except IndexError:
+            raise BridgeProtocolError("READS item cut short") from None
+        if levels:
+            out += bytes((tag, len(levels)))
+            out += levels
+        return out
 
     def _rare(self, op: int, tag: int, payload: bytes, t_ns: int, out: bytearray) -> None:
         board = self.board_model
         n = len(payload)
-        if op == OP_GPIO_GET:
+        if op == OP_SPI_XFER:
+            miso = board.spi(tag & 0x0F, payload, t_ns)
+            out += bytes((tag, len(miso)))
+            out += miso
+        elif op == OP_GPIO_GET:
             out += bytes((tag, 1, board.gpio_get(tag & 0x0F, t_ns)))
         elif op == OP_SPI_READ:
             if n != 1:

@@ -17,6 +17,13 @@ void nf_board_init(void);
 void nf_board_safe(void);
 /* Stages a gate voltage (DAC output updated, switch untouched). -1 if beyond the limit. */
 int nf_board_set_gate_mv(uint8_t channel, int32_t mv);
+/* Like nf_board_set_gate_mv for a gate whose switch is open: the code is staged and written,
+ * with every other staged one as one bus batch, before the next switch edge (or any other
+ * board call). A gate that is on is written at once. -1 if beyond the limit. */
+int nf_board_stage_gate_mv(uint8_t channel, int32_t mv);
+/* Writes the staged gate codes now (every other board call does it first). */
+void nf_board_flush_gates(void);
+uint8_t nf_board_staged_gates(void);
 /* Closes the switches of the channels in `mask`, opens the others. */
 void nf_board_set_switches(uint32_t mask);
 uint32_t nf_board_switches(void);

@@ -162,42 +162,173 @@ int nf_gpio_get(uint8_t line)
     return v != 0;
 }
 
-void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
+/* One READS item: what the request says about a read, and how many answer bytes it gets. */
+static uint8_t read_item(const struct nf_bus_op *op, uint8_t *out, uint8_t *answer_len)
 {
-    before_read();
-    for (uint8_t i = 0; i < count; i++) {
-        const struct nf_bus_op *op = &ops[i];
-        if (op->kind == NF_BUS_GPIO_GET) {
-            send_frame(NF_BRIDGE_OP_GPIO_GET, op->dev, 0, 0);
-        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD && op->tx == 0) {
-            uint8_t len = (uint8_t)op->n; /* MOSI all zeros (an ADC readout): say only how many */
-            send_frame(NF_BRIDGE_OP_SPI_READ, op->dev, &len, 1);
-        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
-            send_frame(NF_BRIDGE_OP_SPI_XFER, op->dev, op->tx, (uint8_t)op->n);
-        }
+    if (op->kind == NF_BUS_GPIO_GET) {
+        out[0] = (uint8_t)((NF_BRIDGE_OP_GPIO_GET << 4) | (op->dev & 0x0Fu));
+        *answer_len = 1;
+        return 1;
     }
-    for (uint8_t i = 0; i < count; i++) {
-        const struct nf_bus_op *op = &ops[i];
-        if (op->kind == NF_BUS_GPIO_GET) {
-            uint8_t v = 0;
-            recv_reply(NF_BRIDGE_OP_GPIO_GET, op->dev, &v, 1, 1);
-            op->rx[0] = v != 0;
-        } else if (op->n <= NF_BRIDGE_MAX_PAYLOAD) {
-            recv_reply(op->tx ? NF_BRIDGE_OP_SPI_XFER : NF_BRIDGE_OP_SPI_READ, op->dev, op->rx,
-                       (uint8_t)op->n, 0);
-        } else {
-            bridge_errors++;
-            for (uint16_t k = 0; k < op->n; k++) {
-                op->rx[k] = 0;
+    uint8_t n = (uint8_t)op->n;
+    *answer_len = n;
+    if (op->tx == 0) { /* MOSI all zeros (an ADC readout): say only how many */
+        out[0] = (uint8_t)((NF_BRIDGE_OP_SPI_READ << 4) | (op->dev & 0x0Fu));
+        out[1] = n;
+        return 2;
+    }
+    out[0] = (uint8_t)((NF_BRIDGE_OP_SPI_XFER << 4) | (op->dev & 0x0Fu));
+    out[1] = n;
+    for (uint8_t k = 0; k < n; k++) {
+        out[2 + k] = op->tx[k];
+    }
+    return (uint8_t)(2 + n);
+}
+
+static int fits(const struct nf_bus_op *op)
+{
+    return op->kind == NF_BUS_GPIO_GET || op->n <= NF_BRIDGE_MAX_PAYLOAD - 2u;
+}
+
+/* Sends ops[i..] that are writes to one device with one length as one frame (SPI_WRITES, or
+ * SPI_WRITE for a single one); returns the index after them. */
+static uint8_t send_writes(const struct nf_bus_op *ops, uint8_t i, uint8_t count)
+{
+    static const uint8_t zeros[NF_BRIDGE_MAX_PAYLOAD];
+    uint8_t buf[NF_BRIDGE_MAX_PAYLOAD];
+    const struct nf_bus_op *first = &ops[i];
+    uint16_t size = first->n;
+    if (size == 0 || size >= NF_BRIDGE_MAX_PAYLOAD) {
+        if (size) {
+            bridge_errors++; /* no analog part takes a frame this long */
+        }
+        return (uint8_t)(i + 1u);
+    }
+    uint16_t len = 1;
+    uint8_t j = i;
+    buf[0] = (uint8_t)size;
+    while (j < count && ops[j].kind == NF_BUS_WRITE && ops[j].dev == first->dev && ops[j].n == size &&
+           len + size <= NF_BRIDGE_MAX_PAYLOAD) {
+        const uint8_t *tx = ops[j].tx ? ops[j].tx : zeros;
+        for (uint16_t k = 0; k < size; k++) {
+            buf[len + k] = tx[k];
+        }
+        len = (uint16_t)(len + size);
+        j++;
+    }
+    if (j == i + 1u) {
+        send_frame(NF_BRIDGE_OP_SPI_WRITE, first->dev, buf + 1, (uint8_t)size);
+    } else {
+        send_frame(NF_BRIDGE_OP_SPI_WRITES, first->dev, buf, (uint8_t)len);
+    }
+    return j;
+}
+
+/* Sends the reads ops[i..] (up to the next write, or as many as one frame and its answers
+ * hold) as one READS frame; returns the index after them. */
+static uint8_t send_reads(const struct nf_bus_op *ops, uint8_t i, uint8_t count)
+{
+    uint8_t buf[NF_BRIDGE_MAX_PAYLOAD];
+    uint16_t len = 0, ans = 0;
+    uint8_t j = i;
+    while (j < count && ops[j].kind != NF_BUS_WRITE && fits(&ops[j])) {
+        uint8_t item[NF_BRIDGE_MAX_PAYLOAD];
+        uint8_t a;
+        uint8_t k = read_item(&ops[j], item, &a);
+        if (len + k > NF_BRIDGE_MAX_PAYLOAD || ans + a > NF_BRIDGE_MAX_PAYLOAD) {
+            break;
+        }
+        for (uint8_t b = 0; b < k; b++) {
+            buf[len + b] = item[b];
+        }
+        len = (uint16_t)(len + k);
+        ans = (uint16_t)(ans + a);
+        j++;
+    }
+    if (j > i) {
+        send_frame(NF_BRIDGE_OP_READS, 0, buf, (uint8_t)len);
+    }
+    return j;
+}
+
+/* Reads the answers to the READS frame of ops[i..j) and hands them out. The bridge answers
+ * with one frame per SPI item, led by the levels of the GPIO_GET items before it (and one
+ * frame for levels after the last SPI item): a byte lost in any frame but the last shows at
+ * once as the next frame's wrong header instead of costing a timeout. */
+static void recv_reads(const struct nf_bus_op *ops, uint8_t i, uint8_t j)
+{
+    uint8_t ans[NF_BRIDGE_MAX_PAYLOAD];
+    uint8_t first = i; /* first op of the answer frame being collected */
+    uint16_t len = 0;
+    for (uint8_t k = i; k <= j; k++) {
+        if (k < j) {
+            len = (uint16_t)(len + (ops[k].kind == NF_BUS_GPIO_GET ? 1u : ops[k].n));
+        }
+        if (k < j ? ops[k].kind == NF_BUS_GPIO_GET : len == 0) {
+            continue; /* levels wait for the next SPI item's frame */
+        }
+        uint8_t end = k < j ? (uint8_t)(k + 1u) : j;
+        recv_reply(NF_BRIDGE_OP_READS, 0, ans, (uint8_t)len, 0);
+        uint16_t at = 0;
+        for (uint8_t m = first; m < end; m++) {
+            if (ops[m].kind == NF_BUS_GPIO_GET) {
+                ops[m].rx[0] = ans[at++] != 0;
+            } else {
+                for (uint16_t b = 0; b < ops[m].n; b++) {
+                    ops[m].rx[b] = ans[at + b];
+                }
+                at = (uint16_t)(at + ops[m].n);
             }
         }
+        first = end;
+        len = 0;
+    }
+}
+
+/* Writes go out as they come (a run to one device in one frame), reads as one READS frame per
+ * run of reads; then the answers are read in order, so a batch costs one round trip. */
+void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
+{
+    enum { MAX_RUNS = 8 };
+    uint8_t run_start[MAX_RUNS], run_end[MAX_RUNS];
+    uint8_t runs = 0;
+    int reads = 0;
+    for (uint8_t i = 0; i < count; i++) {
+        reads |= ops[i].kind != NF_BUS_WRITE;
+    }
+    if (reads) {
+        before_read();
+    }
+    uint8_t i = 0;
+    while (i < count) {
+        if (ops[i].kind == NF_BUS_WRITE) {
+            i = send_writes(ops, i, count);
+        } else if (!fits(&ops[i]) || runs == MAX_RUNS) {
+            bridge_errors++; /* no analog part takes a frame this long */
+            if (ops[i].kind == NF_BUS_GPIO_GET) {
+                ops[i].rx[0] = 1; /* BUSY high: no data */
+            } else {
+                for (uint16_t k = 0; k < ops[i].n; k++) {
+                    ops[i].rx[k] = 0;
+                }
+            }
+            i++;
+        } else {
+            run_start[runs] = i;
+            i = send_reads(ops, i, count);
+            run_end[runs] = i;
+            runs++;
+        }
+    }
+    for (uint8_t r = 0; r < runs; r++) {
+        recv_reads(ops, run_start[r], run_end[r]);
     }
     if (lost) {
         /* An answer of this batch went wrong, so an earlier one may have been read out of
          * step: trust none of them. BUSY high tells the ADC driver there is no data yet. */
-        for (uint8_t i = 0; i < count; i++) {
-            if (ops[i].kind == NF_BUS_GPIO_GET) {
-                ops[i].rx[0] = 1;
+        for (uint8_t k = 0; k < count; k++) {
+            if (ops[k].kind == NF_BUS_GPIO_GET) {
+                ops[k].rx[0] = 1;
             }
         }
     }

@@ -13,7 +13,9 @@
 #define NF_BRIDGE_OP_SKIP 0x05u
 #define NF_BRIDGE_OP_SYNC 0x06u
 #define NF_BRIDGE_OP_SPI_READ 0x07u
-#define NF_BRIDGE_VERSION 4u
+#define NF_BRIDGE_OP_SPI_WRITES 0x08u
+#define NF_BRIDGE_OP_READS 0x09u
+#define NF_BRIDGE_VERSION 5u
 #define NF_BRIDGE_MAX_PAYLOAD 255u
 /* An answer later than this means a byte was lost on the way (or the bridge is gone). A
  * late answer only costs a resynchronisation (the read is repeated), so this can stay well

@@ -25,8 +25,14 @@ void hal_gate_set_mv(uint16_t channel, int32_t mv)
     if (mv != 0) {
         nf_port_hold_clock(); /* the core takes the pulse start time after staging the DACs */
     }
+    /* A pulse amplitude behind an open switch matters only once the switch closes, and the
+     * core always latches the switches after staging amplitudes: it is staged, and the whole
+     * frame's codes go out as one bus batch just before the edge. A 0 V code with nothing
+     * staged (the core zeroing idle DACs, after which no edge may come) is written at once. */
+    bool stage = mv != 0 || nf_board_staged_gates() > 0;
     /* the core checked the limit; a refusal here means a core bug, so keep the gate at 0 V */
-    if (channel >= NF_BOARD_CHANNELS || nf_board_set_gate_mv((uint8_t)channel, mv) != 0) {
+    if (channel >= NF_BOARD_CHANNELS ||
+        (stage ? nf_board_stage_gate_mv((uint8_t)channel, mv) : nf_board_set_gate_mv((uint8_t)channel, mv)) != 0) {
         gate_fault = true;
         if (channel < NF_BOARD_CHANNELS) {
             nf_board_set_gate_mv((uint8_t)channel, 0);

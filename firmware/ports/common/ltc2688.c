@@ -38,6 +38,25 @@ void nf_ltc2688_write(uint8_t dev, uint8_t ch, uint16_t code, int update)
     frame(dev, cmd, code);
 }
 
+void nf_ltc2688_write_many(uint8_t dev, const uint8_t *ch, const uint16_t *code, uint8_t n,
+                           int update)
+{
+    enum { CHUNK = 16 };
+    uint8_t tx[CHUNK][3];
+    struct nf_bus_op ops[CHUNK];
+    for (uint8_t done = 0; done < n;) {
+        uint8_t k = 0;
+        for (; k < CHUNK && done < n; k++, done++) {
+            uint8_t c = ch[done] & 0xFu;
+            tx[k][0] = (uint8_t)(update ? NF_LTC2688_CMD_CODE_UPDATE(c) : NF_LTC2688_CMD_CODE(c));
+            tx[k][1] = (uint8_t)(code[done] >> 8);
+            tx[k][2] = (uint8_t)code[done];
+            ops[k] = (struct nf_bus_op){NF_BUS_WRITE, dev, tx[k], 0, 3};
+        }
+        nf_bus_batch(ops, k);
+    }
+}
+
 void nf_ltc2688_update_all(uint8_t dev)
 {
     frame(dev, NF_LTC2688_CMD_UPDATE_ALL, 0);

@@ -25,6 +25,9 @@ int32_t nf_ltc2688_mv(uint16_t code, int32_t min_mv, int32_t max_mv);
 void nf_ltc2688_set_span(uint8_t dev, uint8_t ch, uint8_t span);
 /* Writes the input register of ch; update != 0 also moves it to the output at once. */
 void nf_ltc2688_write(uint8_t dev, uint8_t ch, uint16_t code, int update);
+/* nf_ltc2688_write for n channels: one datasheet frame each, issued as one bus batch. */
+void nf_ltc2688_write_many(uint8_t dev, const uint8_t *ch, const uint16_t *code, uint8_t n,
+                           int update);
 void nf_ltc2688_update_all(uint8_t dev);
 /* Reads a register back (two frames: the read command, then a no-op that clocks it out). */
 uint16_t nf_ltc2688_read(uint8_t dev, uint8_t reg);

@@ -28,14 +28,19 @@ void nf_spi_xfer(uint8_t dev, const uint8_t *tx, uint8_t *rx, uint16_t n);
 void nf_gpio_set(uint8_t line, int level);
 int nf_gpio_get(uint8_t line);
 
-/* Reads that may be issued together. A real bus runs them one after another, in order; the
- * bridge client sends every request before it waits, so a whole readout costs one round trip
- * to the simulated chip instead of one per read. */
-enum nf_bus_kind { NF_BUS_XFER = 0, NF_BUS_GPIO_GET = 1 };
+/* Bus operations issued together. A real bus runs them one after another, in order; the
+ * bridge client sends a run of writes to one device as one frame and every read of the batch
+ * before it waits, so a whole readout costs one round trip to the simulated chip, and a DAC
+ * update of every channel one frame, instead of one per chip-select frame. */
+enum nf_bus_kind {
+    NF_BUS_XFER = 0,     /* n bytes out, n bytes in */
+    NF_BUS_GPIO_GET = 1, /* rx[0] = level of line dev */
+    NF_BUS_WRITE = 2,    /* n bytes out, nothing read back (rx unused) */
+};
 struct nf_bus_op {
     uint8_t kind;      /* enum nf_bus_kind */
     uint8_t dev;       /* SPI device or GPIO line */
-    const uint8_t *tx; /* XFER: n bytes out (NULL: zeros) */
+    const uint8_t *tx; /* XFER, WRITE: n bytes out (NULL: zeros) */
     uint8_t *rx;       /* XFER: n bytes in; GPIO_GET: rx[0] = level */
     uint16_t n;
 };

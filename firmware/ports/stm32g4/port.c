@@ -158,6 +158,10 @@ void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
         const struct nf_bus_op *op = &ops[i];
         if (op->kind == NF_BUS_GPIO_GET) {
             op->rx[0] = (uint8_t)nf_gpio_get(op->dev);
+        } else if (op->kind == NF_BUS_WRITE) {
+            if (op->tx || op->n <= sizeof zeros) {
+                nf_spi_write(op->dev, op->tx ? op->tx : zeros, op->n);
+            }
         } else if (op->tx || op->n <= sizeof zeros) {
             nf_spi_xfer(op->dev, op->tx ? op->tx : zeros, op->rx, op->n);
         }

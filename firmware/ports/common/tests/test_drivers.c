@@ -79,6 +79,8 @@ void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count)
     for (uint8_t i = 0; i < count; i++) {
         if (ops[i].kind == NF_BUS_GPIO_GET) {
             ops[i].rx[0] = (uint8_t)nf_gpio_get(ops[i].dev);
+        } else if (ops[i].kind == NF_BUS_WRITE) {
+            nf_spi_write(ops[i].dev, ops[i].tx ? ops[i].tx : zeros, ops[i].n);
         } else {
             nf_spi_xfer(ops[i].dev, ops[i].tx ? ops[i].tx : zeros, ops[i].rx, ops[i].n);
         }
