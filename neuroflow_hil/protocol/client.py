@@ -33,6 +33,7 @@ class LinkStats:
     garbled_requests: int = 0  # firmware said it could not read what we sent
     stale_replies: int = 0
     busy: int = 0
+    out_of_order: int = 0  # pipelined frames refused with ORDER (their predecessor had not run)
 
 
 class ProtocolClient:

@@ -166,6 +166,7 @@ class SocketLink:
         usec = int(self.SLICE_S * 1e6)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", 0, usec))
         self._sock = sock
+        self._lowat = 1
 
     def write(self, data: bytes) -> None:
         try:
@@ -179,6 +180,11 @@ class SocketLink:
         deadline = monotonic() + timeout_s
         sock = self._sock
         try:
+            if want != self._lowat:
+                # The kernel then wakes this thread once `want` bytes are there, not for every
+                # segment (QEMU's UART sends a reply byte by byte): CPU, not just latency.
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVLOWAT, max(1, want))
+                self._lowat = want
             while True:
                 try:
                     data = sock.recv(want, socket.MSG_WAITALL) if want > 1 else sock.recv(
@@ -190,7 +196,13 @@ class SocketLink:
                     continue
                 if not data:
                     raise ChipConnectionError(f"the board on {self.name} closed the connection")
-                return data  # on a slice timeout MSG_WAITALL hands over what it has
+                # on a slice timeout MSG_WAITALL hands over what it has; what came beyond
+                # `want` (pipelined replies) is taken too, without waiting
+                try:
+                    more = sock.recv(READ_CHUNK, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    return data
+                return data + more if more else data
         except ChipConnectionError:
             raise
         except OSError as exc:

@@ -202,6 +202,10 @@ class _Stream:
 
     def _on_error(self, k: int, err: codec.ErrorReply) -> None:
         if err.code in _NOT_RUN:
+            if err.code == ErrorCode.BUSY:
+                self.client.stats.busy += 1
+            else:
+                self.client.stats.out_of_order += 1
             # BUSY is sent at once (the frame was not queued), ORDER in turn
             self._answered(k, in_order=err.code != ErrorCode.BUSY)
             if err.code == ErrorCode.ORDER and k > 0 and self.results[k - 1] is not None:
@@ -275,12 +279,14 @@ class _Stream:
             self._fill()
             deadline = time.monotonic() + self.wait_s
             per_reply_s = 0.0  # how fast replies come, smoothed
+            nap_limit_s = 0.002  # longer naps feed back into the estimate and starve the board
             last = time.perf_counter()
             while self.base < min(n, self.stop_at):
-                if len(self.fifo) > 2 and per_reply_s > 0:
+                if len(self.fifo) > 2 and per_reply_s > 0 and channel._buf.find(0) < 0:
                     # Let a few replies gather before waking up for them: each wake-up costs
                     # tens of microseconds of CPU, and the frames in flight keep the board busy.
-                    time.sleep(min(per_reply_s * (len(self.fifo) - 2), 0.002))
+                    # (two stay in flight: the board never runs dry while this side sleeps)
+                    time.sleep(min(per_reply_s * (len(self.fifo) - 2), nap_limit_s))
                 bodies = channel.recv_all(deadline - time.monotonic(), self.expect)
                 if bodies is None:  # silence: every send in flight is written off
                     stats.timeouts += 1
