@@ -3,7 +3,9 @@
 Frames are pre-rendered and cycled so every step reads frames that are not hot in the cache,
 as a camera's would be. Prints JSON: per-stage and total medians in microseconds, back to back
 ("isolated") and, with `--in-loop N`, for N steps that each follow a full-frame Farneback call
-on the same pair as in `neuroflow-hil bench` ("in_loop").
+on the same pair as in `neuroflow-hil bench` ("in_loop"), and N steps of the neuromorphic loop
+alone (`Pipeline.step` without scoring: the previous frame's ROI flow and tasks ran in
+between, no full-frame work; "in_neuromorphic_loop", engine `--loop-flow`).
 
     .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--threads 1]
 """
@@ -21,6 +23,7 @@ from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.cues import CueDetector, CueParams
 from neuroflow_hil.vision.encoder import Encoder
 from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.readout import TemporalArray
 from neuroflow_hil.vision.sources import open_source
 
@@ -33,12 +36,15 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=1000)
     ap.add_argument("--in-loop", type=int, default=100, metavar="N",
                     help="steps measured after a full-frame Farneback call each (0: none)")
+    ap.add_argument("--loop-flow", default="dis-fast",
+                    help="flow engine of the neuromorphic-loop measurement")
     ap.add_argument("--threads", type=int, default=1,
                     help="OpenCV threads (as neuroflow-hil bench; waking a second one costs "
                          "more than these small calls on a busy machine)")
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
-    frames = [f.image for f in open_source(args.source, max_frames=args.frames)]
+    sources = list(open_source(args.source, max_frames=args.frames))
+    frames = [f.image for f in sources]
     with open_chip(args.chip) as chip:
         enc = Encoder(frames[0].shape, chip.shape, vmax_abs=chip.limits.vgs_max_abs_v)
         arr = TemporalArray(chip, enc)
@@ -69,6 +75,20 @@ def main() -> None:
 
         t_enc, t_chip, t_cue, total, n_rois = run(args.reps, False)
         loop = run(args.in_loop, True) if args.in_loop > 0 else None
+    neuro_loop: dict[str, list[float]] = {"grid_encode": [], "chip": [], "cues": [], "cue": []}
+    if args.in_loop > 0:
+        with open_chip(args.chip) as chip2:
+            pipe = Pipeline(make_engine(args.loop_flow), chip=chip2, score=False)
+            k = 0
+            while len(neuro_loop["cue"]) < args.in_loop:
+                if k % len(sources) == 0:
+                    pipe.reset()  # the cycle restarts: do not pair the last frame with the first
+                res = pipe.step(sources[k % len(sources)])
+                k += 1
+                if res.primed and (k - 1) % len(sources) >= 2:
+                    for key in ("grid_encode", "chip", "cues"):
+                        neuro_loop[key].append(res.timings_ms[key] / 1e3)
+                    neuro_loop["cue"].append(res.cue_ms / 1e3)
 
     def us(xs: list[float]) -> float:
         return round(statistics.median(xs) * 1e6, 1)
@@ -82,6 +102,12 @@ def main() -> None:
         in_loop = {"steps": args.in_loop, "grid_encode_us": us(loop[0]),
                    "chip_step_us": us(loop[1]), "cues_us": us(loop[2]),
                    "cue_detection_us": us(loop[3])}
+    in_neuro = None
+    if neuro_loop["cue"]:
+        in_neuro = {"steps": len(neuro_loop["cue"]), "flow": args.loop_flow,
+                    "grid_encode_us": us(neuro_loop["grid_encode"]),
+                    "chip_step_us": us(neuro_loop["chip"]), "cues_us": us(neuro_loop["cues"]),
+                    "cue_detection_us": us(neuro_loop["cue"])}
     print(json.dumps({
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
         "threads": cv2.getNumThreads(),
@@ -91,6 +117,7 @@ def main() -> None:
         "cue_detection_us_best_block_of_100": min(us(b) for b in blocks) if blocks else None,
         "mean_rois": sum(n_rois) / len(n_rois),
         "in_loop": in_loop,
+        "in_neuromorphic_loop": in_neuro,
     }, indent=2))
 
 
