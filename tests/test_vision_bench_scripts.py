@@ -1,0 +1,38 @@
+"""The benchmark scripts run end to end as subprocesses and print the JSON they promise (the
+numbers themselves are measurements, not asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(script: str, *args: str) -> dict:
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *args],
+                         capture_output=True, text=True, timeout=300, check=True)
+    return json.loads(out.stdout)
+
+
+def test_bench_cues_reports_each_stage_back_to_back_and_in_both_loops():
+    data = _run("bench_cues.py", "--frames", "6", "--reps", "100", "--in-loop", "4")
+    assert data["frame"] == [800, 800] and data["array"] == [4, 4] and data["mean_rois"] >= 1
+    for part in (data, data["in_loop"], data["in_neuromorphic_loop"]):
+        stages = [part[k] for k in ("grid_encode_us", "chip_step_us", "cues_us")]
+        assert all(v > 0 for v in stages)
+        assert part["cue_detection_us"] >= max(stages)
+    assert data["in_loop"]["steps"] == data["in_neuromorphic_loop"]["steps"] == 4
+
+
+def test_bench_scenes_summarises_the_four_scenes():
+    data = _run("bench_scenes.py", "--frames", "5", "--flow", "dis-ultrafast",
+                "--passes", "separate")
+    summary = data["summary"]
+    assert set(data["scenes"]) == {"vehicle", "uav", "pingpong", "grasp"}
+    assert summary["passes"] == "separate"
+    assert summary["min_recall_after_two_frames"] >= 0.99
+    assert summary["false_roi_frames_without_object"] == {k: 0 for k in data["scenes"]}
+    assert 0 < summary["mean_processing_ratio"] < 1
