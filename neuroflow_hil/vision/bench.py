@@ -2,12 +2,14 @@
 
 Both modes see the same frames, one after the other per frame (so load on the machine hits them
 alike), with the same engine, settings and OpenCV thread count; the conventional mode is the
-plain full-frame call. `cue_ms` is the cue stage inside the loop (after the flow engine and
-the tasks of the previous frame have had the caches); `cue_only_ms` the same stage run frame
-after frame on its own. Times are medians in ms over the frames after the warm-up; the ratios
-are medians of per-frame ratios (flow cost is linear in area, so the inference ratio should
-equal the median ROI area fraction; ratios of summed times are reported too); accuracies are
-means; a metric without ground truth is None.
+plain full-frame call. `passes="separate"` runs every frame through the neuromorphic loop
+first and then through the conventional one instead, so neither mode starts a frame right after
+the other's work (the same ROIs and scores, other times). `cue_ms` is the cue stage inside the
+loop (after the flow engine and the tasks of the previous frame have had the caches);
+`cue_only_ms` the same stage run frame after frame on its own. Times are medians in ms over the
+frames after the warm-up; the ratios are medians of per-frame ratios (flow cost is linear in
+area, so the inference ratio should equal the median ROI area fraction; ratios of summed times
+are reported too); accuracies are means; a metric without ground truth is None.
 """
 
 from __future__ import annotations

@@ -17,7 +17,9 @@ inside them where the tasks look for the moving objects.
             res.rois, res.flow, res.mask, res.boxes, res.timings_ms, res.scores
 
 `mode="conventional"` (no chip needed) is the plain whole-frame loop: same engine and tasks,
-no cues. The first frame only primes the loop (no flow, `res.flow is None`).
+no cues. The first frame only primes the loop (no flow, `res.flow is None`). In the
+neuromorphic mode `res.flow` and `res.mask` come from pools that reuse an array only once
+nothing references it (`vision/buffers.py`): keep a result and it stays intact.
 
 Timings (ms): `grid_encode` (block means, Eq. 1-3), `chip` (pulses, read, the Eq. 4 threshold,
 applied to the currents), `cues` (sum: `cue_ms`), `inference`, one entry per task
