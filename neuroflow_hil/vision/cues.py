@@ -97,9 +97,9 @@ def _grow_span(a: int, b: int, side: int, limit: int) -> tuple[int, int]:
     return a, b
 
 
-# The per-frame work below runs on a few hundred column/row counts and a 4 x 4 grid as plain
-# Python ints: right after the flow engine has had the caches, every numpy call starts cold
-# (several microseconds each), more than the loop over the values costs.
+# The array grid (4 x 4 cells) is handled as plain Python lists: right after the flow engine
+# has had the caches every numpy call starts cold (several microseconds each), more than a
+# loop over 16 cells costs.
 
 def _runs(idx: Sequence[int], gap: int) -> list[tuple[int, int]]:
     """Runs (first, last) of sorted indices, split where consecutive ones are > gap apart."""
@@ -120,9 +120,9 @@ def _runs(idx: Sequence[int], gap: int) -> list[tuple[int, int]]:
     return out
 
 
-def _at_least(values: list[int], level: float) -> list[int]:
+def _at_least(values: NDArray[np.int32], level: float) -> NDArray[np.intp]:
     """Indices of the values >= level."""
-    return [i for i, v in enumerate(values) if v >= level]
+    return (values >= level).nonzero()[0]
 
 
 def _grid_components(cells: list[list[bool]], connectivity: int) -> list[tuple[int, int, int, int]]:
@@ -249,9 +249,11 @@ class CueDetector:
         if s1 <= s0:
             return [], 0.0
         _, b = cv2.threshold(change[s0:s1, r.x0 : r.x1], level, 1, cv2.THRESH_BINARY)
-        cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel().tolist()
+        cols = cv2.reduce(b, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
         p = self.params
-        top = float(max(cols))
+        # A few hundred column counts: plain array methods (numpy's Python wrappers such as
+        # flatnonzero or amax cost more than the work).
+        top = float(np.maximum.reduce(cols))
         col_min = p.min_count
         xs = _at_least(cols, max(col_min, floor))
         boxes = []
@@ -260,14 +262,13 @@ class CueDetector:
             # elsewhere in the component must not hide a small object. Bands of a pixel or
             # two, or far fainter than the fullest, are edges swaying, not objects.
             band = cols[xa : xb + 1]
-            band_top = float(max(band))
+            band_top = float(np.maximum.reduce(band))
             if xb - xa + 1 < p.min_band_px or band_top < p.band_share * top:
                 continue
             keep = _at_least(band, max(col_min, p.min_share * band_top, floor))
-            xa, xb = xa + keep[0], xa + keep[-1]
-            rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM,
-                              dtype=cv2.CV_32S).ravel().tolist()
-            ys = _at_least(rows, max(p.min_count, p.min_share * max(rows)))
+            xa, xb = xa + int(keep[0]), xa + int(keep[-1])
+            rows = cv2.reduce(b[:, xa : xb + 1], 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+            ys = _at_least(rows, max(p.min_count, p.min_share * float(np.maximum.reduce(rows))))
             for ya, yb in _runs(ys, -(-p.split_gap_px // step)):
                 # A sampled row stands for the rows up to the next sampled one either side.
                 boxes.append(Roi(r.x0 + xa, max((s0 + ya) * step - step + 1, r.y0),
