@@ -16,7 +16,6 @@ afterwards gives the flow engine the context it needs at the ROI border (>= 16 p
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -101,23 +100,21 @@ def _grow_span(a: int, b: int, side: int, limit: int) -> tuple[int, int]:
 # has had the caches every numpy call starts cold (several microseconds each), more than a
 # loop over 16 cells costs.
 
-def _runs(idx: Sequence[int], gap: int) -> list[tuple[int, int]]:
+def _runs(idx: NDArray[np.intp], gap: int) -> list[tuple[int, int]]:
     """Runs (first, last) of sorted indices, split where consecutive ones are > gap apart."""
-    if len(idx) == 0:
+    if idx.size == 0:
         return []
     first, last = int(idx[0]), int(idx[-1])
-    if last - first < len(idx) - 1 + gap:  # no room for a gap: one run
+    if last - first < idx.size - 1 + gap:  # no room for a gap: one run, no diff needed
         return [(first, last)]
-    out = []
-    start = prev = first
-    for x in idx[1:]:
-        x = int(x)
-        if x - prev > gap:
-            out.append((start, prev))
-            start = x
-        prev = x
-    out.append((start, prev))
-    return out
+    # Plain array methods: this runs every frame, and numpy's Python wrappers (diff,
+    # flatnonzero, concatenate) cost more than the work on a few hundred indices.
+    cut = ((idx[1:] - idx[:-1]) > gap).nonzero()[0].tolist()
+    if not cut:
+        return [(first, last)]
+    starts = [0] + [c + 1 for c in cut]
+    ends = cut + [idx.size - 1]
+    return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends, strict=True)]
 
 
 def _at_least(values: NDArray[np.int32], level: float) -> NDArray[np.intp]:
