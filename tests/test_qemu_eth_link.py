@@ -19,7 +19,7 @@ from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.firmware.emulate import HELLO_WIRE, emulation
 from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.codec import MsgType
-from neuroflow_hil.protocol.eth_link import QemuEthLink, parse_host_port
+from neuroflow_hil.protocol.eth_link import QemuEthLink, parse_address
 from neuroflow_hil.protocol.framing import DELIMITER, encode_frame
 
 
@@ -45,8 +45,7 @@ def test_eth_link_gives_the_uart_links_currents_and_one_physics_pulse_per_frame(
 
 def test_eth_link_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> None:
     with emulation("qemu", seed=3, link="eth") as em:
-        host, port = parse_host_port(em.url)
-        link = QemuEthLink(host, port)
+        link = QemuEthLink(parse_address(em.url))
         try:
             link.write(HELLO_WIRE)
             set_vds = codec.encode(MsgType.SET_VDS, 1, codec.set_vds(1000))
@@ -106,3 +105,20 @@ def test_eth_link_is_for_qemu_only_and_needs_host_and_port() -> None:
         pass
     with pytest.raises(ConfigError, match="host:port"):
         open_chip("qemu-eth://nowhere")
+    with pytest.raises(ChipConnectionError, match="cannot connect"):
+        open_chip("qemu-eth:///nonexistent/eth.sock")
+
+
+def test_pipelined_frames_over_the_eth_link_recover_from_faults_in_order() -> None:
+    n = 200
+    frames = _frames(n)
+    with emulation("qemu", seed=6, link="eth") as em, \
+            open_chip(em.url + "?retries=100&heartbeat=0&faults=corrupt=0.005,drop=0.001,seed=9") as chip:
+        got = chip.pulse_and_read_many(frames, 1e-4)
+        assert got.shape == (n, 4, 4) and np.isfinite(got).all()
+        assert chip.status().frames_applied == n
+        pulses = em.bridge.board_model.pulses
+        assert len(pulses) == n
+        # applied once each and in order: every frame's sign alternates like the requests
+        signs = [np.sign(p.amps_v[p.amps_v != 0][0]) for p in pulses]
+        assert signs == [1 if k % 2 else -1 for k in range(n)]

@@ -1,4 +1,5 @@
-"""`qemu-eth://HOST:PORT` — the firmware under QEMU over the emulated board's Ethernet link.
+"""`qemu-eth:///path/eth.sock` or `qemu-eth://HOST:PORT` — the firmware under QEMU over the
+emulated board's Ethernet link (QEMU's Unix-socket or TCP network backend).
 
 The same `McuChip` (protocol, retries, limits, accounting) over `QemuEthLink` instead of a
 serial port; options as for `McuChip` (`timeout`, `retries`, `heartbeat`, `board`, `faults`).
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from neuroflow_hil.backends.mcu import URL_OPTIONS, McuChip
 from neuroflow_hil.driver.registry import query_params
-from neuroflow_hil.protocol.eth_link import QemuEthLink, parse_host_port
+from neuroflow_hil.protocol.eth_link import QemuEthLink, parse_address
 
 
 class QemuEthChip(McuChip):
@@ -18,6 +19,5 @@ class QemuEthChip(McuChip):
     @classmethod
     def from_url(cls, url: str) -> QemuEthChip:
         opts = query_params(url, URL_OPTIONS)
-        host, port = parse_host_port(url)
-        link = QemuEthLink(host, port, name=f"qemu-eth://{host}:{port}")
+        link = QemuEthLink(parse_address(url))
         return cls.open_link(link, url, opts)  # type: ignore[return-value]

@@ -208,8 +208,9 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
     ]
 
 
-def _qemu_eth_cmd(elf: Path, machine: str, port: int, pipes: tuple[int, int]) -> list[str]:
-    """The host link on the LAN9118 (`-nic socket`), the bridge on two inherited pipes."""
+def _qemu_eth_cmd(elf: Path, machine: str, sock: Path, pipes: tuple[int, int]) -> list[str]:
+    """The host link on the LAN9118 (a Unix socket: unlike QEMU's TCP backends it has no
+    Nagle wait for pipelined replies), the bridge on two inherited pipes."""
     to_bridge, from_bridge = pipes
     return [
         "qemu-system-arm", "-M", machine, "-display", "none", "-monitor", "none",
@@ -218,7 +219,8 @@ def _qemu_eth_cmd(elf: Path, machine: str, port: int, pipes: tuple[int, int]) ->
         f"enable=on,target=native,arg=nf,arg=/proc/self/fd/{to_bridge},"
         f"arg=/proc/self/fd/{from_bridge}",
         "-serial", "null",
-        "-nic", f"socket,listen=127.0.0.1:{port},model=lan9118",
+        "-netdev", f"stream,id=host0,server=on,addr.type=unix,addr.path={sock}",
+        "-net", "nic,netdev=host0,model=lan9118",
     ]
 
 
@@ -261,26 +263,28 @@ def _qemu_eth(
         raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
     elf = build("qemu-mps2", cpu, realtime_timer=realtime_timer, board=board,
                 bridge_semihosting=True)
-    port = free_port()
-    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], port, pipes), pass_fds=pipes,
+    folder = tempfile.TemporaryDirectory(prefix="nf-eth-")
+    sock = Path(folder.name) / "eth.sock"
+    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], sock, pipes), pass_fds=pipes,
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE)
     for fd in pipes:  # QEMU holds them now; the bridge sees end of file when QEMU is gone
         os.close(fd)
     try:
-        if not _wait_eth_hello(proc, port, timeout_s):
+        if not _wait_eth_hello(proc, str(sock), timeout_s):
             err = "; ".join(filter(None, [_stderr_tail(proc), *bridge.errors[-2:]]))
             raise ChipConnectionError(
                 f"firmware under QEMU did not answer HELLO on its Ethernet link within "
                 f"{timeout_s:g} s" + (f": {err}" if err else "")
             )
-        yield f"qemu-eth://127.0.0.1:{port}", proc.pid
+        yield f"qemu-eth://{sock}", proc.pid
     finally:
         _kill_group(proc)
         guard.release()
+        folder.cleanup()
 
 
-def _wait_eth_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool:
+def _wait_eth_hello(proc: subprocess.Popen, sock: str, timeout_s: float) -> bool:
     from neuroflow_hil.protocol.eth_link import QemuEthLink
 
     deadline = time.monotonic() + timeout_s
@@ -288,7 +292,7 @@ def _wait_eth_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool
         if proc.poll() is not None:
             return False
         try:
-            link = QemuEthLink("127.0.0.1", port, connect_timeout_s=0.5)
+            link = QemuEthLink(sock, connect_timeout_s=0.5)
         except ChipConnectionError:
             time.sleep(0.02)
             continue
@@ -486,7 +490,7 @@ def emulated_board(
     (cortex-m3 = mps2-an385, cortex-m4 = mps2-an386). Everything started is stopped on exit.
     Use `emulation()` to also get the bridge (pulse history, maximum |V_gate|);
     `bridge_process=True` runs the bridge in its own process. `link="eth"` (QEMU only) puts
-    the host link on the emulated Ethernet controller (URL `qemu-eth://127.0.0.1:PORT`) and
+    the host link on the emulated Ethernet controller (URL `qemu-eth:///tmp/.../eth.sock`) and
     the analog bridge on semihosting pipes: per packet instead of per byte, ~10x faster.
     """
     with emulation(kind, seed, calibration, board, cpu, timeout_s, bridge_process,

@@ -1,7 +1,7 @@
-"""The emulated board's Ethernet link: QEMU's `-nic socket,listen=HOST:PORT` stream.
+"""The emulated board's Ethernet link: QEMU's `-netdev stream` (Unix socket) or `-nic socket`.
 
 Under QEMU the firmware may speak the protocol through the mps2 image's LAN9118 Ethernet
-controller instead of UART0 (firmware/ports/qemu-mps2/eth.c). QEMU's socket backend carries
+controller instead of UART0 (firmware/ports/qemu-mps2/eth.c). Both QEMU backends carry
 each Ethernet frame as a 4-byte big-endian length and the frame; a frame of EtherType 0x88B5
 carries a piece of the protocol byte stream, so the frame layer above is the same as on a
 serial port. QEMU hands a whole frame to the emulated controller at once, where its UART takes
@@ -27,13 +27,28 @@ _LEN = struct.Struct(">I")
 class QemuEthLink:
     """A `ByteLink` over QEMU's socket network backend (see the module docstring)."""
 
-    def __init__(self, host: str, port: int, name: str = "", connect_timeout_s: float = 5.0) -> None:
-        self.name = name or f"qemu-eth://{host}:{port}"
+    def __init__(
+        self, address: str | tuple[str, int], name: str = "", connect_timeout_s: float = 5.0
+    ) -> None:
+        """`address`: a Unix socket path (`-netdev stream,...,addr.type=unix`, what the
+        launcher uses) or (host, port) of `-nic socket,listen=HOST:PORT`."""
+        unix = isinstance(address, str)
+        where = address if unix else f"{address[0]}:{address[1]}"
+        self.name = name or f"qemu-eth://{where}"
         try:
-            self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
+            if unix:
+                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+                self._sock.settimeout(connect_timeout_s)
+                self._sock.connect(address)
+            else:
+                self._sock = socket.create_connection(address, timeout=connect_timeout_s)
         except OSError as exc:
             raise ChipConnectionError(f"cannot connect to {self.name}: {exc}") from None
-        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if not unix:
+            # QEMU does not set TCP_NODELAY on its side, so a reply sent while the previous
+            # one is unacknowledged waits for our delayed ACK (~40 ms): a Unix socket has no
+            # such wait, over TCP only pipelined requests suffer.
+            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._sock.setblocking(False)
         self._poll = select.poll()
         self._poll.register(self._sock.fileno(), select.POLLIN)
@@ -106,15 +121,20 @@ class QemuEthLink:
             self._sock.close()
 
 
-def parse_host_port(url: str) -> tuple[str, int]:
-    """`qemu-eth://HOST:PORT[?options]` → (HOST, PORT)."""
+def parse_address(url: str) -> str | tuple[str, int]:
+    """`qemu-eth:///path/to.sock` → the path; `qemu-eth://HOST:PORT` → (HOST, PORT)."""
     from urllib.parse import urlsplit
 
     parts = urlsplit(url)
+    if not parts.netloc and parts.path:
+        return parts.path
     try:
         port = parts.port
     except ValueError:
         port = None
     if not parts.hostname or port is None:
-        raise ConfigError(f"no host:port in {url!r} (expected qemu-eth://127.0.0.1:5555)")
+        raise ConfigError(
+            f"no socket path or host:port in {url!r} (expected qemu-eth:///path/to/eth.sock "
+            "or qemu-eth://127.0.0.1:5555)"
+        )
     return parts.hostname, port
