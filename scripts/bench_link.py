@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """Host-to-firmware link: pulse-and-read round trips per second and CPU per frame (JSON).
 
-Runs `McuChip.pulse_and_read` (host-side limit checks, codec, framing, one round trip) against
-the host-port firmware over a pty and against the firmware under QEMU over TCP. The analog
+Runs `McuChip.pulse_and_read` (host-side limit checks, codec, framing, one round trip) and
+`McuChip.pulse_and_read_many` against the host-port firmware over a pty and against the
+firmware under QEMU over TCP, on its UART (`qemu`) and on its emulated Ethernet controller
+(`qemu-eth`, one Ethernet frame per write instead of one emulator trip per byte). The analog
 bridge runs in its own process, so `time.process_time()` counts only the driver's CPU; the
 firmware's and the bridge's CPU come from /proc (`*_cpu_us_per_frame`). Each target is
 measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
@@ -18,7 +20,7 @@ them.
 `heartbeat_*` is HEARTBEAT requests, which the firmware answers without touching the analog
 side: the cost of the link itself, without the (emulated) pulse and conversion.
 
-    .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu]
+    .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu|qemu-eth]
     .venv/bin/python scripts/bench_link.py --chip serial:///dev/ttyACM0   # a real board
 
 Targets: >= 5000 frames/s over the pty, >= 500 frames/s under QEMU, <= 50 us CPU per frame
@@ -44,6 +46,12 @@ from neuroflow_hil.protocol.codec import MsgType
 TARGETS = {
     "pty": {"frames_per_s": 5000.0, "cpu_us_per_frame": 50.0},
     "qemu": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
+    "qemu-eth": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
+}
+LINKS = {
+    "pty": "pty (host-port firmware)",
+    "qemu": "TCP (firmware under QEMU, UART)",
+    "qemu-eth": "TCP (firmware under QEMU, emulated Ethernet)",
 }
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
@@ -66,9 +74,10 @@ def _proc_cpu_s(pid: int | None) -> float:
 
 def measure(kind: str, frames: int, runs: int) -> dict:
     emu = "host" if kind == "pty" else "qemu"
-    with emulation(kind=emu, seed=1, bridge_process=True) as em:
+    link = "eth" if kind == "qemu-eth" else "uart"
+    with emulation(kind=emu, seed=1, bridge_process=True, link=link) as em:
         res = measure_url(_url(em.url), frames, runs, em.pid, em.bridge_pid)
-    res["link"] = "pty (host-port firmware)" if kind == "pty" else "TCP (firmware under QEMU)"
+    res["link"] = LINKS[kind]
     t = TARGETS[kind]
     best = res["pipelined"]
     res["meets_frames_per_s"] = best["frames_per_s_median"] >= t["frames_per_s"]
@@ -157,14 +166,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--only", choices=("pty", "qemu"))
+    ap.add_argument("--only", choices=tuple(TARGETS))
     ap.add_argument("--chip", help="measure this chip URL instead (e.g. a real board)")
     args = ap.parse_args()
     out: dict = {"targets": TARGETS}
     if args.chip:
         out["chip"] = measure_url(args.chip, args.frames, args.runs)
     else:
-        for kind in [args.only] if args.only else ["pty", "qemu"]:
+        for kind in [args.only] if args.only else list(TARGETS):
             out[kind] = measure(kind, args.frames, args.runs)
     json.dump(out, sys.stdout, indent=2)
     print()

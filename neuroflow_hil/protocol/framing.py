@@ -55,7 +55,15 @@ class FrameChannel:
         order; None when nothing arrived in time. One call per wake-up of the link instead of
         one per frame, for a pipelined stream whose replies arrive several at a time."""
         buf = self._buf
-        if buf.find(0) < 0:
+        if timeout_s <= 0:  # no waiting: whatever the link holds now
+            if buf.find(0) < 0:
+                chunk = self.link.read_some(0.0, 1)
+                if chunk:
+                    buf += chunk
+                if buf.find(0) < 0:
+                    return None
+            out = []
+        elif buf.find(0) < 0:
             body = self.recv(timeout_s, expect)
             if body is None:
                 return None

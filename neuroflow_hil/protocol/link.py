@@ -180,6 +180,14 @@ class SocketLink:
         deadline = monotonic() + timeout_s
         sock = self._sock
         try:
+            if timeout_s <= 0:
+                try:
+                    data = sock.recv(READ_CHUNK, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    return b""
+                if not data:
+                    raise ChipConnectionError(f"the board on {self.name} closed the connection")
+                return data
             if want != self._lowat:
                 # The kernel then wakes this thread once `want` bytes are there, not for every
                 # segment (QEMU's UART sends a reply byte by byte): CPU, not just latency.

@@ -279,15 +279,20 @@ class _Stream:
             self._fill()
             deadline = time.monotonic() + self.wait_s
             per_reply_s = 0.0  # how fast replies come, smoothed
-            nap_limit_s = 0.002  # longer naps feed back into the estimate and starve the board
+            nap_limit_s = 0.002  # longer naps overshoot on a loaded machine and idle the board
             last = time.perf_counter()
             while self.base < min(n, self.stop_at):
                 if len(self.fifo) > 2 and per_reply_s > 0 and channel._buf.find(0) < 0:
-                    # Let a few replies gather before waking up for them: each wake-up costs
-                    # tens of microseconds of CPU, and the frames in flight keep the board busy.
-                    # (two stay in flight: the board never runs dry while this side sleeps)
+                    # Let a few replies gather, then take what has come without waiting: each
+                    # wake-up costs tens of microseconds of CPU (more when a reply trickles in
+                    # byte by byte), and the frames in flight keep the board busy meanwhile
+                    # (the nap leaves two of them: the board never runs dry).
                     time.sleep(min(per_reply_s * (len(self.fifo) - 2), nap_limit_s))
-                bodies = channel.recv_all(deadline - time.monotonic(), self.expect)
+                    bodies = channel.recv_all(0.0)
+                    if bodies is None and time.monotonic() < deadline:
+                        continue
+                else:
+                    bodies = channel.recv_all(deadline - time.monotonic(), self.expect)
                 if bodies is None:  # silence: every send in flight is written off
                     stats.timeouts += 1
                     silent += 1
@@ -309,7 +314,13 @@ class _Stream:
                     silent = 0
                     now = time.perf_counter()
                     gap = (now - last) / len(bodies)
-                    per_reply_s = gap if per_reply_s == 0 else 0.8 * per_reply_s + 0.2 * gap
+                    if per_reply_s == 0:
+                        per_reply_s = gap
+                    elif self.fifo or gap < per_reply_s:
+                        # Only while frames were still in flight was the board busy all along:
+                        # after it ran dry the gap says how long this side napped, and letting
+                        # that raise the estimate would lengthen the next nap (and so on).
+                        per_reply_s = 0.8 * per_reply_s + 0.2 * gap
                     last = now
                     deadline = time.monotonic() + self.wait_s
                 # top up in bursts (half a window): one write for several frames
