@@ -6,7 +6,11 @@ own process, plus the bridge's own cost per frame.
 - `heartbeat`: the link and the firmware's dispatcher only (no analog traffic);
 - `read`: one conversion, i.e. one batched bridge round trip (BUSY + both AD7606);
 - `pulse_read`: the PULSE_READ vector frame (10 pulsed cells, 6 widths) with V_gs = 0 reads;
-- `bridge_us_per_frame`: CPU of the in-process bridge per pulse_read frame (host port).
+- `bridge_us_per_frame`: CPU of the in-process bridge per pulse_read frame (host port);
+- `bridge_per_frame`: the bridge per `McuChip.pulse_and_read` frame of the vision loop (every
+  cell pulsed, alternating amplitudes, one width: PULSE_READ_UNIFORM) on the host port: the
+  bridge thread's own CPU (median of the runs) and its traffic per frame — bridge frames from
+  the firmware, answer frames back, bytes each way, receive and send calls.
 
     .venv/bin/python scripts/bench_emulated_board.py [--frames 300] [--runs 3]
 """
@@ -14,6 +18,7 @@ own process, plus the bridge's own cost per frame.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import socket
@@ -23,8 +28,10 @@ import time
 import zlib
 from pathlib import Path
 
+import numpy as np
 from cobs import cobs
 
+from neuroflow_hil import open_chip
 from neuroflow_hil.firmware.emulate import emulation
 
 VECTORS = {
@@ -99,6 +106,30 @@ def _bridge_cost(frames: int) -> float:
         return ((time.process_time() - c0) - own) / frames
 
 
+def _bridge_per_frame(frames: int, runs: int) -> dict:
+    """The in-process bridge's thread CPU and traffic per pulse-and-read frame (host port)."""
+    rng = np.random.default_rng(0)
+    with emulation("host", seed=1) as em, open_chip(f"serial://{em.url}?heartbeat=0") as chip:
+        bridge = em.bridge
+        clock = time.pthread_getcpuclockid(bridge._thread.ident)  # the bridge thread alone
+        amps = [rng.uniform(0.5, 2.0, chip.shape) * s for s in (1, -1) * 4]
+        for a in amps:
+            chip.pulse_and_read(a, 1e-5)  # warm-up
+        cpu_us, traffic = [], []
+        for _ in range(runs):
+            c0, t0 = time.clock_gettime(clock), dataclasses.replace(bridge.traffic)
+            for k in range(frames):
+                chip.pulse_and_read(amps[k & 7], 1e-5)
+            cpu_us.append((time.clock_gettime(clock) - c0) / frames * 1e6)
+            t1 = bridge.traffic
+            traffic.append({f.name: (getattr(t1, f.name) - getattr(t0, f.name)) / frames
+                            for f in dataclasses.fields(t1)})
+    out = {"cpu_us_median": round(statistics.median(cpu_us), 1),
+           "cpu_us_runs": [round(c, 1) for c in cpu_us]}
+    out |= {k: round(statistics.median(t[k] for t in traffic), 2) for k in traffic[0]}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
@@ -112,6 +143,7 @@ def main() -> None:
             link.round_trip(b"\x00" + bytes.fromhex(VECTORS["hello_request"]["wire_hex"]))
             result[kind] = _rates(link, args.frames, args.runs, seq0=1000)
     result["bridge_us_per_frame"] = round(_bridge_cost(args.frames) * 1e6, 1)
+    result["bridge_per_frame"] = _bridge_per_frame(max(args.frames, 1000), args.runs)
     print(json.dumps(result, indent=2))
 
 

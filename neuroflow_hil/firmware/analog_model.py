@@ -184,6 +184,9 @@ class AnalogBoard:
         self._amp_v = [0.0] * self.n
         self._touched = 0
         self._group_start: int | None = None
+        # The usual group: every closed switch closed at `_group_start` and none opened yet;
+        # `_since` is then not kept per channel (see _materialize)
+        self._uniform = False
         self._t_offset_s = 0.0
         self._last_t_ns = 0
         self.pulses: deque[AppliedPulse] = deque(maxlen=history)
@@ -244,10 +247,19 @@ class AnalogBoard:
             v[flat[ch]] = out_v[ch]
         return v.reshape(self.model.shape)
 
+    def _materialize(self) -> None:
+        """Leave the usual-group shortcut: every closed channel's closed-since time."""
+        if self._uniform:
+            self._uniform = False
+            since, t0 = self._since, self._group_start
+            for ch in self._channels(self.switch_word):
+                since[ch] = t0
+
     def _flush(self, t_ns: int, reopen: bool) -> None:
         """End the pulse group at t: one physics pulse with each cell's closed time."""
         if self._group_start is None:
             return
+        self._materialize()
         since, acc, amp_v = self._since, self._acc_ns, self._amp_v
         for ch in self._channels(self.switch_word):  # the closed ones
             acc[ch] += t_ns - since[ch]  # type: ignore[operator]
@@ -263,10 +275,44 @@ class AnalogBoard:
                 widths[flat[ch]] = acc[ch] * 1e-9
                 peak = max(peak, abs(a))
             acc[ch] = 0
-        model = self.model
-        start_s = self._t_s(self._group_start)
+        start = self._group_start
         self._group_start = None
         self._touched = 0
+        self._pulse(start, amps, widths, peak, t_ns)
+        if reopen and self.switch_word:
+            self._group_start = t_ns
+            self._touched = self.switch_word
+            out_v = self.gate_dac.out_v
+            for ch in self._channels(self.switch_word):
+                amp_v[ch] = out_v[ch]
+
+    def _pulse_uniform(self, t_ns: int) -> None:
+        """End the usual group (every switch closed at one edge, all open now) at t."""
+        start = self._group_start
+        width_ns = t_ns - start  # type: ignore[operator]
+        amps = [0.0] * self._cells
+        widths = [0.0] * self._cells
+        flat, amp_v = self._flat, self._amp_v
+        peak = 0.0
+        if width_ns > 0:
+            width_s = width_ns * 1e-9
+            for ch in self._channels(self._touched):
+                a = amp_v[ch]
+                if a != 0.0:
+                    amps[flat[ch]] = a
+                    widths[flat[ch]] = width_s
+                    peak = max(peak, abs(a))
+        self._group_start = None
+        self._touched = 0
+        self._uniform = False
+        self._pulse(start, amps, widths, peak, t_ns)  # type: ignore[arg-type]
+
+    def _pulse(self, start_ns: int, amps: list[float], widths: list[float], peak: float,
+               t_ns: int) -> None:
+        """The physics of a group that ended at t: the clock to its start, one pulse if any
+        gate saw a voltage, the clock to t."""
+        model = self.model
+        start_s = self._t_s(start_ns)
         if start_s > model.clock_s:
             model.advance(start_s - model.clock_s)
         if peak:
@@ -281,18 +327,27 @@ class AnalogBoard:
         if end_s > model.clock_s:
             model.advance(end_s - model.clock_s)
         self._currents = None
-        if reopen and self.switch_word:
-            self._group_start = t_ns
-            self._touched = self.switch_word
-            out_v = self.gate_dac.out_v
-            for ch in self._channels(self.switch_word):
-                amp_v[ch] = out_v[ch]
 
     def _set_switches(self, word: int, t_ns: int) -> None:
         old = self.switch_word
         if word == old:
             return
-        since, out_v = self._since, self.gate_dac.out_v
+        out_v = self.gate_dac.out_v
+        if not old and self._group_start is None:  # the usual edge: a new group begins
+            self._group_start = t_ns
+            self._touched = word
+            self._uniform = True
+            self._amp_v[:] = out_v[: self.n]  # only the closed channels' entries are read
+            self.switch_word = word
+            self._currents = None
+            return
+        if not word and self._uniform:  # the usual edge: every switch opens, the pulse ends
+            self.switch_word = 0
+            self._currents = None
+            self._pulse_uniform(t_ns)
+            return
+        self._materialize()
+        since = self._since
         closing = word & ~old
         if closing:
             if self._group_start is None:

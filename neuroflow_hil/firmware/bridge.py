@@ -20,6 +20,7 @@ import socket
 import struct
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 import click
@@ -54,6 +55,18 @@ def _varint(buf: bytes, at: int, end: int) -> tuple[int, int]:
     return 0, -1
 
 
+@dataclass
+class Traffic:
+    """What crossed the bridge since it started (benchmarks take it per frame)."""
+
+    frames_in: int = 0
+    answers_out: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
+    receives: int = 0
+    sends: int = 0
+
+
 class BridgeServer:
     """Listens on 127.0.0.1 (a free port unless given) and serves firmware connections."""
 
@@ -75,6 +88,9 @@ class BridgeServer:
         self._conn: socket.socket | None = None
         self.connections = 0
         self.resyncs = 0
+        #: traffic since start, for benchmarks: frames from the firmware, answer frames back,
+        #: bytes each way, receive and send calls
+        self.traffic = Traffic()
         self.errors: list[str] = []
 
     # ----- lifecycle ----------------------------------------------------------------------
@@ -126,10 +142,12 @@ class BridgeServer:
         already received is parsed from one buffer with local variables, and the answers to a
         batch of reads go out in one send just before the next receive."""
         board = self.board_model  # its handlers are looked up per frame: tests may wrap them
+        traffic = self.traffic
         buf = b""
         out = bytearray()
         pos = 0
         t_ns = 0
+        frames = 0
         while True:
             end = len(buf)
             while end - pos >= 3:  # a frame: tag, len, varint dt (1..10 bytes), payload
@@ -148,6 +166,7 @@ class BridgeServer:
                 payload = buf[start : start + n]
                 pos = start + n
                 t_ns += dt
+                frames += 1
                 op = tag >> 4
                 if op == OP_SPI_WRITES:
                     board.spi_words(tag & 0x0F, payload, t_ns)
@@ -164,10 +183,16 @@ class BridgeServer:
             # not a whole frame left: answer what was asked, then wait for more
             if out:
                 conn.sendall(out)
+                traffic.sends += 1
+                traffic.bytes_out += len(out)
                 out.clear()
+            traffic.frames_in += frames
+            frames = 0
             chunk = conn.recv(65536)
             if not chunk:
                 return
+            traffic.receives += 1
+            traffic.bytes_in += len(chunk)
             buf = buf[pos:] + chunk if pos < end else chunk
             pos = 0
 
@@ -204,16 +229,20 @@ class BridgeServer:
                 out += levels
                 out += miso
                 levels.clear()
+                self.traffic.answers_out += 1
         except IndexError:
             raise BridgeProtocolError("READS item cut short") from None
         if levels:
             out += bytes((tag, len(levels)))
             out += levels
+            self.traffic.answers_out += 1
         return out
 
     def _rare(self, op: int, tag: int, payload: bytes, t_ns: int, out: bytearray) -> None:
         board = self.board_model
         n = len(payload)
+        if op in (OP_SPI_XFER, OP_GPIO_GET, OP_SPI_READ, OP_HELLO, OP_SYNC):
+            self.traffic.answers_out += 1
         if op == OP_SPI_XFER:
             miso = board.spi(tag & 0x0F, payload, t_ns)
             out += bytes((tag, len(miso)))
