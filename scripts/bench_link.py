@@ -51,7 +51,7 @@ TARGETS = {
 LINKS = {
     "pty": "pty (host-port firmware)",
     "qemu": "TCP (firmware under QEMU, UART)",
-    "qemu-eth": "TCP (firmware under QEMU, emulated Ethernet)",
+    "qemu-eth": "socket (firmware under QEMU, emulated Ethernet)",
 }
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
