@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 from neuroflow_hil.driver.boards import load_board
 from neuroflow_hil.firmware.emulate import emulation
 from neuroflow_hil.protocol import codec
-from neuroflow_hil.protocol.codec import ErrorCode, MsgType
+from neuroflow_hil.protocol.codec import STREAM_BIT, ErrorCode, MsgType
 from neuroflow_hil.protocol.framing import DELIMITER, FrameChannel, encode_frame
 from neuroflow_hil.protocol.link import open_serial_link
 
@@ -299,6 +299,58 @@ def test_any_byte_stream_keeps_limits_and_the_firmware_alive(rig, chunks):
     rig.check_invariants()
 
 
+@SETTINGS
+@given(
+    frames_=st.lists(st.tuples(pulse_frames(), st.booleans()), min_size=2, max_size=8),
+    start_plain=st.booleans(),
+)
+def test_pipelined_streams_run_in_order_or_not_at_all(rig, frames_, start_plain):
+    """Revision e: a burst of stream frames (up to the window) of which some are lost on the
+    way (`dropped`) and some are out of limits. Exactly the frames of the unbroken chain from
+    the stream's ordinary first frame run, in order; everything after a lost or refused frame
+    is refused (ORDER), applies nothing, and the limits hold throughout."""
+    rig.rec.reset()
+    rig.sync()  # a READ: the last accepted request
+    if not start_plain:
+        rig.next_seq()  # a seq never sent: the first stream frame's predecessor did not run
+    s0 = rig.next_seq()
+    for _ in frames_[1:]:
+        rig.next_seq()
+    wire, sent, expect_run = [DELIMITER], [], 0
+    chain = start_plain
+    for k, ((amps, widths, pulse), dropped) in enumerate(frames_):
+        active = amps != 0
+        bad = bool(np.any(np.abs(amps) > VGS_MAX_MV)) or bool(
+            np.any((widths[active] < W_MIN_US) | (widths[active] > W_MAX_US))
+        )
+        t = MsgType.PULSE_READ if k == 0 and start_plain else MsgType.PULSE_READ | STREAM_BIT
+        chain = chain and not dropped and not bad
+        expect_run += chain
+        if not dropped:
+            seq = (s0 + k) % codec.SEQ_MODULO
+            wire.append(encode_frame(codec.encode(t, seq, codec.read_bias(1000, 0) + pulse)))
+            sent.append(seq)
+    before = rig.model.pulse_count
+    rig.ch.send_raw(b"".join(wire))
+    got = []
+    end = time.monotonic() + 5.0
+    while len(got) < len(sent) and time.monotonic() < end:
+        body = rig.ch.recv(end - time.monotonic())
+        if body:
+            got.append(codec.decode(body))
+    assert [f.seq for f in got] == sent  # one reply each, strictly in arrival order
+    ok = [f for f in got if f.type != MsgType.ERROR]
+    assert len(ok) == expect_run
+    counts = [int.from_bytes(f.payload[:4], "little") for f in ok]
+    assert counts == list(range(counts[0], counts[0] + len(ok))) if ok else True
+    for f in got[len(ok):]:
+        assert codec.parse_error(f.payload).code in (ErrorCode.ORDER, ErrorCode.LIMIT)
+    rig.sync()
+    assert rig.model.pulse_count - before == expect_run
+    rig.tally["stream-frames-run"] = rig.tally.get("stream-frames-run", 0) + expect_run
+    rig.check_invariants()
+
+
 def _flip(b: bytes, pos: int, x: int) -> bytes:
     arr = bytearray(b)
     arr[pos % len(arr)] ^= x
@@ -311,6 +363,7 @@ def test_the_streams_exercised_both_sides(rig):
     assert t.get("refuse-refused", 0) > 50
     assert t.get("any-accepted", 0) > 50
     assert t.get("pulses-applied", 0) > 10
+    assert t.get("stream-frames-run", 0) > 10
     assert "refuse-accepted" not in t
 
 
