@@ -16,6 +16,43 @@ static uint8_t bridge_channels;
 
 static uint64_t last_t_ns;
 
+/* Frames are collected here and handed to the port in one write when the client waits for
+ * an answer or a HAL call is over (nf_bus_flush): a pulse-and-read is three port writes, not a
+ * dozen (on semihosting pipes each one is a trap and a wake-up of the bridge). */
+static uint8_t out_buf[512];
+static uint16_t out_len;
+
+static void out_flush(void)
+{
+    if (out_len) {
+        nf_bridge_port_write(out_buf, out_len);
+        out_len = 0;
+    }
+}
+
+static void out_put(const uint8_t *p, uint16_t n)
+{
+    if (out_len + n > sizeof out_buf) {
+        out_flush();
+    }
+    for (uint16_t i = 0; i < n; i++) {
+        out_buf[out_len + i] = p[i];
+    }
+    out_len = (uint16_t)(out_len + n);
+}
+
+void nf_bus_flush(void)
+{
+    out_flush();
+}
+
+/* Every wait for an answer sends what is collected first. */
+static int port_read(uint8_t *buf, uint16_t n)
+{
+    out_flush();
+    return nf_bridge_port_read(buf, n);
+}
+
 static void put_le(uint8_t *p, uint64_t v, int n)
 {
     for (int i = 0; i < n; i++) {
@@ -36,10 +73,8 @@ static void emit(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n, uin
         dt >>= 7;
         head[k++] = dt ? (uint8_t)(b | 0x80u) : b;
     } while (dt);
-    nf_bridge_port_write(head, k);
-    if (n) {
-        nf_bridge_port_write(payload, n);
-    }
+    out_put(head, k);
+    out_put(payload, n);
 }
 
 static void send_frame(uint8_t op, uint8_t dev, const uint8_t *payload, uint8_t n)
@@ -65,9 +100,9 @@ static int recv_reply(uint8_t op, uint8_t dev, uint8_t *rx, uint8_t n, uint8_t f
         fail(rx, n, fill);
         return -1;
     }
-    if (nf_bridge_port_read(head, sizeof head) != 0 ||
+    if (port_read(head, sizeof head) != 0 ||
         head[0] != (uint8_t)((op << 4) | (dev & 0x0Fu)) || head[1] != n ||
-        (n && nf_bridge_port_read(rx, n) != 0)) {
+        (n && port_read(rx, n) != 0)) {
         bridge_errors++;
         lost = 1;
         fail(rx, n, fill);
@@ -88,13 +123,13 @@ static void resync_with(uint8_t op)
     uint16_t matched = 0;
     while (matched < sizeof want) {
         uint8_t b;
-        if (nf_bridge_port_read(&b, 1) != 0) {
+        if (port_read(&b, 1) != 0) {
             resync_failed = 1;
             return;
         }
         matched = b == want[matched] ? (uint16_t)(matched + 1u) : (b == want[0] ? 1u : 0u);
     }
-    if (nf_bridge_port_read(&bridge_channels, 1) != 0) {
+    if (port_read(&bridge_channels, 1) != 0) {
         resync_failed = 1;
         return;
     }
@@ -355,6 +390,7 @@ void nf_bridge_skip_ns(uint64_t ns)
     uint8_t p[8];
     put_le(p, ns, 8);
     send_frame(NF_BRIDGE_OP_SKIP, 0, p, sizeof p);
+    out_flush();
 }
 
 uint32_t nf_bridge_errors(void)

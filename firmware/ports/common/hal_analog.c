@@ -5,6 +5,7 @@
 
 #include "analog_board.h"
 #include "hal.h"
+#include "spi_bus.h"
 
 static bool gate_fault;
 static bool board_ready;
@@ -38,12 +39,19 @@ void hal_gate_set_mv(uint16_t channel, int32_t mv)
             nf_board_set_gate_mv((uint8_t)channel, 0);
         }
     }
+    nf_bus_flush();
 }
 
 /* Ports with a simulated analog side override this to hold their clock still from the
  * moment a gate is about to be driven until the core's operation is over, so pulse widths
  * are exact in virtual time whatever the emulator's speed. */
 __attribute__((weak)) void nf_port_hold_clock(void)
+{
+}
+
+/* A bus that holds no writes (the real board's SPI) needs no flush; the bridge client
+ * defines its own. */
+__attribute__((weak)) void nf_bus_flush(void)
 {
 }
 
@@ -60,6 +68,7 @@ void hal_switch_set(const uint8_t *closed)
         nf_port_hold_clock(); /* before the edge is stamped */
     }
     nf_board_set_switches(mask);
+    nf_bus_flush();
 }
 
 void hal_bias_set_mv(int32_t mv)
@@ -69,19 +78,23 @@ void hal_bias_set_mv(int32_t mv)
         gate_fault = true;
         nf_board_set_vds_mv(0);
     }
+    nf_bus_flush();
 }
 
 void hal_tia_set_gains(const uint8_t *gain_index)
 {
     ready();
     nf_board_set_gains(gain_index);
+    nf_bus_flush();
 }
 
 bool hal_adc_convert(int32_t *codes)
 {
     ready();
     int16_t raw[NF_BOARD_CHANNELS];
-    if (nf_board_convert(raw) != 0) {
+    int fault = nf_board_convert(raw);
+    nf_bus_flush(); /* a failed read may leave a request behind */
+    if (fault != 0) {
         return false;
     }
     for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {

@@ -45,5 +45,9 @@ struct nf_bus_op {
     uint16_t n;
 };
 void nf_bus_batch(const struct nf_bus_op *ops, uint8_t count);
+/* Writes the bus layer may still hold go out now (the analog HAL calls it as each of its
+ * calls ends). The bridge client collects frames until then; a real bus holds nothing, and
+ * a port without an own definition gets a no-op (hal_analog.c). */
+void nf_bus_flush(void);
 
 #endif

@@ -24,6 +24,7 @@ static int failures, checks;
 /* ----- scripted port --------------------------------------------------------------------- */
 static uint8_t sent[8192];
 static size_t sent_len;
+static int port_writes;
 static uint8_t script[1024]; /* what the bridge answers, in order */
 static size_t script_len, script_pos;
 static int timeouts; /* reads that asked for more than the script holds */
@@ -31,6 +32,7 @@ static uint64_t clock_ns;
 
 void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
 {
+    port_writes++;
     if (sent_len + n <= sizeof sent) {
         memcpy(sent + sent_len, buf, n);
         sent_len += n;
@@ -144,6 +146,7 @@ static void connect(void)
 static void test_pulse_frame_is_one_dac_batch_and_two_edges(void)
 {
     size_t from = sent_len;
+    port_writes = 0;
     uint8_t closed[(NF_BOARD_CHANNELS + 7) / 8];
     for (uint16_t ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         hal_gate_set_mv(ch, 1000 + (int32_t)ch * 100);
@@ -157,6 +160,7 @@ static void test_pulse_frame_is_one_dac_batch_and_two_edges(void)
     hal_switch_set(closed);
     parse_sent(from);
     CHECK(nframes == 3);
+    CHECK(port_writes == 2); /* one per HAL call: the codes and the closing edge go together */
     CHECK(frames[0].op == NF_BRIDGE_OP_SPI_WRITES && frames[0].dev == NF_DEV_GATE_DAC);
     CHECK(frames[0].len == 1 + 3 * NF_BOARD_CHANNELS && frames[0].payload[0] == 3);
     for (int ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
@@ -175,7 +179,9 @@ static void test_conversion_is_one_request_and_its_answers(void)
     size_t from = sent_len;
     script_len = script_pos = 0;
     answer_conversion(100, -1);
+    port_writes = 0;
     CHECK(hal_adc_convert(codes));
+    CHECK(port_writes == 1);
     parse_sent(from);
     CHECK(nframes == 3); /* CONVST low, high, one READS */
     CHECK(frames[0].op == NF_BRIDGE_OP_GPIO_SET && frames[1].op == NF_BRIDGE_OP_GPIO_SET);
@@ -247,6 +253,8 @@ static void test_safe_zeroes_every_dac_in_one_frame(void)
     hal_gate_set_mv(5, 3000); /* staged, then superseded: never reaches the DAC */
     size_t from = sent_len;
     nf_board_safe();
+    CHECK(sent_len == from); /* collected until the bus is flushed (a HAL call ends) */
+    nf_bus_flush();
     parse_sent(from);
     CHECK(nframes == 3); /* switches open, every gate code, the drain bias */
     CHECK(frames[0].dev == NF_DEV_SWITCH);
