@@ -279,7 +279,7 @@ class _Stream:
             self._fill()
             deadline = time.monotonic() + self.wait_s
             per_reply_s = 0.0  # how fast replies come, smoothed
-            nap_limit_s = 0.002  # longer naps overshoot on a loaded machine and idle the board
+            nap_limit_s = 0.01  # bounds a nap where replies come slowly (QEMU UART, ~2.5 ms)
             last = time.perf_counter()
             while self.base < min(n, self.stop_at):
                 if len(self.fifo) > 2 and per_reply_s > 0 and channel._buf.find(0) < 0:
