@@ -105,6 +105,21 @@ def test_frames_really_are_in_flight_together(chip):
     assert len(writes) < 20
 
 
+def test_stream_across_the_sequence_wrap(chip, em):
+    """Sequence numbers wrap from 0xFFFE to 0 in the middle of a stream: the firmware's
+    predecessor rule and the driver's bookkeeping both follow."""
+    model = em.bridge.board_model
+    chip.client._seq = 0xFFFA
+    before = model.pulse_count
+    out = chip.pulse_and_read_many(_frames(chip.shape, 16), 1e-5)
+    assert out.shape == (16, *chip.shape)
+    assert chip.client.stats.out_of_order == 0
+    assert chip.client._seq == (0xFFFA + 16) % codec.SEQ_MODULO
+    chip.read_currents()
+    assert model.pulse_count - before == 16
+    assert chip.status().frames_applied == chip.frames_applied
+
+
 def test_every_frame_is_checked_before_the_first_is_sent(chip, em):
     model = em.bridge.board_model
     amps = _frames(chip.shape, 10)
