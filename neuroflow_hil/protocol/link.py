@@ -33,6 +33,7 @@ class ByteLink(Protocol):
 
     def read_some(self, timeout_s: float, want: int = 1) -> bytes:
         """Return the bytes available now, waiting up to `timeout_s` for the first; b'' on timeout.
+        With `timeout_s <= 0` it does not wait (beyond a port's own shortest poll).
 
         `want` is a hint: the link may wait (within the timeout) until that many bytes are
         there, to wake up once per frame instead of once per byte."""
