@@ -8,6 +8,7 @@ out-of-range request raises `LimitError` and changes nothing, whatever the trans
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -227,13 +228,13 @@ class Chip(abc.ABC):
         lim = self.limits
         peak = max(-float(amps.min()), float(amps.max()))
         if not peak <= lim.vgs_max_abs_v:  # also catches NaN
-            if not np.isfinite(peak):
+            if not math.isfinite(peak):
                 raise LimitError("pulse amplitudes must be finite numbers")
             raise LimitError(
                 f"pulse amplitude |V_gs| = {peak:g} V exceeds the board limit "
                 f"{lim.vgs_max_abs_v:g} V"
             )
-        if np.ndim(width_s) == 0:
+        if isinstance(width_s, float | int) or np.ndim(width_s) == 0:
             w = float(width_s)  # type: ignore[arg-type]
             if not lim.pulse_width_min_s <= w <= lim.pulse_width_max_s and peak > 0:
                 self._check_width(np.asarray(w, dtype=np.float64))
@@ -251,7 +252,9 @@ class Chip(abc.ABC):
 
     def _check_vds(self, vds_v: float) -> None:
         lim = self.limits
-        if not np.isfinite(vds_v) or not lim.vds_min_v <= vds_v <= lim.vds_max_v:
+        # math, not numpy: a float check per frame, and numpy's scalar path costs ~1 us warm
+        # and tens of us right after a flow call has had the caches
+        if not math.isfinite(vds_v) or not lim.vds_min_v <= vds_v <= lim.vds_max_v:
             raise LimitError(
                 f"V_ds = {vds_v!r} V is outside the board range {lim.vds_min_v:g}..{lim.vds_max_v:g} V"
             )
@@ -259,7 +262,7 @@ class Chip(abc.ABC):
     def _check_read_bias(self, vds_v: float, vgs_v: float) -> None:
         self._check_vds(vds_v)
         lim = self.limits
-        if not np.isfinite(vgs_v) or abs(vgs_v) > lim.read_vgs_max_abs_v:
+        if not math.isfinite(vgs_v) or abs(vgs_v) > lim.read_vgs_max_abs_v:
             raise LimitError(
                 f"read gate bias {vgs_v!r} V exceeds the board read limit "
                 f"{lim.read_vgs_max_abs_v:g} V"
