@@ -23,7 +23,9 @@ nothing references it (`vision/buffers.py`): keep a result and it stays intact.
 
 Timings (ms): `grid_encode` (block means, Eq. 1-3), `chip` (pulses, read, the Eq. 4 threshold,
 applied to the currents), `cues` (sum: `cue_ms`), `inference`, one entry per task
-(`tasks_ms`), and `processing_ms` = cues + inference + tasks. Scores (not timed) use the ground
+(`tasks_ms`), `processing_ms` = cues + inference + tasks, and `wall` (`wall_ms`: the step's
+wall time without scoring). `vision/overlap.py` runs the cue stage of the next frame on a
+worker thread while this frame's flow is computed, with the same results. Scores (not timed) use the ground
 truth of the previous frame for flow, mask and boxes (the flow lives on its grid) and the
 current frame for the prediction's SSIM; a score without ground truth is None.
 """
@@ -87,6 +89,18 @@ class FrameResult:
     @property
     def processing_ms(self) -> float:
         return self.cue_ms + self.inference_ms + self.tasks_ms
+
+    @property
+    def wall_ms(self) -> float:
+        """Wall time of the frame's processing on the calling thread (scoring excluded): in
+        `step` about `processing_ms`; overlapped, the hand-off, flow, tasks and the wait for
+        the next frame's cue stage (`vision/overlap.py`)."""
+        return self.timings_ms.get("wall", self.processing_ms)
+
+    @property
+    def cue_wait_ms(self) -> float:
+        """Overlapped only: how long the main thread waited for the cue-stage worker."""
+        return self.timings_ms.get("cue_wait", 0.0)
 
 
 @dataclass
@@ -182,23 +196,40 @@ class Pipeline:
         """Forget the previous frame (a new scene starts priming again)."""
         self._prev = None
 
-    def step(self, frame: Frame) -> FrameResult:
+    def advance(self, frame: Frame) -> Frame | None:
+        """Make `frame` the current one (its size checked against the earlier frames; the
+        first one sets up and calibrates the chip) and return the previous one, if any."""
         prev = self._prev
-        res = FrameResult(index=frame.index, mode=self.mode)
         if prev is not None and prev.shape != frame.shape:
             raise ConfigError(f"frame {frame.index} is {frame.shape[1]}x{frame.shape[0]}, "
                               f"earlier frames were {prev.shape[1]}x{prev.shape[0]}")
         if self._encoder is None and self.mode == "neuromorphic":
             self._setup(frame.shape)
         self._prev = frame
+        return prev
+
+    def step(self, frame: Frame) -> FrameResult:
+        prev = self.advance(frame)
+        res = FrameResult(index=frame.index, mode=self.mode)
         if prev is None:
             return res
+        t0 = perf_counter()
+        cue = self.cues(prev.image, frame.image) if self.mode == "neuromorphic" else None
+        self.flow_and_tasks(prev, frame, res, cue)
+        res.timings_ms["wall"] = (perf_counter() - t0) * 1e3
+        if self.score:
+            res.scores = self.scores(prev, frame, res)
+        return res
+
+    def flow_and_tasks(self, prev: Frame, frame: Frame, res: FrameResult,
+                       cue: CueResult | None) -> None:
+        """The stages after the cue stage, into `res`: velocity inference (in the cue's ROIs,
+        or on the whole frame without a cue) and the tasks, timed. Touches no chip, so it can
+        run while another thread computes the next frame's cues (`vision/overlap.py`)."""
         t = res.timings_ms
         a, b = prev.image, frame.image
-        rois: list[Roi] | None = None
         cores: list[Roi] | None = None
-        if self.mode == "neuromorphic":
-            cue = self.cues(a, b)
+        if cue is not None:
             t.update(cue.timings_ms)
             rois, cores = cue.rois, cue.task_rois
             res.chip, res.pulses, res.rois, res.task_rois = cue.chip, cue.pulses, rois, cores
@@ -220,11 +251,9 @@ class Pipeline:
             else:
                 res.boxes = self.runner.track(flow, cores)
             t[task] = (perf_counter() - t0) * 1e3
-        if self.score:
-            res.scores = self._scores(prev, frame, res)
-        return res
 
-    def _scores(self, prev: Frame, cur: Frame, res: FrameResult) -> dict[str, float | None]:
+    def scores(self, prev: Frame, cur: Frame, res: FrameResult) -> dict[str, float | None]:
+        """The result's accuracies against the ground truth (None where there is none)."""
         s: dict[str, float | None] = {"epe_moving": None, "epe_all": None, "ssim": None,
                                       "pa": None, "iou": None, "recall": None}
         assert res.flow is not None
