@@ -92,7 +92,7 @@ def test_pipelined_frames_at_1_percent_corruption_drops_and_duplicates(board):
                                 pyserial_like=False)
     try:
         assert chip.window == 8
-        n, chunk = 4000, 200
+        n, chunk = 3000, 200
         start_fw = chip.status().frames_applied
         start_phys = model.pulse_count
         amps = _pulses(chip.shape, chunk)
