@@ -157,3 +157,43 @@ def test_malformed_batch_frames_are_refused_with_a_clear_error(op, payload, mess
         assert c.sock.recv(1) == b""  # the bridge hangs up
         c.sock.close()
     assert bridge.errors and message in bridge.errors[0], bridge.errors
+
+
+def test_usual_pulse_shortcut_equals_the_general_bookkeeping() -> None:
+    """Every switch closing at one edge and opening at the next takes the bridge's shortcut;
+    the same gates closed and opened in two steps at the same times take the general path.
+    Both are one physics pulse with the same amplitudes and widths."""
+    results = []
+    for split in (False, True):
+        with BridgeServer(load_board("qemu-mps2"), seed=4) as bridge:
+            c = Client(bridge.port)
+            c.hello()
+            _setup(c, batched=True)
+            rng = np.random.default_rng(9)
+            for k in range(6):
+                amps = rng.uniform(0.5, 3.0, 16) * (1 if k % 2 else -1)
+                words = b"".join(_word(ch, a) for ch, a in enumerate(amps))
+                c.send(OP_SPI_WRITES, GATE, b"\x03" + words, dt_ns=500)
+                if split:
+                    c.send(OP_SPI_WRITE, SWITCH, b"\x00\xff", dt_ns=1000)
+                    c.send(OP_SPI_WRITE, SWITCH, b"\xff\xff")
+                    c.send(OP_SPI_WRITE, SWITCH, b"\xf0\x0f", dt_ns=7000 + 100 * k)
+                    c.send(OP_SPI_WRITE, SWITCH, b"\x00\x00")
+                else:
+                    c.send(OP_SPI_WRITE, SWITCH, b"\xff\xff", dt_ns=1000)
+                    c.send(OP_SPI_WRITE, SWITCH, b"\x00\x00", dt_ns=7000 + 100 * k)
+            c.send(OP_GPIO_GET, 1)  # a round trip: everything before it has been handled
+            c.answer()
+            c.sock.close()
+            m = bridge.board_model
+            results.append((m.pulse_count, [(p.t_s, p.amps_v, p.widths_s) for p in m.pulses],
+                            m.model.shift(), m.model.clock_s))
+    (n_a, pulses_a, shift_a, clock_a), (n_b, pulses_b, shift_b, clock_b) = results
+    assert n_a == n_b == 6
+    for (ta, aa, wa), (tb, ab, wb) in zip(pulses_a, pulses_b, strict=True):
+        assert ta == tb
+        np.testing.assert_array_equal(aa, ab)
+        np.testing.assert_array_equal(wa, wb)
+        assert np.all(wa[aa != 0] > 7e-6)
+    np.testing.assert_array_equal(shift_a, shift_b)
+    assert clock_a == clock_b
