@@ -197,3 +197,42 @@ def test_usual_pulse_shortcut_equals_the_general_bookkeeping() -> None:
         assert np.all(wa[aa != 0] > 7e-6)
     np.testing.assert_array_equal(shift_a, shift_b)
     assert clock_a == clock_b
+
+
+def test_a_burst_keeps_each_word_s_datasheet_meaning() -> None:
+    """Words other than write-and-update in an SPI_WRITES act as they would alone: a read
+    command's data is clocked out by the next frame, a no-op changes nothing (no fresh
+    reading: the same noise draw serves the next conversion)."""
+    seen = []
+    for batched in (False, True):
+        with BridgeServer(load_board("qemu-mps2"), seed=2) as bridge:
+            c = Client(bridge.port)
+            c.hello()
+            _setup(c, batched=True)
+            words = _word(1, -2.5) + bytes([0x80 | 0x41, 0, 0])  # code ch 1, read it back
+            if batched:
+                c.send(OP_SPI_WRITES, GATE, b"\x03" + words, dt_ns=100)
+            else:
+                c.send(OP_SPI_WRITE, GATE, words[:3], dt_ns=100)
+                c.send(OP_SPI_WRITE, GATE, words[3:])
+            c.send(OP_SPI_XFER, GATE, bytes([0xFF, 0, 0]))  # the no-op clocks the data out
+            readback = c.answer()
+            codes = []
+            for k in range(2):
+                if k:  # no-ops only between the conversions: the reading is not drawn again
+                    noops = bytes([0xFF, 0, 0]) * 3
+                    if batched:
+                        c.send(OP_SPI_WRITES, GATE, b"\x03" + noops)
+                    else:
+                        for w in range(3):
+                            c.send(OP_SPI_WRITE, GATE, noops[3 * w : 3 * w + 3])
+                c.send(OP_GPIO_SET, 0, b"\x00", dt_ns=100)
+                c.send(OP_GPIO_SET, 0, b"\x01")
+                c.send(OP_SPI_READ, ADC0, b"\x10", dt_ns=4150)
+                codes.append(c.answer()[1])
+            c.sock.close()
+        seen.append((readback, codes))
+    assert seen[0] == seen[1]
+    readback, codes = seen[1]
+    assert readback == (OP_SPI_XFER << 4 | GATE, bytes([0xC1]) + _word(1, -2.5)[1:])
+    assert codes[0] == codes[1]  # one noise draw: the no-ops wrote nothing

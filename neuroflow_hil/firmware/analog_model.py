@@ -116,7 +116,8 @@ class Ltc2688:
             s = span[ch] = setting[ch] & 0x7
             lo, width = _SPAN_LO_WIDTH[s]
             out_v[ch] = lo + code / 65536.0 * width
-        self._readback = _SDO_IDLE
+        if end > start:  # a word went through: the read-back it would have clocked out is gone
+            self._readback = _SDO_IDLE
         return -1
 
     def _read(self, reg: int) -> int:
@@ -390,11 +391,18 @@ class AnalogBoard:
                     self._spi(dev, payload[i : i + size], t_ns)
                 return
             dac = self.gate_dac
+            end = len(payload)
             i = dac.code_update_words(payload, 1)  # the usual burst: one new code per channel
+            wrote = i != 1 and end > 1
             while i >= 0:
+                cmd = payload[i]
+                wrote = wrote or (cmd != LTC_NOOP and not cmd & LTC_READ)
                 dac.frame(payload[i : i + 3])
-                i = dac.code_update_words(payload, i + 3)
-            self._currents = None
+                j = dac.code_update_words(payload, i + 3)
+                wrote = wrote or (j if j >= 0 else end) > i + 3
+                i = j
+            if wrote:  # as a single word: only a word that writes draws a fresh reading
+                self._currents = None
             # one check for the whole burst: its words share one time, so a gate that is on
             # and changed ends its part of the pulse here as it would after its own word
             if self._group_start is not None:
