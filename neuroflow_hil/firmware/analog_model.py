@@ -160,7 +160,8 @@ class AnalogBoard:
         self._cell_cols = np.array([cells[ch][1] for ch in range(self.n)])
         self._cells = board.rows * board.cols
         self._flat = [cells[ch][0] * board.cols + cells[ch][1] for ch in range(self.n)]
-        self._flat_idx = np.array(self._flat)
+        # channel n is cell n on most boards: the model's cell order is then channel order
+        self._flat_idx = None if self._flat == list(range(self.n)) else np.array(self._flat)
         self._all_mask = (1 << self.n) - 1
         self._bits_cache: dict[int, tuple[int, ...]] = {}
         self.gate_dac = Ltc2688()
@@ -174,7 +175,6 @@ class AnalogBoard:
         self._adc_range_v = float(hw.adc.range_v)
         self._adc_full = 1 << (hw.adc.bits - 1)
         self._adc_per = hw.adc.channels_per_device
-        self._adc_codes = np.zeros(self.n, dtype=np.int64)
         self._adc_bytes = bytes(2 * self.n)  # the codes as the AD7606 clocks them out
         self._currents: NDArray[np.float64] | None = None  # frozen noise between changes
         self._convst = 0
@@ -485,7 +485,8 @@ class AnalogBoard:
             vds = self.bias_dac.volts(self._bias_ch)
             # every switch open (the usual read): 0 V on every gate, the same as an array of 0
             vgs = self.gate_voltages() if self.switch_word else 0.0
-            self._currents = self.model.current(vgs, vds).ravel().take(self._flat_idx)
+            cells = self.model.current(vgs, vds).ravel()
+            self._currents = cells if self._flat_idx is None else cells.take(self._flat_idx)
         v = self._currents * self._gain_of_channel
         top = self._tia_max_v
         np.minimum(np.maximum(v, -top, out=v), top, out=v)
@@ -493,7 +494,6 @@ class AnalogBoard:
         v *= self._adc_full
         np.rint(v, out=v)
         np.minimum(np.maximum(v, -self._adc_full, out=v), self._adc_full - 1, out=v)
-        self._adc_codes = v.astype(np.int64)
         self._adc_bytes = v.astype(">i2").tobytes()
         self.conversions += 1
 
