@@ -5,16 +5,23 @@ as a camera's would be. Prints JSON: per-stage and total medians in microseconds
 ("isolated") and, with `--in-loop N`, for N steps that each follow a full-frame Farneback call
 on the same pair as in `neuroflow-hil bench` ("in_loop"), and N steps of the neuromorphic loop
 alone (`Pipeline.step` without scoring: the previous frame's ROI flow and tasks ran in
-between, no full-frame work; "in_neuromorphic_loop", engine `--loop-flow`).
+between, no full-frame work; "in_neuromorphic_loop", engine `--loop-flow`). With `--overlap`,
+also N steps of the same loop overlapped ("in_overlapped_loop": `vision.overlap`, the next
+frame's cue stage on one Python worker thread beside this frame's flow and tasks; the stage as
+timed in the worker, the main thread's wait for it and the wall time per frame), the two loops
+alternating cycle by cycle over the frames in one run so load hits them alike.
 
     .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--threads 1]
+        [--overlap]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+from collections.abc import Iterable
 from time import perf_counter
 
 import cv2
@@ -23,7 +30,8 @@ from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.cues import CueDetector, CueParams
 from neuroflow_hil.vision.encoder import Encoder
 from neuroflow_hil.vision.flow import make_engine
-from neuroflow_hil.vision.pipeline import Pipeline
+from neuroflow_hil.vision.overlap import OverlappedPipeline
+from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.readout import TemporalArray
 from neuroflow_hil.vision.sources import open_source
 
@@ -41,6 +49,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1,
                     help="OpenCV threads (as neuroflow-hil bench; waking a second one costs "
                          "more than these small calls on a busy machine)")
+    ap.add_argument("--overlap", action="store_true",
+                    help="also the neuromorphic loop overlapped (cue stage on a worker thread)")
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
     sources = list(open_source(args.source, max_frames=args.frames))
@@ -75,20 +85,34 @@ def main() -> None:
 
         t_enc, t_chip, t_cue, total, n_rois = run(args.reps, False)
         loop = run(args.in_loop, True) if args.in_loop > 0 else None
-    neuro_loop: dict[str, list[float]] = {"grid_encode": [], "chip": [], "cues": [], "cue": []}
+    keys = ("grid_encode", "chip", "cues", "cue", "wait", "wall")
+    loops = {"inline": {k: [] for k in keys}, "overlapped": {k: [] for k in keys}}
     if args.in_loop > 0:
-        with open_chip(args.chip) as chip2:
-            pipe = Pipeline(make_engine(args.loop_flow), chip=chip2, score=False)
-            k = 0
-            while len(neuro_loop["cue"]) < args.in_loop:
-                if k % len(sources) == 0:
-                    pipe.reset()  # the cycle restarts: do not pair the last frame with the first
-                res = pipe.step(sources[k % len(sources)])
-                k += 1
-                if res.primed and (k - 1) % len(sources) >= 2:
-                    for key in ("grid_encode", "chip", "cues"):
-                        neuro_loop[key].append(res.timings_ms[key] / 1e3)
-                    neuro_loop["cue"].append(res.cue_ms / 1e3)
+        with open_chip(args.chip) as chip2, open_chip(args.chip) as chip3:
+            inline = Pipeline(make_engine(args.loop_flow), chip=chip2, score=False)
+            ovl = Pipeline(make_engine(args.loop_flow), chip=chip3, score=False)
+
+            def cycle(name: str) -> None:
+                pipe = inline if name == "inline" else ovl
+                pipe.reset()  # a new cycle: do not pair the last frame with the first
+                results: Iterable[FrameResult] = (
+                    OverlappedPipeline(pipe).run(sources) if name == "overlapped"
+                    else (pipe.step(f) for f in sources))
+                for f, res in zip(sources, results, strict=True):
+                    if res.primed and f.index >= 2:
+                        rec = loops[name]
+                        for key in ("grid_encode", "chip", "cues"):
+                            rec[key].append(res.timings_ms[key] / 1e3)
+                        rec["cue"].append(res.cue_ms / 1e3)
+                        rec["wait"].append(res.cue_wait_ms / 1e3)
+                        rec["wall"].append(res.wall_ms / 1e3)
+
+            names = ("inline", "overlapped") if args.overlap else ("inline",)
+            while min(len(loops[n]["cue"]) for n in names) < args.in_loop:
+                for name in names:
+                    cycle(name)
+    neuro_loop = {k: v[: args.in_loop] for k, v in loops["inline"].items()}
+    ovl_loop = {k: v[: args.in_loop] for k, v in loops["overlapped"].items()}
 
     def us(xs: list[float]) -> float:
         return round(statistics.median(xs) * 1e6, 1)
@@ -107,7 +131,16 @@ def main() -> None:
         in_neuro = {"steps": len(neuro_loop["cue"]), "flow": args.loop_flow,
                     "grid_encode_us": us(neuro_loop["grid_encode"]),
                     "chip_step_us": us(neuro_loop["chip"]), "cues_us": us(neuro_loop["cues"]),
-                    "cue_detection_us": us(neuro_loop["cue"])}
+                    "cue_detection_us": us(neuro_loop["cue"]), "wall_us": us(neuro_loop["wall"])}
+    in_ovl = None
+    if ovl_loop["cue"]:
+        in_ovl = {"steps": len(ovl_loop["cue"]), "flow": args.loop_flow,
+                  "worker": "one Python thread",
+                  "grid_encode_us": us(ovl_loop["grid_encode"]),
+                  "chip_step_us": us(ovl_loop["chip"]), "cues_us": us(ovl_loop["cues"]),
+                  "cue_detection_us": us(ovl_loop["cue"]), "main_thread_wait_us": us(ovl_loop["wait"]),
+                  "main_thread_wait_us_max": round(max(ovl_loop["wait"]) * 1e6, 1),
+                  "wall_us": us(ovl_loop["wall"])}
     print(json.dumps({
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
         "threads": cv2.getNumThreads(),
@@ -118,6 +151,8 @@ def main() -> None:
         "mean_rois": sum(n_rois) / len(n_rois),
         "in_loop": in_loop,
         "in_neuromorphic_loop": in_neuro,
+        "in_overlapped_loop": in_ovl,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
     }, indent=2))
 
 

@@ -7,6 +7,11 @@ of the numbers the targets are about; each scene's text table (as `neuroflow-hil
 it) goes to stderr.
 
     .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
+        [--passes interleaved|separate] [--overlap]
+
+`--overlap` adds the overlapped neuromorphic loop (as `neuroflow-hil bench --overlap`: the
+next frame's cue stage on one Python worker thread beside this frame's flow) and a summary of
+the cue stage in-line and overlapped, the main thread's wait and the per-frame wall times.
 """
 
 from __future__ import annotations
@@ -37,6 +42,36 @@ def false_roi_frames(kind: str, frames: int, chip_url: str) -> int:
     return n
 
 
+def overlap_summary(rows: list[tuple[str, str, dict]]) -> dict:
+    """The cue stage in-line and overlapped, the wait, wall times and both wall ratios."""
+
+    def r3(x: float | None) -> float | None:
+        return None if x is None else round(x, 3)
+
+    per = {f"{k}/{n}": {
+        "cue_ms": r3(e["cue_ms"]), "cue_ms_overlapped": r3(e["cue_ms_overlapped"]),
+        "cue_wait_ms": r3(e["cue_wait_ms"]), "cue_wait_ms_p90": r3(e["cue_wait_ms_p90"]),
+        "cue_wait_ms_max": r3(e["cue_wait_ms_max"]),
+        "wall_ms": {m: r3(v) for m, v in e["wall_ms"].items()},
+        "processing_ratio_wall": r3(e["processing_ratio_wall"]),
+        "processing_ratio_overlapped": r3(e["processing_ratio_overlapped"]),
+        "same_results": e["overlapped_same_results"]} for k, n, e in rows}
+    vehicle = [e for k, _, e in rows if k == "vehicle"]
+    return {
+        "overlap_worker": rows[0][2]["overlap_worker"],
+        "cue_ms_median_vehicle_overlapped": r3(statistics.median(
+            e["cue_ms_overlapped"] for e in vehicle)) if vehicle else None,
+        "cue_wait_ms_median_vehicle": r3(statistics.median(
+            e["cue_wait_ms"] for e in vehicle)) if vehicle else None,
+        "mean_processing_ratio_wall": r3(statistics.fmean(
+            e["processing_ratio_wall"] for _, _, e in rows)),
+        "mean_processing_ratio_overlapped": r3(statistics.fmean(
+            e["processing_ratio_overlapped"] for _, _, e in rows)),
+        "overlapped_same_results": all(e["overlapped_same_results"] for _, _, e in rows),
+        "overlap": per,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=30)
@@ -45,6 +80,7 @@ def main() -> None:
     ap.add_argument("--chip", default="sim://")
     ap.add_argument("--passes", choices=PASSES, default="interleaved",
                     help="as neuroflow-hil bench --passes")
+    ap.add_argument("--overlap", action="store_true", help="as neuroflow-hil bench --overlap")
     args = ap.parse_args()
     engines = args.flow.split(",")
     load_at_start = os.getloadavg()
@@ -52,7 +88,7 @@ def main() -> None:
     for kind in KINDS:
         scenes[kind] = run_bench(f"synthetic:{kind}", engines, chip_url=args.chip,
                                  frames=args.frames, threads=args.threads, progress=True,
-                                 passes=args.passes)
+                                 passes=args.passes, overlap=args.overlap)
         scenes[kind]["false_roi_frames_without_object"] = false_roi_frames(
             kind, args.frames, args.chip)
         # The table `neuroflow-hil bench` prints for the same run, on stderr.
@@ -89,6 +125,8 @@ def main() -> None:
     for mode in ("conventional", "neuromorphic"):
         for key in ("pa", "iou", "ssim", "epe_moving"):
             summary[f"mean_{key}_{mode}"] = mean([e[mode][key] for _, _, e in rows])
+    if args.overlap:
+        summary.update(overlap_summary(rows))
     print(json.dumps({"summary": summary, "scenes": scenes}, indent=2))
 
 

@@ -25,6 +25,18 @@ def test_bench_cues_reports_each_stage_back_to_back_and_in_both_loops():
         assert all(v > 0 for v in stages)
         assert part["cue_detection_us"] >= max(stages)
     assert data["in_loop"]["steps"] == data["in_neuromorphic_loop"]["steps"] == 4
+    assert data["in_overlapped_loop"] is None  # only with --overlap
+
+
+def test_bench_cues_overlap_reports_the_worker_stage_the_wait_and_wall_times():
+    data = _run("bench_cues.py", "--frames", "6", "--reps", "20", "--in-loop", "4",
+                "--overlap")
+    inline, ovl = data["in_neuromorphic_loop"], data["in_overlapped_loop"]
+    assert ovl["steps"] == inline["steps"] == 4 and ovl["worker"] == "one Python thread"
+    stages = [ovl[k] for k in ("grid_encode_us", "chip_step_us", "cues_us")]
+    assert all(v > 0 for v in stages) and ovl["cue_detection_us"] >= max(stages)
+    assert 0 <= ovl["main_thread_wait_us"] <= ovl["main_thread_wait_us_max"]
+    assert ovl["wall_us"] > ovl["main_thread_wait_us"] and inline["wall_us"] > 0
 
 
 def test_bench_scenes_summarises_the_four_scenes():
@@ -36,3 +48,16 @@ def test_bench_scenes_summarises_the_four_scenes():
     assert summary["min_recall_after_two_frames"] >= 0.99
     assert summary["false_roi_frames_without_object"] == {k: 0 for k in data["scenes"]}
     assert 0 < summary["mean_processing_ratio"] < 1
+    assert "overlap" not in summary
+
+
+def test_bench_scenes_overlap_summary():
+    data = _run("bench_scenes.py", "--frames", "5", "--flow", "dis-ultrafast", "--overlap")
+    summary = data["summary"]
+    assert summary["overlapped_same_results"] is True
+    assert set(summary["overlap"]) == {f"{k}/dis-ultrafast" for k in data["scenes"]}
+    for row in summary["overlap"].values():
+        assert set(row["wall_ms"]) == {"conventional", "neuromorphic", "neuromorphic_overlapped"}
+        assert row["cue_ms"] > 0 and row["cue_ms_overlapped"] > 0
+        assert 0 <= row["cue_wait_ms"] <= row["cue_wait_ms_max"]
+    assert 0 < summary["mean_processing_ratio_overlapped"] < 1

@@ -232,6 +232,38 @@ def test_bench_separate_passes_change_timing_only():
             assert a[mode][key] == b[mode][key]
 
 
+def test_bench_overlap_keeps_every_key_and_adds_the_overlapped_loop():
+    """`--overlap` runs the neuromorphic mode a second time through the overlapped loop: the
+    same ROIs and scores, the in-line cue time kept beside the worker's."""
+    args = ["bench", "--source", "synthetic:grasp?seed=3", "--frames", "6", "--flow",
+            "dis-ultrafast", "--json"]
+    runs = {}
+    for extra in ([], ["--overlap"]):
+        res = CliRunner().invoke(cli, [*args, *extra])
+        assert res.exit_code == 0, res.output
+        runs[bool(extra)] = json.loads(res.output)
+    plain, ovl = (runs[k]["engines"]["dis-ultrafast"] for k in (False, True))
+    assert runs[True]["overlap"] is True and ovl["overlap"] is True
+    assert set(ovl) >= set(plain) | {"cue_ms_overlapped", "cue_wait_ms", "cue_wait_ms_p90",
+                                     "cue_wait_ms_max", "processing_ratio_overlapped"}
+    assert "cue_ms_overlapped" not in plain and plain["overlap"] is False
+    assert set(ovl["wall_ms"]) == {"conventional", "neuromorphic", "neuromorphic_overlapped"}
+    assert set(plain["wall_ms"]) == {"conventional", "neuromorphic"}
+    assert ovl["overlapped_same_results"] is True
+    for key in ("roi_fraction", "recall", "processed_fraction", "cue_fraction"):
+        assert ovl[key] == plain[key]
+    for key in ("epe_moving", "ssim", "pa", "iou"):
+        assert ovl["neuromorphic_overlapped"][key] == ovl["neuromorphic"][key] \
+            == plain["neuromorphic"][key]
+    assert set(ovl["cue_stages_ms_overlapped"]) == {"grid_encode", "chip", "cues"}
+    assert ovl["cue_ms"] > 0 and ovl["cue_ms_overlapped"] > 0
+    assert 0 <= ovl["cue_wait_ms"] <= ovl["cue_wait_ms_max"]
+    text = CliRunner().invoke(cli, [*args[:-1], "--overlap"])
+    assert text.exit_code == 0, text.output
+    assert "overlap on" in text.output and "Python worker thread" in text.output
+    assert "wall ms per frame: conventional" in text.output
+
+
 def test_demo_default_scene(tmp_path):
     res = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path), "--frames", "5"])
     assert res.exit_code == 0, res.output

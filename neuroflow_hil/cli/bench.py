@@ -31,14 +31,19 @@ from neuroflow_hil.vision.encoder import EncoderParams
 @click.option("--passes", type=click.Choice(PASSES), default="interleaved", show_default=True,
               help="interleaved: both modes frame by frame; separate: all frames through the "
                    "neuromorphic loop, then all through the conventional one.")
+@click.option("--overlap", is_flag=True,
+              help="Also run the neuromorphic mode as a two-stage pipeline: the next frame's "
+                   "cue stage on a Python worker thread (on a second chip of the same URL) "
+                   "beside this frame's flow; adds cue_ms_overlapped, cue_wait_ms, wall_ms.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
-          roi_workers: int, encoder: str, passes: str, as_json: bool) -> None:
+          roi_workers: int, encoder: str, passes: str, overlap: bool, as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
     engines = [e.strip() for e in flow.split(",") if e.strip()]
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
                        threads=threads, roi_workers=roi_workers, progress=not as_json,
-                       encoder_params=EncoderParams.parse(encoder), passes=passes)
+                       encoder_params=EncoderParams.parse(encoder), passes=passes,
+                       overlap=overlap)
     if encoder:
         result["encoder"] = encoder
     if as_json:

@@ -10,12 +10,21 @@ loop (after the flow engine and the tasks of the previous frame have had the cac
 frames after the warm-up; the ratios are medians of per-frame ratios (flow cost is linear in
 area, so the inference ratio should equal the median ROI area fraction; ratios of summed times
 are reported too); accuracies are means; a metric without ground truth is None.
+
+`overlap=True` also runs the neuromorphic mode through `vision.overlap.OverlappedPipeline`
+(the next frame's cue stage on one Python worker thread while the main thread computes this
+frame's flow), on its own chip of the same URL, frame by frame beside the other two: the
+in-line `cue_ms` stays, `cue_ms_overlapped` is the same stage timed inside the worker,
+`cue_wait_ms` how long the main thread waited for it, `wall_ms` the per-frame wall time of the
+conventional, in-line and overlapped loops, and `processing_ratio_overlapped` the median
+per-frame ratio of the overlapped wall time to the conventional one.
 """
 
 from __future__ import annotations
 
 import statistics
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Sequence
+from contextlib import ExitStack
 from typing import Any
 
 import cv2
@@ -27,6 +36,7 @@ from neuroflow_hil.vision.cues import roi_fraction
 from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
+from neuroflow_hil.vision.overlap import OverlappedPipeline
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 
@@ -53,6 +63,17 @@ def _ratio(a: float, b: float) -> float | None:
     return a / b if b > 0 else None
 
 
+def _per_frame_ratio(num: Sequence[float], den: Sequence[float]) -> float | None:
+    return _median([n / d for n, d in zip(num, den, strict=True) if d > 0])
+
+
+def _quantile(xs: Sequence[float], q: float) -> float | None:
+    if not xs:
+        return None
+    ordered = sorted(xs)
+    return float(ordered[min(int(q * len(ordered)), len(ordered) - 1)])
+
+
 def load_frames(source: str, gt: str | None, frames: int | None) -> list[Frame]:
     with open_source(source, gt=gt, max_frames=frames) as src:
         out = list(src)
@@ -65,6 +86,7 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "inference_ms": _median([r.inference_ms for r in results]),
         "processing_ms": _median([r.processing_ms for r in results]),
+        "wall_ms": _median([r.wall_ms for r in results]),
     }
     for key in SCORE_KEYS:
         out[key] = _mean([r.scores.get(key) for r in results])
@@ -102,13 +124,15 @@ def bench_engine(
     on_frame: Callable[[], None] | None = None,
     encoder_params: EncoderParams | None = None,
     passes: str = "interleaved",
+    overlap: bool = False,
 ) -> dict[str, Any]:
     """Run both modes of one engine over `frames`; the summary for the JSON `engines` table.
 
     `passes="interleaved"`: per frame the neuromorphic step, then the conventional one.
     `"separate"`: every frame through the neuromorphic loop, then every frame through the
     conventional one, so each mode runs after its own previous frame as when deployed (and
-    not right after the other mode's full-frame work)."""
+    not right after the other mode's full-frame work). `overlap`: the overlapped neuromorphic
+    loop as a third, between the two (its worker runs only beside its own flow and tasks)."""
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     neuro_engine = make_engine(engine_name, workers=roi_workers)
@@ -116,19 +140,35 @@ def bench_engine(
     warm = WARMUP if len(frames) > WARMUP + 1 else 1
     neuro_all: list[FrameResult | None] = []
     conv_all: list[FrameResult | None] = []
+    ovl_all: list[FrameResult | None] = []
     given_all: list[float] = []  # share of the frame the engine was given, per frame
 
     def kept(res: FrameResult, frame: Frame) -> FrameResult | None:
         return _light(res) if res.primed and frame.index >= warm else None
 
-    with open_chip(chip_url) as chip:
+    ovl_engine = make_engine(engine_name, workers=roi_workers) if overlap else None
+    with ExitStack() as stack:
+        chip = stack.enter_context(open_chip(chip_url))
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
                          encoder_params=encoder_params)
         conv = Pipeline(conv_engine, mode="conventional")
+        ovl_results: Generator[FrameResult, None, None] | None = None
+        if ovl_engine is not None:
+            # Its own chip of the same URL (a simulator of the same seed: the same chip).
+            ovl_chip = stack.enter_context(open_chip(chip_url))
+            ovl_results = OverlappedPipeline(Pipeline(
+                ovl_engine, chip=ovl_chip, encoder_params=encoder_params)).run(frames)
+            stack.callback(ovl_results.close)  # stops the worker thread if a step fails
 
         def neuro_step(frame: Frame) -> None:
             neuro_all.append(kept(neuro.step(frame), frame))
             given_all.append(neuro_engine.last_processed_px / float(frame.image.size))
+
+        def ovl_step(frame: Frame) -> None:
+            if ovl_results is not None:
+                res = next(ovl_results)
+                assert res.index == frame.index
+                ovl_all.append(kept(res, frame))
 
         def conv_step(frame: Frame) -> None:
             conv_all.append(kept(conv.step(frame), frame))
@@ -138,13 +178,15 @@ def bench_engine(
         if passes == "interleaved":
             for frame in frames:
                 neuro_step(frame)
+                ovl_step(frame)
                 conv_step(frame)
         else:
-            for frame in frames:
-                neuro_step(frame)
-            for frame in frames:
-                conv_step(frame)
+            for step in (neuro_step, ovl_step, conv_step):
+                for frame in frames:
+                    step(frame)
     neuro_engine.close()
+    if ovl_engine is not None:
+        ovl_engine.close()
     keep = [i for i, (n, c) in enumerate(zip(neuro_all, conv_all, strict=True))
             if n is not None and c is not None]
     neuro_res = [r for r in (neuro_all[i] for i in keep) if r is not None]
@@ -173,6 +215,32 @@ def bench_engine(
     epe_ratio = None
     if sn["epe_moving"] is not None and sc["epe_moving"]:
         epe_ratio = sn["epe_moving"] / sc["epe_moving"]
+    conv_wall = [r.wall_ms for r in conv_res]
+    extra: dict[str, Any] = {
+        "wall_ms": {"conventional": sc["wall_ms"], "neuromorphic": sn["wall_ms"]},
+        "processing_ratio_wall": _per_frame_ratio([r.wall_ms for r in neuro_res], conv_wall),
+    }
+    if overlap:
+        ovl_res = [r for r in (ovl_all[i] for i in keep) if r is not None]
+        so = _mode_summary(ovl_res)
+        waits = [r.cue_wait_ms for r in ovl_res]
+        extra.update({
+            "cue_ms_overlapped": _median([r.cue_ms for r in ovl_res]),
+            "cue_stages_ms_overlapped": {k: so["stages_ms"].get(k)
+                                         for k in ("grid_encode", "chip", "cues")},
+            "cue_wait_ms": _median(waits),
+            "cue_wait_ms_p90": _quantile(waits, 0.9),
+            "cue_wait_ms_max": max(waits),
+            "processing_ratio_overlapped": _per_frame_ratio([r.wall_ms for r in ovl_res],
+                                                            conv_wall),
+            "overlap_worker": "one Python thread (cue stage); flow and tasks on the main thread",
+            # The same ROIs and scores as the in-line loop, frame by frame (the timings aside).
+            "overlapped_same_results": all(
+                a.rois == b.rois and a.boxes == b.boxes and a.scores == b.scores
+                for a, b in zip(neuro_res, ovl_res, strict=True)),
+            "neuromorphic_overlapped": so,
+        })
+        extra["wall_ms"]["neuromorphic_overlapped"] = so["wall_ms"]
     return {
         "cue_ms": _median([r.cue_ms for r in neuro_res]),
         "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
@@ -197,8 +265,10 @@ def bench_engine(
         "threads": cv2.getNumThreads(),
         "roi_workers": roi_workers,
         "passes": passes,
+        "overlap": overlap,
         "conventional": sc,
         "neuromorphic": sn,
+        **extra,
     }
 
 
@@ -213,6 +283,7 @@ def run_bench(
     progress: bool = True,
     encoder_params: EncoderParams | None = None,
     passes: str = "interleaved",
+    overlap: bool = False,
 ) -> dict[str, Any]:
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
     if not engines:
@@ -226,13 +297,14 @@ def run_bench(
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
-                           "threads": cv2.getNumThreads(), "passes": passes, "engines": {}}
+                           "threads": cv2.getNumThreads(), "passes": passes,
+                           "overlap": overlap, "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
               leave=False, delay=1.0) as bar:
         for name in engines:
             bar.set_postfix_str(name)
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
-                                                encoder_params, passes)
+                                                encoder_params, passes, overlap)
     return out
 
 
@@ -249,7 +321,8 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [f"source {result['source']}  frames {result['frames']}  chip {result['chip']}  "
              f"OpenCV threads {result['threads']}"
              + (f"  passes {result['passes']}" if result.get("passes", "interleaved") != "interleaved"
-                else "")]
+                else "")
+             + ("  overlap on" if result.get("overlap") else "")]
     head = (f"{'engine':<14}{'mode':<13}{'cue ms':>8}{'flow ms':>9}{'proc ms':>9}"
             f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'IoU':>7}")
     lines += [head, "-" * len(head)]
@@ -270,4 +343,16 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{'':<14}frame share given to the engine "
                      f"{_fmt(_pct(e.get('processed_fraction')), '.1f')}%, cue boxes "
                      f"{_fmt(_pct(e.get('cue_fraction')), '.1f')}%")
+        if e.get("overlap"):
+            w = e["wall_ms"]
+            lines.append(f"{'':<14}overlapped (cue stage on a Python worker thread): cue "
+                         f"{_fmt(e['cue_ms_overlapped'])} ms in the worker (in-line "
+                         f"{_fmt(e['cue_ms'])}), main thread waited {_fmt(e['cue_wait_ms'])} "
+                         f"ms (p90 {_fmt(e['cue_wait_ms_p90'])}, max {_fmt(e['cue_wait_ms_max'])})")
+            lines.append(f"{'':<14}wall ms per frame: conventional "
+                         f"{_fmt(w['conventional'], '.2f')}, neuromorphic in-line "
+                         f"{_fmt(w['neuromorphic'], '.2f')}, overlapped "
+                         f"{_fmt(w['neuromorphic_overlapped'], '.2f')}; processing ratio (wall) "
+                         f"in-line {_fmt(e['processing_ratio_wall'])}, overlapped "
+                         f"{_fmt(e['processing_ratio_overlapped'])}")
     return "\n".join(lines)

@@ -30,7 +30,7 @@ other core (and its caches) for the cue stage.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from time import perf_counter
 
@@ -50,7 +50,7 @@ class OverlappedPipeline:
             raise ConfigError("only the neuromorphic mode has a cue stage to overlap")
         self.pipe = pipe
 
-    def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
+    def run(self, frames: Iterable[Frame]) -> Generator[FrameResult, None, None]:
         """One `FrameResult` per frame, equal to `pipe.step(frame)`'s (timings aside)."""
         pipe = self.pipe
         it = iter(frames)
