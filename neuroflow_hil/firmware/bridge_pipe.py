@@ -1,4 +1,4 @@
-"""The analog bridge over a pair of pipes instead of a TCP connection.
+"""The analog bridge over a pair of pipes (or one inherited socket) instead of a TCP connection.
 
 The firmware under QEMU can reach the bridge through semihosting file calls on two pipes
 QEMU inherited (`firmware/ports/qemu-mps2/semihost.c`): one host system call per message,
@@ -46,7 +46,7 @@ class PipeConnection:
             view = view[os.write(self.write_fd, view):]
 
     def close(self) -> None:
-        for fd in (self.read_fd, self.write_fd):
+        for fd in {self.read_fd, self.write_fd}:  # one socket may be both
             with contextlib.suppress(OSError):
                 os.close(fd)
 

@@ -328,15 +328,21 @@ def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool
 
 @contextlib.contextmanager
 def _host(
-    bridge: BridgeServer | _BridgeProcess, timeout_s: float, board: str | Path
+    bridge: BridgeServer | _BridgeProcess, timeout_s: float, board: str | Path,
+    bridge_fd: int | None = None,
 ) -> Iterator[tuple[str, int]]:
     exe = build("host", board=board)
     master, slave = os.openpty()
     tty.setraw(slave)
     path = os.ttyname(slave)
-    proc, guard = _start([str(exe), "--bridge", str(bridge.port)], stdin=master, stdout=master,
-                         stderr=subprocess.PIPE, pass_fds=())
+    where = ["--bridge-fd", str(bridge_fd)] if bridge_fd is not None else ["--bridge",
+                                                                            str(bridge.port)]
+    proc, guard = _start([str(exe), *where], stdin=master, stdout=master,
+                         stderr=subprocess.PIPE,
+                         pass_fds=(bridge_fd,) if bridge_fd is not None else ())
     os.close(master)
+    if bridge_fd is not None:
+        os.close(bridge_fd)  # the firmware's end; the bridge sees end of file when it exits
     try:
         def read_some(t: float) -> bytes:
             r, _, _ = select.select([slave], [], [], t)
@@ -444,14 +450,21 @@ def emulation(
         raise ConfigError(f"unknown link {link!r} for kind {kind!r}; choose uart, or eth (qemu)")
     fw_pipes: tuple[int, int] | None = None
     bridge_pipes: tuple[int, int] | None = None
+    host_end: int | None = None
     if link == "eth":
         to_bridge, from_fw = os.pipe()[::-1]
         from_bridge, to_fw = os.pipe()
         fw_pipes, bridge_pipes = (to_bridge, from_bridge), (from_fw, to_fw)
+    elif kind == "host":
+        # A connected Unix socket pair between the host-port firmware and the bridge: each
+        # frame's bridge round trip skips the TCP stack (~25% of a frame's time here).
+        fw_end, bridge_end = socket.socketpair()
+        host_end, bridge_fd = fw_end.detach(), bridge_end.detach()
+        bridge_pipes = (bridge_fd, bridge_fd)
     if bridge_process:
         load_board(board)  # a bad board name is the caller's one-line error, not the child's
         bridge_cm = _BridgeProcess(board, seed, calibration, bridge_pipes)
-        for fd in bridge_pipes or ():
+        for fd in set(bridge_pipes or ()):
             os.close(fd)
     else:
         bridge_cm = BridgeServer(load_board(board), seed=seed, calibration_path=calibration)
@@ -463,7 +476,7 @@ def emulation(
         elif kind == "qemu":
             runner = _qemu(bridge, cpu, timeout_s, realtime_timer, board)
         else:
-            runner = _host(bridge, timeout_s, board)
+            runner = _host(bridge, timeout_s, board, host_end)
         with runner as (url, pid):
             if isinstance(bridge, _BridgeProcess):
                 yield Emulation(url, None, pid, kind, bridge.proc.pid)

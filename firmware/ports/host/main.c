@@ -1,7 +1,8 @@
 /* The host port: the firmware core as a Linux process. It speaks the board protocol on a
  * pseudo-terminal (--pty: prints "pty /dev/pts/N" on stdout, open it as a serial URL) or on
  * stdin/stdout (the default; a launcher may pass a pty master as both), and its analog side is answered by the simulated chip through the
- * analog bridge (firmware/BRIDGE.md) on a TCP socket (--bridge PORT or NF_BRIDGE_PORT).
+ * analog bridge (firmware/BRIDGE.md) on a TCP socket (--bridge PORT or NF_BRIDGE_PORT) or an
+ * inherited connected socket (--bridge-fd FD).
  *
  * Time is virtual like the qemu-mps2 port's: the monotonic clock plus an offset that jumps to
  * each pulse-timer deadline, so pulse widths are exact and a 1 s pulse costs no wall time,
@@ -281,10 +282,12 @@ static void on_signal(int sig)
 static void usage(void)
 {
     fprintf(stderr,
-            "usage: nf_host [--pty | --stdio] [--bridge PORT]\n"
+            "usage: nf_host [--pty | --stdio] [--bridge PORT | --bridge-fd FD]\n"
             "  --pty          serve the board protocol on a new pseudo-terminal (path on stdout)\n"
             "  --stdio        serve it on stdin/stdout (the default; stdin may be a pty master)\n"
-            "  --bridge PORT  analog bridge on 127.0.0.1:PORT (default: $NF_BRIDGE_PORT)\n");
+            "  --bridge PORT  analog bridge on 127.0.0.1:PORT (default: $NF_BRIDGE_PORT)\n"
+            "  --bridge-fd FD analog bridge on an inherited connected socket (a launcher's\n"
+            "                 socketpair: no TCP stack between the firmware and the bridge)\n");
 }
 
 int main(int argc, char **argv)
@@ -298,6 +301,14 @@ int main(int argc, char **argv)
             use_pty = 0;
         } else if (!strcmp(argv[i], "--bridge") && i + 1 < argc) {
             bridge_port = argv[++i];
+        } else if (!strcmp(argv[i], "--bridge-fd") && i + 1 < argc) {
+            char *end = NULL;
+            long fd = strtol(argv[++i], &end, 10);
+            if (!end || *end || fd < 0) {
+                fprintf(stderr, "error: --bridge-fd needs a descriptor number\n");
+                return 2;
+            }
+            bridge_fd = (int)fd;
         } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
             usage();
             return 0;
@@ -307,7 +318,7 @@ int main(int argc, char **argv)
             return 2;
         }
     }
-    if (!bridge_port || !*bridge_port) {
+    if (bridge_fd < 0 && (!bridge_port || !*bridge_port)) {
         fprintf(stderr, "error: no analog bridge: pass --bridge PORT or set NF_BRIDGE_PORT "
                         "(python -m neuroflow_hil.firmware.bridge prints its port)\n");
         return 2;
@@ -321,7 +332,9 @@ int main(int argc, char **argv)
     sigaction(SIGHUP, &sa, NULL);
 
     boot_ns = mono_ns();
-    bridge_fd = connect_bridge(bridge_port);
+    if (bridge_fd < 0) {
+        bridge_fd = connect_bridge(bridge_port);
+    }
     uint8_t channels = 0;
     if (nf_bridge_hello(&channels) != 0) {
         fprintf(stderr, "error: the analog bridge did not answer HELLO (version mismatch?)\n");
