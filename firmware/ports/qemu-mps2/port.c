@@ -200,19 +200,39 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
     }
 }
 
+/* Answers are read in whole chunks and handed out from a buffer: the bridge client asks for
+ * each answer's header, then its payload, and every semihosting call is a trap to the host. */
+static uint8_t bridge_in[512];
+static size_t bridge_in_pos, bridge_in_len;
+
 int nf_bridge_port_read(uint8_t *buf, uint16_t n)
 {
     /* A pipe loses nothing and the bridge answers every read it is sent, so this blocks
      * (QEMU stands still meanwhile); the bridge gone (end of file) is a lost answer. */
-    size_t got = 0;
-    while (got < n && from_bridge >= 0) {
-        int left = nf_sh_read(from_bridge, buf + got, n - got);
-        if (left < 0 || (size_t)left == n - got) {
-            return -1;
+    while (n > 0) {
+        if (bridge_in_pos == bridge_in_len) {
+            if (from_bridge < 0) {
+                return -1;
+            }
+            int left = nf_sh_read(from_bridge, bridge_in, sizeof bridge_in);
+            if (left < 0 || (size_t)left >= sizeof bridge_in) {
+                return -1;
+            }
+            bridge_in_pos = 0;
+            bridge_in_len = sizeof bridge_in - (size_t)left;
         }
-        got = n - (size_t)left;
+        size_t take = bridge_in_len - bridge_in_pos;
+        if (take > n) {
+            take = n;
+        }
+        for (size_t i = 0; i < take; i++) {
+            buf[i] = bridge_in[bridge_in_pos + i];
+        }
+        bridge_in_pos += take;
+        buf += take;
+        n = (uint16_t)(n - take);
     }
-    return got == n ? 0 : -1;
+    return 0;
 }
 #else
 void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
