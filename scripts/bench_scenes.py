@@ -55,6 +55,8 @@ def overlap_summary(rows: list[tuple[str, str, dict]]) -> dict:
         "wall_ms": {m: r3(v) for m, v in e["wall_ms"].items()},
         "processing_ratio_wall": r3(e["processing_ratio_wall"]),
         "processing_ratio_overlapped": r3(e["processing_ratio_overlapped"]),
+        "overlap_wall_saved_ms": r3(e["overlap_wall_saved_ms"]),
+        "overlap_main_slowdown_ms": r3(e["overlap_main_slowdown_ms"]),
         "same_results": e["overlapped_same_results"]} for k, n, e in rows}
     vehicle = [e for k, _, e in rows if k == "vehicle"]
     return {

@@ -16,8 +16,11 @@ are reported too); accuracies are means; a metric without ground truth is None.
 frame's flow), on its own chip of the same URL, frame by frame beside the other two: the
 in-line `cue_ms` stays, `cue_ms_overlapped` is the same stage timed inside the worker,
 `cue_wait_ms` how long the main thread waited for it, `wall_ms` the per-frame wall time of the
-conventional, in-line and overlapped loops, and `processing_ratio_overlapped` the median
-per-frame ratio of the overlapped wall time to the conventional one.
+conventional, in-line and overlapped loops, `processing_ratio_overlapped` the median
+per-frame ratio of the overlapped wall time to the conventional one (`processing_ratio_wall`
+the in-line one's), and, paired per frame with the in-line loop, `overlap_wall_saved_ms` and
+`overlap_main_slowdown_ms` (how much slower the main thread's flow and tasks ran beside the
+worker: GIL contention, which `cue_wait_ms` cannot see).
 """
 
 from __future__ import annotations
@@ -233,6 +236,16 @@ def bench_engine(
             "cue_wait_ms_max": max(waits),
             "processing_ratio_overlapped": _per_frame_ratio([r.wall_ms for r in ovl_res],
                                                             conv_wall),
+            # Paired per frame with the in-line loop: the wall time the overlap saved, and how
+            # much slower the main thread's own flow and tasks ran beside the worker. The
+            # worker holds the GIL for most of the cue stage, so where the flow call is short
+            # the main thread waits for the GIL on its way out of it: the cue stage then sits
+            # on the critical path inside `inference`, not in `cue_wait_ms`.
+            "overlap_wall_saved_ms": _median([a.wall_ms - b.wall_ms
+                                              for a, b in zip(neuro_res, ovl_res, strict=True)]),
+            "overlap_main_slowdown_ms": _median([
+                (b.inference_ms + b.tasks_ms) - (a.inference_ms + a.tasks_ms)
+                for a, b in zip(neuro_res, ovl_res, strict=True)]),
             "overlap_worker": "one Python thread (cue stage); flow and tasks on the main thread",
             # The same ROIs and scores as the in-line loop, frame by frame (the timings aside).
             "overlapped_same_results": all(
@@ -355,4 +368,7 @@ def format_table(result: dict[str, Any]) -> str:
                          f"{_fmt(w['neuromorphic_overlapped'], '.2f')}; processing ratio (wall) "
                          f"in-line {_fmt(e['processing_ratio_wall'])}, overlapped "
                          f"{_fmt(e['processing_ratio_overlapped'])}")
+            lines.append(f"{'':<14}overlap saved {_fmt(e['overlap_wall_saved_ms'])} ms per frame; "
+                         f"flow + tasks {_fmt(e['overlap_main_slowdown_ms'])} ms slower beside "
+                         f"the worker (the GIL)")
     return "\n".join(lines)
