@@ -31,9 +31,10 @@ def _frames(n: int) -> list[np.ndarray]:
 def test_eth_link_gives_the_uart_links_currents_and_one_physics_pulse_per_frame() -> None:
     frames = _frames(12)
     got = {}
-    for link in ("uart", "eth"):
+    for link in ("uart", "eth", "eth-tcp"):
         with emulation("qemu", seed=11, link=link) as em, open_chip(em.url) as chip:
-            assert em.url.startswith("qemu-eth://" if link == "eth" else "socket://")
+            scheme = {"uart": "socket://", "eth": "qemu-eth:///", "eth-tcp": "qemu-eth://127."}
+            assert em.url.startswith(scheme[link])
             got[link] = np.stack([chip.pulse_and_read(a, 1e-4, vds_v=1.0) for a in frames])
             assert em.bridge.board_model.pulse_count == len(frames)
             assert chip.status().frames_applied == len(frames)
@@ -41,6 +42,7 @@ def test_eth_link_gives_the_uart_links_currents_and_one_physics_pulse_per_frame(
     # the same firmware, bridge and seed; only the real time between frames differs (the
     # devices' retention runs on the firmware's clock), which moves a reading by < 0.1 %
     np.testing.assert_allclose(got["eth"], got["uart"], rtol=0.01)
+    np.testing.assert_allclose(got["eth-tcp"], got["uart"], rtol=0.01)
 
 
 def test_eth_link_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> None:

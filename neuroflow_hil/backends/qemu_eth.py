@@ -19,5 +19,11 @@ class QemuEthChip(McuChip):
     @classmethod
     def from_url(cls, url: str) -> QemuEthChip:
         opts = query_params(url, URL_OPTIONS)
-        link = QemuEthLink(parse_address(url))
+        address = parse_address(url)
+        if not isinstance(address, str):
+            # QEMU sets no TCP_NODELAY on its network sockets: a reply sent while the previous
+            # one is unacknowledged waits for our delayed ACK, so over TCP frames go one at a
+            # time unless asked otherwise (the Unix socket the launcher uses has no such wait).
+            opts.setdefault("window", 1)
+        link = QemuEthLink(address)
         return cls.open_link(link, url, opts)  # type: ignore[return-value]

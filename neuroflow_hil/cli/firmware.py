@@ -70,7 +70,8 @@ def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
               help="board name or TOML file: the firmware's header and the emulated parts")
 @click.option("--link", type=click.Choice(LINKS), default="uart", show_default=True,
               help="qemu only: eth puts the host link on the emulated Ethernet controller "
-                   "(qemu-eth:// URL, ~10x faster than the UART) and the bridge on pipes")
+                   "(qemu-eth:// URL on a Unix socket, ~10x faster than the UART; eth-tcp: on "
+                   "127.0.0.1:PORT) and the bridge on pipes")
 def emulate_cmd(
     kind: str, seed: int, calibration: str | None, cpu: str, board: str, link: str
 ) -> None:

@@ -41,7 +41,7 @@ from neuroflow_hil.firmware.bridge_pipe import PipeConnection, serve_pipes
 REPO = Path(__file__).resolve().parent.parent.parent
 FIRMWARE = REPO / "firmware"
 KINDS = ("qemu", "host")
-LINKS = ("uart", "eth")
+LINKS = ("uart", "eth", "eth-tcp")
 CPUS = {"cortex-m3": "mps2-an385", "cortex-m4": "mps2-an386"}
 
 # The protocol's HELLO request (seq 0) on the wire, with a leading delimiter that flushes
@@ -208,10 +208,18 @@ def _qemu_cmd(elf: Path, machine: str, port: int, bridge_port: int) -> list[str]
     ]
 
 
-def _qemu_eth_cmd(elf: Path, machine: str, sock: Path, pipes: tuple[int, int]) -> list[str]:
-    """The host link on the LAN9118 (a Unix socket: unlike QEMU's TCP backends it has no
-    Nagle wait for pipelined replies), the bridge on two inherited pipes."""
+def _qemu_eth_cmd(
+    elf: Path, machine: str, where: Path | int, pipes: tuple[int, int]
+) -> list[str]:
+    """The host link on the LAN9118, the bridge on two inherited pipes. `where`: a Unix socket
+    path (unlike QEMU's TCP backends it has no Nagle wait for pipelined replies) or a TCP
+    port on 127.0.0.1."""
     to_bridge, from_bridge = pipes
+    nic = (
+        ["-netdev", f"stream,id=host0,server=on,addr.type=unix,addr.path={where}",
+         "-net", "nic,netdev=host0,model=lan9118"]
+        if isinstance(where, Path) else ["-nic", f"socket,listen=127.0.0.1:{where},model=lan9118"]
+    )
     return [
         "qemu-system-arm", "-M", machine, "-display", "none", "-monitor", "none",
         "-kernel", str(elf),
@@ -219,8 +227,7 @@ def _qemu_eth_cmd(elf: Path, machine: str, sock: Path, pipes: tuple[int, int]) -
         f"enable=on,target=native,arg=nf,arg=/proc/self/fd/{to_bridge},"
         f"arg=/proc/self/fd/{from_bridge}",
         "-serial", "null",
-        "-netdev", f"stream,id=host0,server=on,addr.type=unix,addr.path={sock}",
-        "-net", "nic,netdev=host0,model=lan9118",
+        *nic,
     ]
 
 
@@ -257,7 +264,7 @@ def _qemu(
 @contextlib.contextmanager
 def _qemu_eth(
     bridge: BridgeServer | _BridgeProcess, pipes: tuple[int, int], cpu: str, timeout_s: float,
-    realtime_timer: bool, board: str | Path,
+    realtime_timer: bool, board: str | Path, tcp: bool = False,
 ) -> Iterator[tuple[str, int]]:
     if cpu not in CPUS:
         raise ConfigError(f"unknown CPU {cpu!r}; choose one of {', '.join(CPUS)}")
@@ -265,26 +272,31 @@ def _qemu_eth(
                 bridge_semihosting=True)
     folder = tempfile.TemporaryDirectory(prefix="nf-eth-")
     sock = Path(folder.name) / "eth.sock"
-    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], sock, pipes), pass_fds=pipes,
+    where: Path | int = free_port() if tcp else sock
+    address: str | tuple[str, int] = ("127.0.0.1", where) if tcp else str(sock)  # type: ignore[assignment]
+    url = f"qemu-eth://127.0.0.1:{where}" if tcp else f"qemu-eth://{sock}"
+    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], where, pipes), pass_fds=pipes,
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE)
     for fd in pipes:  # QEMU holds them now; the bridge sees end of file when QEMU is gone
         os.close(fd)
     try:
-        if not _wait_eth_hello(proc, str(sock), timeout_s):
+        if not _wait_eth_hello(proc, address, timeout_s):
             err = "; ".join(filter(None, [_stderr_tail(proc), *bridge.errors[-2:]]))
             raise ChipConnectionError(
                 f"firmware under QEMU did not answer HELLO on its Ethernet link within "
                 f"{timeout_s:g} s" + (f": {err}" if err else "")
             )
-        yield f"qemu-eth://{sock}", proc.pid
+        yield url, proc.pid
     finally:
         _kill_group(proc)
         guard.release()
         folder.cleanup()
 
 
-def _wait_eth_hello(proc: subprocess.Popen, sock: str, timeout_s: float) -> bool:
+def _wait_eth_hello(
+    proc: subprocess.Popen, address: str | tuple[str, int], timeout_s: float
+) -> bool:
     from neuroflow_hil.protocol.eth_link import QemuEthLink
 
     deadline = time.monotonic() + timeout_s
@@ -292,7 +304,7 @@ def _wait_eth_hello(proc: subprocess.Popen, sock: str, timeout_s: float) -> bool
         if proc.poll() is not None:
             return False
         try:
-            link = QemuEthLink(sock, connect_timeout_s=0.5)
+            link = QemuEthLink(address, connect_timeout_s=0.5)
         except ChipConnectionError:
             time.sleep(0.02)
             continue
@@ -446,12 +458,14 @@ def emulation(
     emulator's latency."""
     if kind not in KINDS:
         raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
-    if link not in LINKS or (link == "eth" and kind != "qemu"):
-        raise ConfigError(f"unknown link {link!r} for kind {kind!r}; choose uart, or eth (qemu)")
+    if link not in LINKS or (link != "uart" and kind != "qemu"):
+        raise ConfigError(
+            f"unknown link {link!r} for kind {kind!r}; choose uart, or eth / eth-tcp (qemu)"
+        )
     fw_pipes: tuple[int, int] | None = None
     bridge_pipes: tuple[int, int] | None = None
     host_end: int | None = None
-    if link == "eth":
+    if link != "uart":
         to_bridge, from_fw = os.pipe()[::-1]
         from_bridge, to_fw = os.pipe()
         fw_pipes, bridge_pipes = (to_bridge, from_bridge), (from_fw, to_fw)
@@ -472,7 +486,8 @@ def emulation(
         if bridge_pipes and isinstance(bridge, BridgeServer):
             serve_pipes(bridge, PipeConnection(*bridge_pipes))
         if fw_pipes:
-            runner = _qemu_eth(bridge, fw_pipes, cpu, timeout_s, realtime_timer, board)
+            runner = _qemu_eth(bridge, fw_pipes, cpu, timeout_s, realtime_timer, board,
+                               tcp=link == "eth-tcp")
         elif kind == "qemu":
             runner = _qemu(bridge, cpu, timeout_s, realtime_timer, board)
         else:
@@ -505,6 +520,8 @@ def emulated_board(
     `bridge_process=True` runs the bridge in its own process. `link="eth"` (QEMU only) puts
     the host link on the emulated Ethernet controller (URL `qemu-eth:///tmp/.../eth.sock`) and
     the analog bridge on semihosting pipes: per packet instead of per byte, ~10x faster.
+    `link="eth-tcp"` is the same on QEMU's TCP backend (`qemu-eth://127.0.0.1:PORT`; frames
+    go one at a time there, see `backends/qemu_eth.py`).
     """
     with emulation(kind, seed, calibration, board, cpu, timeout_s, bridge_process,
                    link=link) as em:
