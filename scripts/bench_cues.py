@@ -9,7 +9,8 @@ between, no full-frame work; "in_neuromorphic_loop", engine `--loop-flow`). With
 also N steps of the same loop overlapped ("in_overlapped_loop": `vision.overlap`, the next
 frame's cue stage on one Python worker thread beside this frame's flow and tasks; the stage as
 timed in the worker, the main thread's wait for it and the wall time per frame), the two loops
-alternating cycle by cycle over the frames in one run so load hits them alike.
+alternating cycle by cycle over the frames in one run so load hits them alike. `--idle-ms`
+adds the stage back to back with an idle gap (a sleep) before each step ("after_idle_gap_us").
 
     .venv/bin/python scripts/bench_cues.py [--source synthetic:vehicle] [--chip sim://] [--threads 1]
         [--overlap]
@@ -21,6 +22,7 @@ import argparse
 import json
 import os
 import statistics
+import time
 from collections.abc import Iterable
 from time import perf_counter
 
@@ -51,6 +53,10 @@ def main() -> None:
                          "more than these small calls on a busy machine)")
     ap.add_argument("--overlap", action="store_true",
                     help="also the neuromorphic loop overlapped (cue stage on a worker thread)")
+    ap.add_argument("--idle-ms", type=lambda v: [float(x) for x in v.split(",") if x],
+                    default=[], metavar="G1,G2,...",
+                    help="also the stage back to back after an idle gap (sleep) of each length")
+    ap.add_argument("--idle-steps", type=int, default=60, help="steps per idle gap")
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
     sources = list(open_source(args.source, max_frames=args.frames))
@@ -62,13 +68,15 @@ def main() -> None:
         det = CueDetector(enc.grid, CueParams(pad_px=16, min_side_px=256))
         flow = make_engine("farneback")
 
-        def run(reps: int, between: bool) -> tuple[list[float], ...]:
+        def run(reps: int, between: bool, idle_s: float = 0.0) -> tuple[list[float], ...]:
             t_enc, t_chip, t_cue, total, n_rois = [], [], [], [], []
             for k in range(reps):
                 i = 1 + k % (len(frames) - 1)
                 a, b = frames[i - 1], frames[i]
                 if between:
                     flow.calc(a, b)
+                if idle_s:
+                    time.sleep(idle_s)
                 t0 = perf_counter()
                 e = enc.encode(a, b)
                 t1 = perf_counter()
@@ -85,6 +93,10 @@ def main() -> None:
 
         t_enc, t_chip, t_cue, total, n_rois = run(args.reps, False)
         loop = run(args.in_loop, True) if args.in_loop > 0 else None
+        # Nothing of ours runs in the gap, yet the stage slows down with its length: what
+        # the machine does meanwhile (other jobs, other guests) replaces the caches.
+        after_idle = {f"{g:g}": round(statistics.median(run(args.idle_steps, False, g / 1e3)[3])
+                                      * 1e6, 1) for g in args.idle_ms}
     keys = ("grid_encode", "chip", "cues", "cue", "wait", "wall")
     loops = {"inline": {k: [] for k in keys}, "overlapped": {k: [] for k in keys}}
     if args.in_loop > 0:
@@ -152,6 +164,7 @@ def main() -> None:
         "in_loop": in_loop,
         "in_neuromorphic_loop": in_neuro,
         "in_overlapped_loop": in_ovl,
+        "after_idle_gap_us": after_idle or None,
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }, indent=2))
 

@@ -25,12 +25,14 @@ def test_bench_cues_reports_each_stage_back_to_back_and_in_both_loops():
         assert all(v > 0 for v in stages)
         assert part["cue_detection_us"] >= max(stages)
     assert data["in_loop"]["steps"] == data["in_neuromorphic_loop"]["steps"] == 4
-    assert data["in_overlapped_loop"] is None  # only with --overlap
+    assert data["in_overlapped_loop"] is None and data["after_idle_gap_us"] is None
 
 
 def test_bench_cues_overlap_reports_the_worker_stage_the_wait_and_wall_times():
     data = _run("bench_cues.py", "--frames", "6", "--reps", "20", "--in-loop", "4",
-                "--overlap")
+                "--overlap", "--idle-ms", "0.5,2", "--idle-steps", "3")
+    assert set(data["after_idle_gap_us"]) == {"0.5", "2"}
+    assert all(v > 0 for v in data["after_idle_gap_us"].values())
     inline, ovl = data["in_neuromorphic_loop"], data["in_overlapped_loop"]
     assert ovl["steps"] == inline["steps"] == 4 and ovl["worker"] == "one Python thread"
     stages = [ovl[k] for k in ("grid_encode_us", "chip_step_us", "cues_us")]
