@@ -61,6 +61,8 @@ def _assert_same(seq: list[FrameResult], ovl: list[FrameResult]) -> None:
 @pytest.mark.parametrize("source,engine,n", [
     ("synthetic:vehicle?objects=2", "dis-ultrafast", 7),
     ("synthetic:uav", "farneback", 7),
+    ("synthetic:pingpong", "dis-fast", 5),
+    ("synthetic:grasp", "dis-medium", 5),
 ])
 def test_overlapped_equals_sequential_on_synthetic_scenes(source, engine, n):
     frames = _frames(source, n)
