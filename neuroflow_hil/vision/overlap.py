@@ -3,8 +3,11 @@ while the main thread computes frame t's flow and tasks.
 
 The cue stage of frame t+1 (frame -> grid -> Eq. 1-3 -> chip step -> Eq. 4 -> ROIs) needs only
 frames t and t+1 and the chip, not frame t's flow, so it can run beside it, as the chip itself
-would on the hardware. OpenCV's flow calls release the GIL, so a Python worker thread gets the
-other core (and its caches) for the cue stage.
+would on the hardware. OpenCV's flow calls release the GIL, so a Python worker thread can run
+the cue stage on the other core meanwhile. Measured (README, `neuroflow-hil bench --overlap`):
+the main thread hardly ever waits for the worker, but the stage is mostly numpy and Python on
+16 cells and holds the GIL, so beside a short flow call it makes the main thread wait for the
+GIL instead, and it runs no faster in the worker (its caches are no warmer there).
 
     with open_chip("sim://") as chip, open_source("synthetic:vehicle") as src:
         pipe = Pipeline(make_engine("farneback"), chip=chip)
@@ -20,9 +23,10 @@ other core (and its caches) for the cue stage.
   at most one job.
 - Timings per result: the cue stages as measured in the worker (its wall time, so time spent
   waiting there for the GIL counts), `cue_wait` (how long the main thread then waited for the
-  next frame's cue stage: when it is on the critical path, it shows here) and `wall` (main
-  thread: hand-off, flow, tasks and that wait; scoring and the consumer's time are outside it,
-  and the worker does not run during them, so they hide none of its cost).
+  next frame's cue stage) and `wall` (main thread: hand-off, flow, tasks and that wait;
+  scoring and the consumer's time are outside it, and the worker does not run during them, so
+  they hide none of its cost). Time the main thread loses to the GIL while the worker runs
+  shows in its own stages (`inference`, the tasks) and in `wall`, not in `cue_wait`.
 - Leaving early (an exception, `close()` on the generator, a consumer that stops) waits for
   the job in flight: no thread is left behind or still using the chip, and the chip has seen
   exactly the frames the pipeline took (`step` can carry on from there).
