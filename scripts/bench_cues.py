@@ -97,7 +97,7 @@ def main() -> None:
         # the machine does meanwhile (other jobs, other guests) replaces the caches.
         after_idle = {f"{g:g}": round(statistics.median(run(args.idle_steps, False, g / 1e3)[3])
                                       * 1e6, 1) for g in args.idle_ms}
-    keys = ("grid_encode", "chip", "cues", "cue", "wait", "wall")
+    keys = ("grid_encode", "chip", "cues", "cue", "cpu", "wait", "wall")
     loops = {"inline": {k: [] for k in keys}, "overlapped": {k: [] for k in keys}}
     if args.in_loop > 0:
         with open_chip(args.chip) as chip2, open_chip(args.chip) as chip3:
@@ -117,6 +117,7 @@ def main() -> None:
                             rec[key].append(res.timings_ms[key] / 1e3)
                         rec["cue"].append(res.cue_ms / 1e3)
                         rec["wait"].append(res.cue_wait_ms / 1e3)
+                        rec["cpu"].append(res.timings_ms.get("cue_cpu", 0.0) / 1e3)
                         rec["wall"].append(res.wall_ms / 1e3)
 
             names = ("inline", "overlapped") if args.overlap else ("inline",)
@@ -150,7 +151,8 @@ def main() -> None:
                   "worker": "one Python thread",
                   "grid_encode_us": us(ovl_loop["grid_encode"]),
                   "chip_step_us": us(ovl_loop["chip"]), "cues_us": us(ovl_loop["cues"]),
-                  "cue_detection_us": us(ovl_loop["cue"]), "main_thread_wait_us": us(ovl_loop["wait"]),
+                  "cue_detection_us": us(ovl_loop["cue"]), "cue_cpu_us": us(ovl_loop["cpu"]),
+                  "main_thread_wait_us": us(ovl_loop["wait"]),
                   "main_thread_wait_us_max": round(max(ovl_loop["wait"]) * 1e6, 1),
                   "wall_us": us(ovl_loop["wall"])}
     print(json.dumps({

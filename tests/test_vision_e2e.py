@@ -246,7 +246,8 @@ def test_bench_overlap_keeps_every_key_and_adds_the_overlapped_loop():
     assert runs[True]["overlap"] is True and ovl["overlap"] is True
     assert set(ovl) >= set(plain) | {"cue_ms_overlapped", "cue_wait_ms", "cue_wait_ms_p90",
                                      "cue_wait_ms_max", "processing_ratio_overlapped",
-                                     "overlap_wall_saved_ms", "overlap_main_slowdown_ms"}
+                                     "overlap_wall_saved_ms", "overlap_main_slowdown_ms",
+                                     "cue_cpu_ms_overlapped"}
     assert "cue_ms_overlapped" not in plain and plain["overlap"] is False
     assert set(ovl["wall_ms"]) == {"conventional", "neuromorphic", "neuromorphic_overlapped"}
     assert set(plain["wall_ms"]) == {"conventional", "neuromorphic"}

@@ -85,7 +85,9 @@ def test_overlapped_timings_name_the_worker_stages_and_the_wait():
     assert not ovl[0].primed and ovl[0].timings_ms == {}
     for r in ovl[1:]:
         t = r.timings_ms
-        assert {"grid_encode", "chip", "cues", "cue_wait", "wall", "inference"} <= set(t)
+        assert {"grid_encode", "chip", "cues", "cue_cpu", "cue_wait", "wall",
+                "inference"} <= set(t)
+        assert t["cue_cpu"] > 0
         # The main thread's wall time holds its own flow and tasks and the wait for the
         # worker; the cue stage itself is the worker's and not part of that sum.
         assert r.wall_ms >= r.inference_ms + r.tasks_ms + r.cue_wait_ms

@@ -229,6 +229,9 @@ def bench_engine(
         waits = [r.cue_wait_ms for r in ovl_res]
         extra.update({
             "cue_ms_overlapped": _median([r.cue_ms for r in ovl_res]),
+            # The worker's CPU time in the stage: near its wall time, the stage itself is slow
+            # (cold caches); well below, it waited for the GIL or for a core.
+            "cue_cpu_ms_overlapped": _median([r.timings_ms.get("cue_cpu", 0.0) for r in ovl_res]),
             "cue_stages_ms_overlapped": {k: so["stages_ms"].get(k)
                                          for k in ("grid_encode", "chip", "cues")},
             "cue_wait_ms": _median(waits),
@@ -359,7 +362,8 @@ def format_table(result: dict[str, Any]) -> str:
         if e.get("overlap"):
             w = e["wall_ms"]
             lines.append(f"{'':<14}overlapped (cue stage on a Python worker thread): cue "
-                         f"{_fmt(e['cue_ms_overlapped'])} ms in the worker (in-line "
+                         f"{_fmt(e['cue_ms_overlapped'])} ms in the worker (CPU "
+                         f"{_fmt(e.get('cue_cpu_ms_overlapped'))}; in-line "
                          f"{_fmt(e['cue_ms'])}), main thread waited {_fmt(e['cue_wait_ms'])} "
                          f"ms (p90 {_fmt(e['cue_wait_ms_p90'])}, max {_fmt(e['cue_wait_ms_max'])})")
             lines.append(f"{'':<14}wall ms per frame: conventional "

@@ -22,11 +22,12 @@ GIL instead, and it runs no faster in the worker (its caches are no warmer there
   starts (a live source's result comes one frame later than with `step`), and the worker holds
   at most one job.
 - Timings per result: the cue stages as measured in the worker (its wall time, so time spent
-  waiting there for the GIL counts), `cue_wait` (how long the main thread then waited for the
-  next frame's cue stage) and `wall` (main thread: hand-off, flow, tasks and that wait;
-  scoring and the consumer's time are outside it, and the worker does not run during them, so
-  they hide none of its cost). Time the main thread loses to the GIL while the worker runs
-  shows in its own stages (`inference`, the tasks) and in `wall`, not in `cue_wait`.
+  waiting there for the GIL counts; `cue_cpu` is the worker's CPU time in it), `cue_wait` (how
+  long the main thread then waited for the next frame's cue stage) and `wall` (main thread:
+  hand-off, flow, tasks and that wait; scoring and the consumer's time are outside it, and the
+  worker does not run during them, so they hide none of its cost). Time the main thread loses
+  to the GIL while the worker runs shows in its own stages (`inference`, the tasks) and in
+  `wall`, not in `cue_wait`.
 - Leaving early (an exception, `close()` on the generator, a consumer that stops) waits for
   the job in flight: no thread is left behind or still using the chip, and the chip has seen
   exactly the frames the pipeline took (`step` can carry on from there).
@@ -36,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Generator, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from time import perf_counter
+from time import perf_counter, thread_time
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision.frames import Frame
@@ -76,33 +77,41 @@ class OverlappedPipeline:
             # the pipeline can go on with `step` in the state the sequential loop leaves.
             yield from self._overlapped(worker, it, prev, cur)
 
+    def _cue_stage(self, prev: Frame, cur: Frame) -> tuple[CueResult, float]:
+        """The cue stage, on the worker, with the CPU time the worker spent in it (ms): beside
+        its wall time it tells a slow stage from one that waited for the GIL."""
+        c0 = thread_time()
+        cue = self.pipe.cues(prev.image, cur.image)
+        return cue, (thread_time() - c0) * 1e3
+
     def _overlapped(self, worker: ThreadPoolExecutor, it: Iterator[Frame], prev: Frame,
                     cur: Frame) -> Iterator[FrameResult]:
         pipe = self.pipe
         t0 = perf_counter()
-        cue: CueResult = worker.submit(pipe.cues, prev.image, cur.image).result()
+        cue, cpu_ms = worker.submit(self._cue_stage, prev, cur).result()
         unhidden_ms = (perf_counter() - t0) * 1e3  # the first cue stage has nothing beside it
         while True:
             nxt = next(it, None)
             failure: Exception | None = None
-            pending: Future[CueResult] | None = None
+            pending: Future[tuple[CueResult, float]] | None = None
             t0 = perf_counter()
             if nxt is not None:
                 try:
                     pipe.advance(nxt)
-                    pending = worker.submit(pipe.cues, cur.image, nxt.image)
+                    pending = worker.submit(self._cue_stage, cur, nxt)
                 except ConfigError as e:  # raised after this frame's result, as `step` would
                     failure = e
             res = FrameResult(index=cur.index, mode=pipe.mode)
             pipe.flow_and_tasks(prev, cur, res, cue)
             t1 = perf_counter()
-            next_cue: CueResult | None = None
+            next_cue: tuple[CueResult, float] | None = None
             if pending is not None:
                 try:
                     next_cue = pending.result()
                 except Exception as e:  # the next frame's error, after this frame's result
                     failure = e
             t2 = perf_counter()
+            res.timings_ms["cue_cpu"] = cpu_ms
             res.timings_ms["cue_wait"] = (t2 - t1) * 1e3 + unhidden_ms
             res.timings_ms["wall"] = (t2 - t0) * 1e3 + unhidden_ms
             unhidden_ms = 0.0
@@ -113,4 +122,5 @@ class OverlappedPipeline:
                 raise failure
             if nxt is None or next_cue is None:
                 return
-            prev, cur, cue = cur, nxt, next_cue
+            prev, cur = cur, nxt
+            cue, cpu_ms = next_cue
