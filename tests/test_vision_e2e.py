@@ -266,6 +266,32 @@ def test_bench_overlap_keeps_every_key_and_adds_the_overlapped_loop():
     assert "wall ms per frame: conventional" in text.output
 
 
+def test_bench_overlap_on_a_chip_that_opens_once_is_a_one_line_error(monkeypatch):
+    """A real board can be opened only once; none is attached here, so the registry's opener
+    stands in for one (a simulator that refuses a second open while the first is held)."""
+    import neuroflow_hil.vision.bench as bench_mod
+    from neuroflow_hil.driver.errors import ChipConnectionError
+
+    held = []
+
+    def open_once(url):
+        chip = open_chip(url)
+        if any(not c.closed for c in held):
+            chip.close()
+            raise ChipConnectionError(f"{url}: device busy")
+        held.append(chip)
+        return chip
+
+    monkeypatch.setattr(bench_mod, "open_chip", open_once)
+    res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "4",
+                                   "--flow", "dis-ultrafast", "--overlap"])
+    assert res.exit_code == 2
+    # Found before any frame is read (no progress bar yet), as one line.
+    assert res.output.startswith("error: the overlapped loop needs a second chip of sim://")
+    assert len(res.output.strip().splitlines()) == 1
+    assert held and all(c.closed for c in held)
+
+
 def test_demo_default_scene(tmp_path):
     res = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path), "--frames", "5"])
     assert res.exit_code == 0, res.output

@@ -33,7 +33,8 @@ from typing import Any
 import cv2
 from tqdm import tqdm
 
-from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.driver.chip import Chip
+from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigError
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.cues import roi_fraction
 from neuroflow_hil.vision.encoder import EncoderParams
@@ -106,6 +107,16 @@ def _light(res: FrameResult) -> FrameResult:
     return res
 
 
+def _open_second_chip(chip_url: str) -> Chip:
+    """Another chip of `chip_url` while one is open, for the overlapped loop."""
+    try:
+        return open_chip(chip_url)
+    except ChipError as e:
+        raise ChipConnectionError(
+            f"the overlapped loop needs a second chip of {chip_url} (each sim:// open is one; "
+            f"a board can be opened only once): {e}") from e
+
+
 def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str,
                  encoder_params: EncoderParams | None = None, reps: int = 3) -> float:
     """Median cue-stage time with nothing else running between frames (no flow engine
@@ -158,7 +169,7 @@ def bench_engine(
         ovl_results: Generator[FrameResult, None, None] | None = None
         if ovl_engine is not None:
             # Its own chip of the same URL (a simulator of the same seed: the same chip).
-            ovl_chip = stack.enter_context(open_chip(chip_url))
+            ovl_chip = stack.enter_context(_open_second_chip(chip_url))
             ovl_results = OverlappedPipeline(Pipeline(
                 ovl_engine, chip=ovl_chip, encoder_params=encoder_params)).run(frames)
             stack.callback(ovl_results.close)  # stops the worker thread if a step fails
@@ -308,7 +319,9 @@ def run_bench(
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     for name in engines:  # fail on a bad name or chip before any long work
         make_engine(name).close()
-    open_chip(chip_url).close()
+    with open_chip(chip_url):
+        if overlap:
+            _open_second_chip(chip_url).close()
     data = load_frames(source, gt, frames)
     if threads is not None:
         cv2.setNumThreads(int(threads))
