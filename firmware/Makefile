@@ -35,6 +35,7 @@ COMMON    := $(FW)/ports/common
 HOST_SRC  := $(wildcard $(HOST_DIR)/*.c) \
              $(addprefix $(COMMON)/,analog_bridge.c analog_board.c hal_analog.c ltc2688.c adg1414.c ad7606.c)
 HOST_BIN  := $(BUILD)/host/nf_host
+HOST_LIB  := $(BUILD)/host/libnf_host.so
 
 FUZZ_BIN    := $(BUILD)/fuzz/fuzz_frames
 FUZZ_CORPUS := $(BUILD)/fuzz/corpus
@@ -49,10 +50,16 @@ $(BUILD)/host/board.h: $(ROOT)/boards/$(BOARD).toml $(ROOT)/neuroflow_hil/firmwa
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 
 # ----- host port ----------------------------------------------------------------------------
-host: $(HOST_BIN)
+host: $(HOST_BIN) $(HOST_LIB)
 $(HOST_BIN): $(HOST_SRC) $(CORE_SRC) $(CORE_HDR) $(wildcard $(HOST_DIR)/*.h $(COMMON)/*.h) $(BUILD)/host/board.h
 	$(CC) -std=c11 -O2 -g -D_GNU_SOURCE -Wall -Wextra -Werror -I$(BUILD)/host $(CORE_INC) -I$(COMMON) \
 	    $(HOST_SRC) $(CORE_SRC) -o $@
+
+# The same firmware as a shared library whose analog bridge is a function call
+# (neuroflow_hil/firmware/host_inproc.py runs it with the bridge in the same process).
+$(HOST_LIB): $(HOST_SRC) $(CORE_SRC) $(CORE_HDR) $(wildcard $(HOST_DIR)/*.h $(COMMON)/*.h) $(BUILD)/host/board.h
+	$(CC) -std=c11 -O2 -g -D_GNU_SOURCE -DNF_HOST_LIBRARY -fPIC -shared -Wall -Wextra -Werror \
+	    -I$(BUILD)/host $(CORE_INC) -I$(COMMON) $(HOST_SRC) $(CORE_SRC) -o $@
 
 # ----- unit tests (fixed test board: core/tests/board.h) -------------------------------------
 $(BUILD)/tests/test_duty: TEST_FLAGS := -DNF_TEST_DUTY_PPM=500000u

@@ -2,13 +2,19 @@
 """Host-to-firmware link: pulse-and-read round trips per second and CPU per frame (JSON).
 
 Runs `McuChip.pulse_and_read` (host-side limit checks, codec, framing, one round trip) and
-`McuChip.pulse_and_read_many` against the host-port firmware over a pty and against the
-firmware under QEMU over TCP, on its UART (`qemu`) and on its emulated Ethernet controller
-(`qemu-eth` on a Unix socket, `qemu-eth-tcp` on TCP: one Ethernet frame per write instead of
-one emulator trip per byte; over TCP `pulse_and_read_many` keeps one frame in flight, as
-QEMU's TCP sockets delay a reply sent behind an unacknowledged one). The analog
-bridge runs in its own process, so `time.process_time()` counts only the driver's CPU; the
-firmware's and the bridge's CPU come from /proc (`*_cpu_us_per_frame`). Each target is
+`McuChip.pulse_and_read_many` against the emulated boards:
+
+- `pty`: the host-port firmware over a pty, its analog bridge in a process of its own;
+- `pty-inproc`: the same firmware over the pty, built as a library with the analog bridge in
+  the firmware's process (no firmware-to-bridge socket; its firmware CPU includes the bridge);
+- `qemu`: the firmware under QEMU on its UART over TCP (one emulator trip per received byte);
+- `qemu-eth`: the same firmware on the emulated Ethernet controller over a Unix socket (one
+  frame per packet), the bridge on semihosting pipes;
+- `qemu-eth-tcp`: the Ethernet link on QEMU's TCP backend, where `pulse_and_read_many` keeps
+  one frame in flight (QEMU's TCP sockets delay a reply sent behind an unacknowledged one).
+
+Where the bridge runs in its own process, `time.process_time()` counts only the driver's CPU;
+the firmware's and the bridge's CPU come from /proc (`*_cpu_us_per_frame`). Each target is
 measured in `--runs` runs of `--frames` frames; the JSON gives the medians.
 
 Three ways of sending the same frames are measured side by side, run for run interleaved:
@@ -22,7 +28,8 @@ them.
 `heartbeat_*` is HEARTBEAT requests, which the firmware answers without touching the analog
 side: the cost of the link itself, without the (emulated) pulse and conversion.
 
-    .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5] [--only pty|qemu|qemu-eth|qemu-eth-tcp]
+    .venv/bin/python scripts/bench_link.py [--frames 2000] [--runs 5]
+        [--only pty|pty-inproc|qemu|qemu-eth|qemu-eth-tcp]
     .venv/bin/python scripts/bench_link.py --chip serial:///dev/ttyACM0   # a real board
 
 Targets: >= 5000 frames/s over the pty, >= 500 frames/s under QEMU, <= 50 us CPU per frame
@@ -47,12 +54,14 @@ from neuroflow_hil.protocol.codec import MsgType
 
 TARGETS = {
     "pty": {"frames_per_s": 5000.0, "cpu_us_per_frame": 50.0},
+    "pty-inproc": {"frames_per_s": 5000.0, "cpu_us_per_frame": 50.0},
     "qemu": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
     "qemu-eth": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
     "qemu-eth-tcp": {"frames_per_s": 500.0, "cpu_us_per_frame": 50.0},
 }
 LINKS = {
     "pty": "pty (host-port firmware)",
+    "pty-inproc": "pty (host-port firmware, analog bridge in the firmware's process)",
     "qemu": "TCP (firmware under QEMU, UART)",
     "qemu-eth": "Unix socket (firmware under QEMU, emulated Ethernet)",
     "qemu-eth-tcp": "TCP (firmware under QEMU, emulated Ethernet; one frame in flight)",
@@ -77,9 +86,11 @@ def _proc_cpu_s(pid: int | None) -> float:
 
 
 def measure(kind: str, frames: int, runs: int) -> dict:
-    emu = "host" if kind == "pty" else "qemu"
+    emu = "host" if kind.startswith("pty") else "qemu"
     link = {"qemu-eth": "eth", "qemu-eth-tcp": "eth-tcp"}.get(kind, "uart")
-    with emulation(kind=emu, seed=1, bridge_process=True, link=link) as em:
+    inproc = kind == "pty-inproc"
+    with emulation(kind=emu, seed=1, bridge_process=not inproc, link=link,
+                   bridge_inproc=inproc) as em:
         res = measure_url(_url(em.url), frames, runs, em.pid, em.bridge_pid)
     res["link"] = LINKS[kind]
     t = TARGETS[kind]

@@ -52,6 +52,15 @@ def mcu_pty_provider() -> Iterator[str]:
 
 
 @contextlib.contextmanager
+def mcu_pty_inproc_provider() -> Iterator[str]:
+    """The host-port firmware on a pty with the analog bridge inside its own process."""
+    from neuroflow_hil.firmware.emulate import emulation
+
+    with emulation(kind="host", seed=7, bridge_inproc=True) as em:
+        yield f"serial://{em.url}"
+
+
+@contextlib.contextmanager
 def mcu_qemu_provider() -> Iterator[str]:
     """The firmware under QEMU (mps2-an385) over TCP, analog side bridged to the simulated chip."""
     from neuroflow_hil.firmware.emulate import emulated_board
@@ -74,6 +83,7 @@ PROVIDERS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "visa-b1500": visa_b1500_provider,
     "visa-b1500-matrix": visa_b1500_matrix_provider,
     "mcu-pty": mcu_pty_provider,
+    "mcu-pty-inproc": mcu_pty_inproc_provider,
     "mcu-qemu": mcu_qemu_provider,
     "mcu-qemu-eth": mcu_qemu_eth_provider,
 }

@@ -138,63 +138,24 @@ class BridgeServer:
     def serve_connection(self, conn: socket.socket) -> None:
         """Answer frames until the firmware hangs up.
 
-        The per-frame path is kept lean (a pulse-and-read is a handful of frames): every frame
-        already received is parsed from one buffer with local variables, and the answers to a
-        batch of reads go out in one send just before the next receive."""
-        board = self.board_model  # its handlers are looked up per frame: tests may wrap them
+        The answers to a batch of reads go out in one send just before the next receive."""
+        feed = self.session().feed
         traffic = self.traffic
-        buf = b""
-        out = bytearray()
-        pos = 0
-        t_ns = 0
-        frames = 0
         while True:
-            end = len(buf)
-            while end - pos >= 3:  # a frame: tag, len, varint dt (1..10 bytes), payload
-                n = buf[pos + 1]
-                b = buf[pos + 2]
-                if b < 0x80:  # the usual one-byte time step
-                    start = pos + 3
-                    dt = b
-                else:
-                    dt, start = _varint(buf, pos + 2, end)
-                    if start < 0:
-                        break  # the varint goes on in the next chunk
-                if start + n > end:
-                    break
-                tag = buf[pos]
-                payload = buf[start : start + n]
-                pos = start + n
-                t_ns += dt
-                frames += 1
-                op = tag >> 4
-                if op == OP_SPI_WRITES:
-                    board.spi_words(tag & 0x0F, payload, t_ns)
-                elif op == OP_READS:
-                    out += self._reads(tag, payload, t_ns)
-                elif op == OP_SPI_WRITE:
-                    board.spi(tag & 0x0F, payload, t_ns)
-                elif op == OP_GPIO_SET:
-                    if n != 1:
-                        raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
-                    board.gpio_set(tag & 0x0F, payload[0], t_ns)
-                else:
-                    self._rare(op, tag, payload, t_ns, out)
-            # not a whole frame left: answer what was asked, then wait for more
-            if out:
-                conn.sendall(out)
-                traffic.sends += 1
-                traffic.bytes_out += len(out)
-                out.clear()
-            traffic.frames_in += frames
-            frames = 0
             chunk = conn.recv(65536)
             if not chunk:
                 return
             traffic.receives += 1
-            traffic.bytes_in += len(chunk)
-            buf = buf[pos:] + chunk if pos < end else chunk
-            pos = 0
+            out = feed(chunk)
+            if out:
+                conn.sendall(out)
+                traffic.sends += 1
+
+    def session(self) -> BridgeSession:
+        """A parser for one firmware's stream, fed bytes as they come (`feed` returns the
+        answers to every complete frame so far); `serve_connection` runs one on a socket,
+        `neuroflow_hil.firmware.host_inproc` calls it from the firmware's own process."""
+        return BridgeSession(self)
 
     def _reads(self, tag: int, payload: bytes, t_ns: int) -> bytes:
         """A READS frame: each item read in order at `t_ns`. One answer frame per SPI item,
@@ -274,6 +235,66 @@ class BridgeServer:
             out += bytes((tag, 7)) + MAGIC + struct.pack("<HB", VERSION, board.n)
         else:
             raise BridgeProtocolError(f"unknown bridge op {op}")
+
+
+class BridgeSession:
+    """The incremental frame parser of one firmware connection (see `BridgeServer.session`)."""
+
+    def __init__(self, server: BridgeServer) -> None:
+        self.server = server
+        self._buf = b""
+        self._t_ns = 0
+
+    def feed(self, chunk: bytes) -> bytes:
+        """Handle every complete frame in what has come so far; the answers, in order.
+
+        The per-frame path is kept lean (a pulse-and-read is a handful of frames): frames are
+        parsed from one buffer with local variables."""
+        server = self.server
+        board = server.board_model  # its handlers are looked up per frame: tests may wrap them
+        traffic = server.traffic
+        traffic.bytes_in += len(chunk)
+        buf = self._buf + chunk if self._buf else chunk
+        out = bytearray()
+        pos = 0
+        t_ns = self._t_ns
+        frames = 0
+        end = len(buf)
+        while end - pos >= 3:  # a frame: tag, len, varint dt (1..10 bytes), payload
+            n = buf[pos + 1]
+            b = buf[pos + 2]
+            if b < 0x80:  # the usual one-byte time step
+                start = pos + 3
+                dt = b
+            else:
+                dt, start = _varint(buf, pos + 2, end)
+                if start < 0:
+                    break  # the varint goes on in the next chunk
+            if start + n > end:
+                break
+            tag = buf[pos]
+            payload = buf[start : start + n]
+            pos = start + n
+            t_ns += dt
+            frames += 1
+            op = tag >> 4
+            if op == OP_SPI_WRITES:
+                board.spi_words(tag & 0x0F, payload, t_ns)
+            elif op == OP_READS:
+                out += server._reads(tag, payload, t_ns)
+            elif op == OP_SPI_WRITE:
+                board.spi(tag & 0x0F, payload, t_ns)
+            elif op == OP_GPIO_SET:
+                if n != 1:
+                    raise BridgeProtocolError("GPIO_SET payload must be 1 byte")
+                board.gpio_set(tag & 0x0F, payload[0], t_ns)
+            else:
+                server._rare(op, tag, payload, t_ns, out)
+        self._buf = buf[pos:] if pos < end else b""
+        self._t_ns = t_ns
+        traffic.frames_in += frames
+        traffic.bytes_out += len(out)
+        return bytes(out)
 
 
 @click.command()

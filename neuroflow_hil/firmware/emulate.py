@@ -373,6 +373,41 @@ def _host(
         os.close(slave)
 
 
+@contextlib.contextmanager
+def _host_inproc(
+    seed: int, calibration: str | Path | None, board: str | Path, timeout_s: float
+) -> Iterator[tuple[str, int]]:
+    exe = build("host", board=board)
+    library = exe.with_name("libnf_host.so")
+    if not library.is_file():
+        raise ChipConnectionError(f"firmware build did not produce {library}")
+    cmd = [sys.executable, "-m", "neuroflow_hil.firmware.host_inproc", "--board", str(board),
+           "--seed", str(seed), "--library", str(library)]
+    if calibration:
+        cmd += ["--calibration", str(calibration)]
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    proc, guard = _start([*cmd, "--", "--stdio"], stdin=master, stdout=master,
+                         stderr=subprocess.PIPE)
+    os.close(master)
+    try:
+        def read_some(t: float) -> bytes:
+            r, _, _ = select.select([slave], [], [], t)
+            return os.read(slave, 4096) if r else b""
+
+        if not _hello_over(read_some, lambda b: os.write(slave, b), time.monotonic() + timeout_s):
+            raise ChipConnectionError(
+                f"host-port firmware (bridge in process) did not answer HELLO within "
+                f"{timeout_s:g} s" + "".join(f": {e}" for e in [_stderr_tail(proc)] if e)
+            )
+        yield path, proc.pid
+    finally:
+        _kill_group(proc)
+        guard.release()
+        os.close(slave)
+
+
 class _BridgeProcess:
     """The bridge in a Python process of its own, so its CPU time and GIL are not the
     caller's (for benchmarks); no `board_model` to inspect."""
@@ -449,13 +484,23 @@ def emulation(
     bridge_process: bool = False,
     realtime_timer: bool = False,
     link: str = "uart",
+    bridge_inproc: bool = False,
 ) -> Iterator[Emulation]:
     """Like `emulated_board`, but yields the `Emulation` (URL, bridge, firmware pid).
 
     `bridge_process=True` runs the analog bridge in its own process (benchmarks: the caller's
-    CPU time then counts only the caller). `realtime_timer=True` (QEMU only) times pulses with
-    the CMSDK TIMER0 in emulated real time instead of virtual time: widths then carry the
-    emulator's latency."""
+    CPU time then counts only the caller). `bridge_inproc=True` (host only) runs it inside the
+    firmware's process (`host_inproc`: the host port as a library, the bridge a function
+    call; the firmware pid's CPU then includes the bridge). `realtime_timer=True` (QEMU only)
+    times pulses with the CMSDK TIMER0 in emulated real time instead of virtual time: widths
+    then carry the emulator's latency."""
+    if bridge_inproc:
+        if kind != "host":
+            raise ConfigError("bridge_inproc is for the host port (kind='host') only")
+        load_board(board)
+        with _host_inproc(seed, calibration, board, timeout_s) as (url, pid):
+            yield Emulation(url, None, pid, kind)
+        return
     if kind not in KINDS:
         raise ConfigError(f"unknown emulated board kind {kind!r}; choose one of {', '.join(KINDS)}")
     if link not in LINKS or (link != "uart" and kind != "qemu"):

@@ -37,6 +37,14 @@ static volatile sig_atomic_t stop_requested;
 
 static void bridge_flush(void);
 
+#ifdef NF_HOST_LIBRARY
+/* Library build (libnf_host.so): the analog bridge runs in the caller's process and is
+ * reached by a function call instead of a socket; see nf_host_run() below. */
+typedef size_t (*nf_host_exchange_fn)(const uint8_t *out, size_t out_len, uint8_t *in,
+                                      size_t in_cap);
+static nf_host_exchange_fn exchange;
+#endif
+
 static void die(const char *what)
 {
     fprintf(stderr, "error: %s: %s\n", what, strerror(errno));
@@ -147,12 +155,27 @@ void hal_uart_write(const uint8_t *buf, size_t n)
 static uint8_t bridge_out[64 * 1024]; /* > any single bridge frame (u16 length) */
 static size_t bridge_out_len;
 
+static uint8_t bridge_in[4096];
+static size_t bridge_in_pos, bridge_in_len;
+
 static void bridge_flush(void)
 {
-    if (bridge_out_len) {
-        write_all(bridge_fd, bridge_out, bridge_out_len, "analog bridge write");
-        bridge_out_len = 0;
+    if (!bridge_out_len) {
+        return;
     }
+#ifdef NF_HOST_LIBRARY
+    if (exchange) {
+        if (bridge_in_pos == bridge_in_len) {
+            bridge_in_pos = bridge_in_len = 0;
+        }
+        bridge_in_len += exchange(bridge_out, bridge_out_len, bridge_in + bridge_in_len,
+                                  sizeof bridge_in - bridge_in_len);
+        bridge_out_len = 0;
+        return;
+    }
+#endif
+    write_all(bridge_fd, bridge_out, bridge_out_len, "analog bridge write");
+    bridge_out_len = 0;
 }
 
 void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
@@ -164,14 +187,24 @@ void nf_bridge_port_write(const uint8_t *buf, uint16_t n)
     bridge_out_len += n;
 }
 
-/* Answers are read in whole chunks and handed out from a buffer: the bridge client asks for
- * a header, then byte by byte, and one read() per byte would dominate a frame's cost. */
-static uint8_t bridge_in[4096];
-static size_t bridge_in_pos, bridge_in_len;
+/* Answers are read in whole chunks and handed out from a buffer (bridge_in, above): the
+ * bridge client asks for a header, then byte by byte, and one read() per byte would
+ * dominate a frame's cost. */
 
 int nf_bridge_port_read(uint8_t *buf, uint16_t n)
 {
     bridge_flush();
+#ifdef NF_HOST_LIBRARY
+    if (exchange) {
+        /* the bridge answered everything it was sent during the flush */
+        if (bridge_in_len - bridge_in_pos < n) {
+            return -1;
+        }
+        memcpy(buf, bridge_in + bridge_in_pos, n);
+        bridge_in_pos += n;
+        return 0;
+    }
+#endif
     int64_t deadline_ms = -1;
     while (n > 0) {
         if (bridge_in_pos == bridge_in_len) {
@@ -290,7 +323,7 @@ static void usage(void)
             "                 socketpair: no TCP stack between the firmware and the bridge)\n");
 }
 
-int main(int argc, char **argv)
+static int host_main(int argc, char **argv)
 {
     int use_pty = 0;
     const char *bridge_port = getenv("NF_BRIDGE_PORT");
@@ -318,7 +351,12 @@ int main(int argc, char **argv)
             return 2;
         }
     }
-    if (bridge_fd < 0 && (!bridge_port || !*bridge_port)) {
+#ifdef NF_HOST_LIBRARY
+    const int in_process = exchange != NULL;
+#else
+    const int in_process = 0;
+#endif
+    if (!in_process && bridge_fd < 0 && (!bridge_port || !*bridge_port)) {
         fprintf(stderr, "error: no analog bridge: pass --bridge PORT or set NF_BRIDGE_PORT "
                         "(python -m neuroflow_hil.firmware.bridge prints its port)\n");
         return 2;
@@ -332,7 +370,7 @@ int main(int argc, char **argv)
     sigaction(SIGHUP, &sa, NULL);
 
     boot_ns = mono_ns();
-    if (bridge_fd < 0) {
+    if (!in_process && bridge_fd < 0) {
         bridge_fd = connect_bridge(bridge_port);
     }
     uint8_t channels = 0;
@@ -398,3 +436,20 @@ int main(int argc, char **argv)
     }
     return 0;
 }
+
+#ifdef NF_HOST_LIBRARY
+/* The host port with its analog bridge in the caller's process: `exchange` gets the bridge
+ * frames the firmware has posted (firmware/BRIDGE.md) and writes the answers to `in`, as the
+ * bridge would send them on its socket; argv as for the program (--pty / --stdio). One
+ * function call per frame instead of two hand-overs between processes. */
+int nf_host_run(int argc, char **argv, nf_host_exchange_fn fn)
+{
+    exchange = fn;
+    return host_main(argc, argv);
+}
+#else
+int main(int argc, char **argv)
+{
+    return host_main(argc, argv);
+}
+#endif
