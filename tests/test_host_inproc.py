@@ -62,5 +62,5 @@ def test_it_stops_on_sigterm_and_a_killed_one_is_a_clear_error() -> None:
 
 
 def test_bridge_inproc_is_for_the_host_port_only() -> None:
-    with pytest.raises(ConfigError, match="host port"), emulation("qemu", bridge_inproc=True):
+    with pytest.raises(ConfigError, match="host port only"), emulation("qemu", bridge_inproc=True):
         pass

@@ -72,8 +72,11 @@ def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
               help="qemu only: eth puts the host link on the emulated Ethernet controller "
                    "(qemu-eth:// URL on a Unix socket, ~10x faster than the UART; eth-tcp: on "
                    "127.0.0.1:PORT) and the bridge on pipes")
+@click.option("--bridge-inproc", is_flag=True,
+              help="host only: the analog bridge inside the firmware's process (fastest)")
 def emulate_cmd(
-    kind: str, seed: int, calibration: str | None, cpu: str, board: str, link: str
+    kind: str, seed: int, calibration: str | None, cpu: str, board: str, link: str,
+    bridge_inproc: bool,
 ) -> None:
     """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
     # Stop cleanly on Ctrl-C and on `kill`, also when started in the background (where the
@@ -81,7 +84,7 @@ def emulate_cmd(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _interrupt)
     with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board,
-                   link=link) as em:
+                   link=link, bridge_inproc=bridge_inproc) as em:
         click.echo(em.url)
         click.echo(f"emulated board running ({kind}, seed {seed}); try: "
                    f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)

@@ -496,7 +496,7 @@ def emulation(
     then carry the emulator's latency."""
     if bridge_inproc:
         if kind != "host":
-            raise ConfigError("bridge_inproc is for the host port (kind='host') only")
+            raise ConfigError("the in-process bridge is for the host port only (kind host)")
         load_board(board)
         with _host_inproc(seed, calibration, board, timeout_s) as (url, pid):
             yield Emulation(url, None, pid, kind)
