@@ -29,7 +29,7 @@ import tempfile
 import time
 import tty
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -344,33 +344,11 @@ def _host(
     bridge_fd: int | None = None,
 ) -> Iterator[tuple[str, int]]:
     exe = build("host", board=board)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    path = os.ttyname(slave)
     where = ["--bridge-fd", str(bridge_fd)] if bridge_fd is not None else ["--bridge",
                                                                             str(bridge.port)]
-    proc, guard = _start([str(exe), *where], stdin=master, stdout=master,
-                         stderr=subprocess.PIPE,
-                         pass_fds=(bridge_fd,) if bridge_fd is not None else ())
-    os.close(master)
-    if bridge_fd is not None:
-        os.close(bridge_fd)  # the firmware's end; the bridge sees end of file when it exits
-    try:
-        def read_some(t: float) -> bytes:
-            r, _, _ = select.select([slave], [], [], t)
-            return os.read(slave, 4096) if r else b""
-
-        if not _hello_over(read_some, lambda b: os.write(slave, b), time.monotonic() + timeout_s):
-            raise ChipConnectionError(
-                f"host-port firmware did not answer HELLO within {timeout_s:g} s"
-                + "".join(f": {e}" for e in [_stderr_tail(proc), *bridge.errors[-2:]] if e)
-            )
-        # the slave stays open here so the pty never hangs up between users
-        yield path, proc.pid
-    finally:
-        _kill_group(proc)
-        guard.release()
-        os.close(slave)
+    with _on_pty([str(exe), *where], timeout_s, "host-port firmware", lambda: bridge.errors,
+                 (bridge_fd,) if bridge_fd is not None else ()) as found:
+        yield found
 
 
 @contextlib.contextmanager
@@ -385,12 +363,26 @@ def _host_inproc(
            "--seed", str(seed), "--library", str(library)]
     if calibration:
         cmd += ["--calibration", str(calibration)]
+    with _on_pty([*cmd, "--", "--stdio"], timeout_s, "host-port firmware (bridge in process)",
+                 list) as found:
+        yield found
+
+
+@contextlib.contextmanager
+def _on_pty(
+    cmd: list[str], timeout_s: float, what: str, errors: Callable[[], list[str]],
+    pass_fds: tuple[int, ...] = (),
+) -> Iterator[tuple[str, int]]:
+    """Start a firmware process speaking on a new pty (its master as stdin/stdout), wait for
+    its HELLO, yield (pty path, pid); `pass_fds` are handed over and closed here."""
     master, slave = os.openpty()
     tty.setraw(slave)
     path = os.ttyname(slave)
-    proc, guard = _start([*cmd, "--", "--stdio"], stdin=master, stdout=master,
-                         stderr=subprocess.PIPE)
+    proc, guard = _start(cmd, stdin=master, stdout=master, stderr=subprocess.PIPE,
+                         pass_fds=pass_fds)
     os.close(master)
+    for fd in pass_fds:
+        os.close(fd)  # the firmware's end; the bridge sees end of file when it exits
     try:
         def read_some(t: float) -> bytes:
             r, _, _ = select.select([slave], [], [], t)
@@ -398,9 +390,10 @@ def _host_inproc(
 
         if not _hello_over(read_some, lambda b: os.write(slave, b), time.monotonic() + timeout_s):
             raise ChipConnectionError(
-                f"host-port firmware (bridge in process) did not answer HELLO within "
-                f"{timeout_s:g} s" + "".join(f": {e}" for e in [_stderr_tail(proc)] if e)
+                f"{what} did not answer HELLO within {timeout_s:g} s"
+                + "".join(f": {e}" for e in [_stderr_tail(proc), *errors()[-2:]] if e)
             )
+        # the slave stays open here so the pty never hangs up between users
         yield path, proc.pid
     finally:
         _kill_group(proc)
