@@ -125,3 +125,41 @@ def test_pipelined_frames_over_the_eth_link_recover_from_faults_in_order() -> No
         # applied once each and in order: every frame's sign alternates like the requests
         signs = [np.sign(p.amps_v[p.amps_v != 0][0]) for p in pulses]
         assert signs == [1 if k % 2 else -1 for k in range(n)]
+
+
+_CALLER = (
+    "import sys, time\n"
+    "from neuroflow_hil.firmware.emulate import emulation\n"
+    "with emulation('qemu', seed=1, link='eth') as em:\n"
+    "    print(em.pid, em.url, flush=True)\n"
+    "    time.sleep(600)\n"
+)
+
+
+def test_a_sigkilled_caller_leaves_no_emulator_and_no_socket_folder() -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    child = subprocess.Popen([sys.executable, "-c", _CALLER], stdout=subprocess.PIPE, text=True)
+    try:
+        pid_text, url = child.stdout.readline().split()
+        folder = Path(parse_address(url)).parent  # type: ignore[arg-type]
+        assert folder.is_dir()
+        child.kill()  # no finally, no atexit in the caller: the guard cleans up
+        child.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and (folder.exists() or _alive(int(pid_text))):
+            time.sleep(0.05)
+        assert not _alive(int(pid_text)) and not folder.exists()
+    finally:
+        if child.poll() is None:
+            child.kill()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

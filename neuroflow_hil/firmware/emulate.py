@@ -51,11 +51,12 @@ HELLO_REPLY_TYPE = 0x81
 
 # Guard process: waits for its stdin to close; unless told "done" first, kills the group.
 _GUARD = (
-    "import os,signal,sys\n"
+    "import os,shutil,signal,sys\n"
     "line=sys.stdin.readline()\n"
     "if line.strip()!='done':\n"
     "    try: os.killpg(int(sys.argv[1]),signal.SIGKILL)\n"
     "    except OSError: pass\n"
+    "    for d in sys.argv[2:]: shutil.rmtree(d, ignore_errors=True)\n"
 )
 
 
@@ -160,12 +161,12 @@ def _hello_over(read_some, write, deadline: float) -> bool:
 
 
 class _Guard:
-    """Kills a process group if this process dies before `release()`."""
+    """Kills a process group (and removes `folders`) if this process dies before `release()`."""
 
-    def __init__(self, pgid: int) -> None:
+    def __init__(self, pgid: int, folders: tuple[str, ...] = ()) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _GUARD, str(pgid)], stdin=subprocess.PIPE, text=True,
-            start_new_session=True,
+            [sys.executable, "-c", _GUARD, str(pgid), *folders], stdin=subprocess.PIPE,
+            text=True, start_new_session=True,
         )
 
     def release(self) -> None:
@@ -188,9 +189,11 @@ def _kill_group(proc: subprocess.Popen) -> None:
         proc.wait(timeout=5)
 
 
-def _start(cmd: list[str], **kw) -> tuple[subprocess.Popen, _Guard]:
+def _start(
+    cmd: list[str], folders: tuple[str, ...] = (), **kw
+) -> tuple[subprocess.Popen, _Guard]:
     proc = subprocess.Popen(cmd, start_new_session=True, **kw)
-    return proc, _Guard(proc.pid)
+    return proc, _Guard(proc.pid, folders)
 
 
 def _stderr_tail(proc: subprocess.Popen) -> str:
@@ -275,7 +278,8 @@ def _qemu_eth(
     where: Path | int = free_port() if tcp else sock
     address: str | tuple[str, int] = ("127.0.0.1", where) if tcp else str(sock)  # type: ignore[assignment]
     url = f"qemu-eth://127.0.0.1:{where}" if tcp else f"qemu-eth://{sock}"
-    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], where, pipes), pass_fds=pipes,
+    proc, guard = _start(_qemu_eth_cmd(elf, CPUS[cpu], where, pipes), (folder.name,),
+                         pass_fds=pipes,
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE)
     for fd in pipes:  # QEMU holds them now; the bridge sees end of file when QEMU is gone
