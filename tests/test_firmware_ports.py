@@ -523,12 +523,9 @@ def test_emulated_firmware_drives_the_simulated_chip_once_per_frame(kind: str) -
         # 16-bit DAC codes: within one LSB of the requested amplitude
         np.testing.assert_allclose(applied.amps_v[on], amps[on], atol=30 / 65536 * 1.01)
         assert not applied.amps_v[~on].any()
-        if kind == "qemu":  # virtual time: exact widths however slowly QEMU runs
-            np.testing.assert_allclose(applied.widths_s[on], widths[on], rtol=1e-6, atol=1e-7)
-        else:  # real time on a shared machine: only the coarse shape is the firmware's to keep
-            longest = widths == widths.max()
-            assert applied.widths_s[longest].min() >= 0.99 * widths.max()
-            assert applied.widths_s[longest].min() >= applied.widths_s[~longest].max()
+        # virtual time, the clock held during the operation: exact widths however slowly the
+        # emulator or the host process runs
+        np.testing.assert_allclose(applied.widths_s[on], widths[on], rtol=1e-6, atol=1e-7)
         assert model.max_abs_gate_v <= 15.0
         assert em.bridge.errors == []
         pid = em.pid

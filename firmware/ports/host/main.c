@@ -59,14 +59,44 @@ static uint64_t mono_ns(void)
     return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
+/* Held still from the moment a gate is about to be driven until the core's operation is
+ * over (as on qemu-mps2): a pulse then lasts exactly its width in virtual time, however long
+ * the process takes between the switch edges (without it a loaded machine made 100 us pulses
+ * 0.5-2.5 us short: the core takes the deadline before the edge is stamped). */
+static int clock_held;
+static uint64_t held_ns;
+
 uint64_t hal_time_ns(void)
 {
-    return mono_ns() - boot_ns + virt_ns;
+    return clock_held ? held_ns : mono_ns() - boot_ns + virt_ns;
+}
+
+void nf_port_hold_clock(void)
+{
+    if (!clock_held) {
+        held_ns = hal_time_ns();
+        clock_held = 1;
+    }
+}
+
+/* Real time runs again, from where it stood, once no operation is in flight. */
+static void release_clock(void)
+{
+    if (clock_held && !nf_core_busy()) {
+        uint64_t now = mono_ns() - boot_ns + virt_ns;
+        clock_held = 0;
+        if (now > held_ns) {
+            boot_ns += now - held_ns; /* the held time did not pass */
+        } else {
+            virt_ns += held_ns - now;
+        }
+    }
 }
 
 void hal_delay_ns(uint64_t ns)
 {
     virt_ns += ns; /* simulated TIAs settle in simulated time */
+    held_ns += clock_held ? ns : 0u;
 }
 
 void hal_idle_ns(uint64_t ns)
@@ -418,6 +448,7 @@ static int host_main(int argc, char **argv)
             uint64_t now = hal_time_ns();
             if (timer_deadline > now) {
                 virt_ns += timer_deadline - now; /* virtual time: jump to the deadline */
+                held_ns += clock_held ? timer_deadline - now : 0u;
             }
             timer_armed = 0;
             nf_core_timer_expired();
@@ -425,6 +456,7 @@ static int host_main(int argc, char **argv)
         if (!nf_core_busy()) {
             nf_bridge_poll(); /* a stream that lost step during an operation */
         }
+        release_clock();
         nf_core_poll();
         bridge_flush();
     }
