@@ -43,9 +43,9 @@ def test_bridge_in_the_firmware_process_gives_the_socket_bridges_currents() -> N
             got[inproc] = np.concatenate([single, many])
             assert chip.status().frames_applied == len(frames)
     # same firmware, physics and seed; only the real time between frames differs (retention
-    # runs on the firmware's clock: < 0.1 % normally, more after a stall of the machine),
-    # while a pulse lost, doubled or sent to another cell moves a reading by far more
-    np.testing.assert_allclose(got[True], got[False], rtol=0.05)
+    # runs on the firmware's clock: <= 0.11 % measured, also on a loaded machine), while a
+    # pulse lost, doubled, cut short or sent to another cell moves a reading by far more
+    np.testing.assert_allclose(got[True], got[False], rtol=0.01)
 
 
 def test_it_stops_on_sigterm_and_a_killed_one_is_a_clear_error() -> None:

@@ -40,10 +40,10 @@ def test_eth_link_gives_the_uart_links_currents_and_one_physics_pulse_per_frame(
             assert chip.status().frames_applied == len(frames)
             assert em.bridge.errors == []
     # the same firmware, bridge and seed; only the real time between frames differs (the
-    # devices' retention runs on the firmware's clock), which moves a reading by < 0.1 %
-    # (more after a stall of the machine); a lost, doubled or misplaced pulse by far more
-    np.testing.assert_allclose(got["eth"], got["uart"], rtol=0.05)
-    np.testing.assert_allclose(got["eth-tcp"], got["uart"], rtol=0.05)
+    # devices' retention runs on the firmware's clock), which moves a reading by < 0.1 %; a
+    # lost, doubled or misplaced pulse by far more
+    np.testing.assert_allclose(got["eth"], got["uart"], rtol=0.01)
+    np.testing.assert_allclose(got["eth-tcp"], got["uart"], rtol=0.01)
 
 
 def test_eth_link_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> None:
