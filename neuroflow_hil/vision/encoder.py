@@ -190,7 +190,9 @@ class Encoder:
 
     def _eq3(self, v_abs: F64) -> F64:
         p = self.params
-        out = np.where(v_abs > p.vth, p.plus1 * (v_abs - p.bia1), p.plus2 * (v_abs - p.bia2))
+        # a product past the float range is clipped to the board limit like any other
+        with np.errstate(over="ignore"):
+            out = np.where(v_abs > p.vth, p.plus1 * (v_abs - p.bia1), p.plus2 * (v_abs - p.bia2))
         return np.clip(out, -self.vmax_abs, self.vmax_abs)
 
     def _eq3_table(self) -> tuple[F64, F64]:
