@@ -20,8 +20,10 @@ import socket
 import struct
 import sys
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -124,16 +126,24 @@ class BridgeServer:
                 return
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._conn = conn
-            self.connections += 1
             try:
-                self.serve_connection(conn)
-            except Exception as exc:  # noqa: BLE001 - the thread must not die silently
-                if not self._stop.is_set():
-                    self.errors.append(f"{type(exc).__name__}: {exc}")
-                    log.error("analog bridge: %s", exc)
+                self.serve_one(conn)
             finally:
-                conn.close()
                 self._conn = None
+
+    def serve_one(self, conn: Any) -> None:
+        """Serve one firmware on `conn` (anything with `recv`, `sendall` and `close`) until it
+        hangs up, then close it; an error is logged and kept in `errors`, not raised: the
+        thread this runs in must not die silently."""
+        self.connections += 1
+        try:
+            self.serve_connection(conn)
+        except Exception as exc:  # noqa: BLE001
+            if not self._stop.is_set():
+                self.errors.append(f"{type(exc).__name__}: {exc}")
+                log.error("analog bridge: %s", exc)
+        finally:
+            conn.close()
 
     def serve_connection(self, conn: socket.socket) -> None:
         """Answer frames until the firmware hangs up.
@@ -297,12 +307,22 @@ class BridgeSession:
         return bytes(out)
 
 
+def chip_options(command: Callable) -> Callable:
+    """The simulated chip's command-line options (board, seed, calibration), shared by every
+    way of starting a bridge."""
+    for option in reversed((
+        click.option("--board", "board_name", default="qemu-mps2", show_default=True,
+                     help="board name or file whose analog parts to emulate"),
+        click.option("--seed", default=0, show_default=True, help="seed of the simulated chip"),
+        click.option("--calibration", type=click.Path(dir_okay=False), default=None,
+                     help="calibration TOML (default: the packaged calibration)"),
+    )):
+        command = option(command)
+    return command
+
+
 @click.command()
-@click.option("--board", "board_name", default="qemu-mps2", show_default=True,
-              help="board name or file whose analog parts to emulate")
-@click.option("--seed", default=0, show_default=True, help="seed of the simulated chip")
-@click.option("--calibration", type=click.Path(dir_okay=False), default=None,
-              help="calibration TOML (default: the packaged calibration)")
+@chip_options
 @click.option("--port", default=0, show_default=True, help="TCP port (0 = a free one)")
 def main(board_name: str, seed: int, calibration: str | None, port: int) -> None:
     """Serve the analog side of an emulated board until Ctrl-C."""

@@ -20,7 +20,7 @@ import click
 
 from neuroflow_hil.driver.boards import load_board
 from neuroflow_hil.driver.errors import ChipError
-from neuroflow_hil.firmware.bridge import BridgeServer
+from neuroflow_hil.firmware.bridge import BridgeServer, chip_options
 
 
 class PipeConnection:
@@ -35,11 +35,6 @@ class PipeConnection:
         except OSError:
             return b""  # the firmware side is gone: as a socket's end of stream
 
-    def recv_into(self, buf, n: int = 0) -> int:  # noqa: ANN001 - a writable buffer
-        data = self.recv(n or len(buf))
-        buf[: len(data)] = data
-        return len(data)
-
     def sendall(self, data: bytes) -> None:
         view = memoryview(data)
         while view:
@@ -53,27 +48,14 @@ class PipeConnection:
 
 def serve_pipes(server: BridgeServer, conn: PipeConnection) -> threading.Thread:
     """Serve one firmware on `conn` in a daemon thread; errors land in `server.errors`."""
-
-    def run() -> None:
-        server.connections += 1
-        try:
-            server.serve_connection(conn)  # type: ignore[arg-type]
-        except Exception as exc:  # noqa: BLE001 - the thread must not die silently
-            server.errors.append(f"{type(exc).__name__}: {exc}")
-        finally:
-            conn.close()
-
-    thread = threading.Thread(target=run, name="analog-bridge-pipes", daemon=True)
+    thread = threading.Thread(target=server.serve_one, args=(conn,), name="analog-bridge-pipes",
+                              daemon=True)
     thread.start()
     return thread
 
 
 @click.command()
-@click.option("--board", "board_name", default="qemu-mps2", show_default=True,
-              help="board name or file whose analog parts to emulate")
-@click.option("--seed", default=0, show_default=True, help="seed of the simulated chip")
-@click.option("--calibration", type=click.Path(dir_okay=False), default=None,
-              help="calibration TOML (default: the packaged calibration)")
+@chip_options
 @click.option("--fds", required=True, help="READ,WRITE: the pipe descriptors to serve")
 def main(board_name: str, seed: int, calibration: str | None, fds: str) -> None:
     """Serve the analog side of an emulated board on two inherited pipes until they close."""

@@ -23,7 +23,7 @@ import click
 
 from neuroflow_hil.driver.boards import load_board
 from neuroflow_hil.driver.errors import ChipError
-from neuroflow_hil.firmware.bridge import BridgeServer
+from neuroflow_hil.firmware.bridge import BridgeServer, chip_options
 
 _EXCHANGE = ctypes.CFUNCTYPE(
     ctypes.c_size_t, ctypes.POINTER(ctypes.c_uint8), ctypes.c_size_t,
@@ -59,11 +59,7 @@ def run(library: Path, server: BridgeServer, argv: list[str]) -> int:
 
 
 @click.command(context_settings={"ignore_unknown_options": True})
-@click.option("--board", "board_name", default="qemu-mps2", show_default=True,
-              help="board name or file whose analog parts to emulate")
-@click.option("--seed", default=0, show_default=True, help="seed of the simulated chip")
-@click.option("--calibration", type=click.Path(dir_okay=False), default=None,
-              help="calibration TOML (default: the packaged calibration)")
+@chip_options
 @click.option("--library", type=click.Path(dir_okay=False), required=True,
               help="the host port built as a library (libnf_host.so)")
 @click.argument("firmware_args", nargs=-1, type=click.UNPROCESSED)
