@@ -67,15 +67,21 @@ int nf_uart1_read(uint8_t *buf, size_t n, nf_deadline_fn expired)
 
 volatile uint8_t nf_host_on_eth;
 
+/* 0 when the ring is full: the byte is dropped, and the protocol's CRC and retries recover. */
+static int ring_push(uint8_t b)
+{
+    uint32_t next = (ring_head + 1u) % RING_SIZE;
+    if (next == ring_tail) {
+        return 0;
+    }
+    ring[ring_head] = b;
+    ring_head = next;
+    return 1;
+}
+
 void nf_host_ring_put(const uint8_t *buf, size_t n)
 {
-    for (size_t i = 0; i < n; i++) {
-        uint32_t next = (ring_head + 1u) % RING_SIZE;
-        if (next == ring_tail) {
-            return; /* dropped: the protocol's CRC and retries recover */
-        }
-        ring[ring_head] = buf[i];
-        ring_head = next;
+    for (size_t i = 0; i < n && ring_push(buf[i]); i++) {
     }
 }
 
@@ -86,12 +92,7 @@ void nf_uart0_rx_handler(void)
      * being stranded until the next one. */
     NF_UART_INT(NF_UART0_BASE) = NF_UART_INT_RX;
     while (NF_UART_STATE(NF_UART0_BASE) & NF_UART_STATE_RXFULL) {
-        uint8_t b = (uint8_t)NF_UART_DATA(NF_UART0_BASE);
-        uint32_t next = (ring_head + 1u) % RING_SIZE;
-        if (next != ring_tail) {
-            ring[ring_head] = b;
-            ring_head = next;
-        } /* else dropped: the protocol's CRC and retries recover */
+        (void)ring_push((uint8_t)NF_UART_DATA(NF_UART0_BASE));
     }
 }
 
