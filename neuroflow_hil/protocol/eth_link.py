@@ -14,6 +14,7 @@ import contextlib
 import select
 import socket
 import struct
+import time
 
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
 
@@ -89,6 +90,7 @@ class QemuEthLink:
         return bytes(out)
 
     def read_some(self, timeout_s: float, want: int = 1) -> bytes:
+        deadline = time.monotonic() + timeout_s
         ms = max(0, int(timeout_s * 1000 + 0.999))
         while True:
             if not self._poll.poll(ms):
@@ -107,7 +109,8 @@ class QemuEthLink:
             data = self._payloads()
             if data:
                 return data
-            ms = 0 if len(self._stream) == 0 else max(1, ms)  # a frame cut between reads
+            # only a frame not of ours, or the start of one: wait on for what is left
+            ms = max(0, int((deadline - time.monotonic()) * 1000 + 0.999))
 
     def discard_input(self) -> None:
         with contextlib.suppress(OSError):
