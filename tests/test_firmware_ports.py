@@ -8,7 +8,6 @@ real processes that a test kills with SIGKILL.
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import socket
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomli_w
+from processes import alive, wait_gone
 
 from neuroflow_hil.driver.boards import load_board, parse_board
 from neuroflow_hil.driver.errors import ConfigError
@@ -529,7 +529,7 @@ def test_emulated_firmware_drives_the_simulated_chip_once_per_frame(kind: str) -
         assert model.max_abs_gate_v <= 15.0
         assert em.bridge.errors == []
         pid = em.pid
-    assert _wait_gone(pid)
+    assert wait_gone(pid)
 
 
 def test_qemu_watchdog_returns_the_bias_to_0v_when_the_host_goes_silent() -> None:
@@ -585,7 +585,7 @@ def test_qemu_realtime_timer_build_times_pulses_with_timer0() -> None:
 
 def test_bridge_in_its_own_process_serves_the_firmware_and_is_stopped() -> None:
     with emulation("host", seed=3, bridge_process=True) as em:
-        assert em.bridge is None and em.bridge_pid and _alive(em.bridge_pid)
+        assert em.bridge is None and em.bridge_pid and alive(em.bridge_pid)
         link = _connect(em.url)
         try:
             for name in ("hello_request", "set_vds_request", "pulse_request", "read_request"):
@@ -594,7 +594,7 @@ def test_bridge_in_its_own_process_serves_the_firmware_and_is_stopped() -> None:
         finally:
             link.close()
         pids = (em.pid, em.bridge_pid)
-    assert all(_wait_gone(p) for p in pids)
+    assert all(wait_gone(p) for p in pids)
 
 
 @pytest.mark.parametrize("kind", ["qemu", "host"])
@@ -641,28 +641,6 @@ def test_a_tighter_board_file_makes_the_firmware_refuse_the_pulse(tmp_path: Path
 
 
 # ----- launcher cleanup ----------------------------------------------------------------------
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie of ours would still answer kill(0); those are reaped by the launcher
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.split(") ", 1)[1][0] != "Z"
-
-
-def _wait_gone(pid: int, limit_s: float = 30.0) -> bool:
-    end = time.monotonic() + limit_s
-    while time.monotonic() < end:
-        if not _alive(pid):
-            return True
-        time.sleep(0.05)
-    return False
-
-
 _CHILD = """
 import sys, time
 from neuroflow_hil.firmware.emulate import emulated_board, emulation
@@ -679,10 +657,10 @@ def test_firmware_is_killed_when_the_caller_is_sigkilled(kind: str) -> None:
     try:
         line = child.stdout.readline()
         pid = int(line.split()[0])
-        assert _alive(pid)
+        assert alive(pid)
         child.kill()  # SIGKILL: no finally, no atexit in the caller
         child.wait()
-        assert _wait_gone(pid), f"firmware pid {pid} survived its caller"
+        assert wait_gone(pid), f"firmware pid {pid} survived its caller"
     finally:
         if child.poll() is None:
             child.kill()
@@ -709,7 +687,7 @@ def test_cli_emulate_prints_the_url_and_stops_cleanly(stop: signal.Signals) -> N
                                                capture_output=True, text=True).stdout.split()]
         proc.send_signal(stop)
         assert proc.wait(timeout=30) == 130
-        assert all(_wait_gone(p) for p in qemu)
+        assert all(wait_gone(p) for p in qemu)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -8,10 +8,10 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import time
 
 import numpy as np
 import pytest
+from processes import wait_gone
 
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigError
 from neuroflow_hil.driver.registry import open_chip
@@ -21,15 +21,6 @@ from neuroflow_hil.firmware.emulate import emulation
 def _frames(n: int) -> list[np.ndarray]:
     rng = np.random.default_rng(8)
     return [rng.uniform(0.5, 9.0, (4, 4)) * (1 if k % 2 else -1) for k in range(n)]
-
-
-def _running(pid: int) -> bool:
-    """Alive and not a zombie waiting for its parent."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def test_bridge_in_the_firmware_process_gives_the_socket_bridges_currents() -> None:
@@ -53,10 +44,7 @@ def test_it_stops_on_sigterm_and_a_killed_one_is_a_clear_error() -> None:
         chip = open_chip(f"serial://{em.url}?heartbeat=0&timeout=0.2&retries=1")
         chip.pulse_and_read(_frames(1)[0], 1e-4)
         os.kill(em.pid, signal.SIGTERM)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and _running(em.pid):
-            time.sleep(0.02)
-        assert not _running(em.pid)
+        assert wait_gone(em.pid, 10)
         with pytest.raises(ChipConnectionError):
             chip.pulse_and_read(_frames(1)[0], 1e-4)
         with contextlib.suppress(ChipError):

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+from processes import wait_gone
 
 from neuroflow_hil.driver.boards import load_board
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigError
@@ -148,18 +149,12 @@ def test_a_sigkilled_caller_leaves_no_emulator_and_no_socket_folder() -> None:
         assert folder.is_dir()
         child.kill()  # no finally, no atexit in the caller: the guard cleans up
         child.wait()
+        assert wait_gone(int(pid_text), 10)
         deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and (folder.exists() or _alive(int(pid_text))):
+        while time.monotonic() < deadline and folder.exists():
             time.sleep(0.05)
-        assert not _alive(int(pid_text)) and not folder.exists()
+        assert not folder.exists()
     finally:
         if child.poll() is None:
             child.kill()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
