@@ -32,6 +32,7 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from neuroflow_hil.driver.boards import find_board_file, load_board
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
@@ -298,18 +299,17 @@ def _qemu_eth(
         folder.cleanup()
 
 
-def _wait_eth_hello(
-    proc: subprocess.Popen, address: str | tuple[str, int], timeout_s: float
-) -> bool:
-    from neuroflow_hil.protocol.eth_link import QemuEthLink
-
+def _wait_hello(proc: subprocess.Popen, connect: Callable[[], Any], timeout_s: float) -> bool:
+    """Connect (retrying while the emulator starts listening) and say HELLO until it answers.
+    `connect()` returns a link (`read_some`, `write`, `close`) or raises OSError /
+    ChipConnectionError while there is nothing to connect to yet."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             return False
         try:
-            link = QemuEthLink(address, connect_timeout_s=0.5)
-        except ChipConnectionError:
+            link = connect()
+        except (OSError, ChipConnectionError):
             time.sleep(0.02)
             continue
         try:
@@ -319,27 +319,36 @@ def _wait_eth_hello(
     return False
 
 
+def _wait_eth_hello(
+    proc: subprocess.Popen, address: str | tuple[str, int], timeout_s: float
+) -> bool:
+    from neuroflow_hil.protocol.eth_link import QemuEthLink
+
+    return _wait_hello(proc, lambda: QemuEthLink(address, connect_timeout_s=0.5), timeout_s)
+
+
+class _TcpProbe:
+    """The bare socket the launcher says HELLO on before handing the URL out."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=0.5)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def read_some(self, t: float) -> bytes:
+        r, _, _ = select.select([self.sock], [], [], t)
+        return self.sock.recv(4096) if r else b""
+
+    def write(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        self.sock.close()
+
+
 def _wait_tcp_hello(proc: subprocess.Popen, port: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            return False
-        try:
-            sock = socket.create_connection(("127.0.0.1", port), timeout=0.5)
-        except OSError:
-            time.sleep(0.02)
-            continue
-        with sock:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-            def read_some(t: float, sock: socket.socket = sock) -> bytes:
-                r, _, _ = select.select([sock], [], [], t)
-                return sock.recv(4096) if r else b""
-
-            ok = _hello_over(read_some, sock.sendall, deadline)
-            sock.shutdown(socket.SHUT_RDWR)
-            return ok
-    return False
+    return _wait_hello(proc, lambda: _TcpProbe(port), timeout_s)
 
 
 @contextlib.contextmanager
