@@ -16,6 +16,7 @@ afterwards gives the flow engine the context it needs at the ROI border (>= 16 p
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -150,19 +151,16 @@ def _grid_components(cells: list[list[bool]], connectivity: int) -> list[tuple[i
     return out
 
 
-def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
-    """Union boxes less than `gap` apart on both axes (one object seen in two cells)."""
+def _union_while(boxes: list[Roi], together: Callable[[Roi, Roi], bool]) -> list[Roi]:
+    """Replace the first pair `together` holds for by its union, until no pair is left."""
     out = list(boxes)
     joined = True
     while joined and len(out) > 1:
         joined = False
         for i in range(len(out)):
             for j in range(i + 1, len(out)):
-                a, b = out[i], out[j]
-                dx = max(a.x0, b.x0) - min(a.x1, b.x1)
-                dy = max(a.y0, b.y0) - min(a.y1, b.y1)
-                if dx <= gap and dy <= gap:
-                    out[i] = a.union(out.pop(j))
+                if together(out[i], out[j]):
+                    out[i] = out[i].union(out.pop(j))
                     joined = True
                     break
             if joined:
@@ -170,21 +168,19 @@ def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
     return out
 
 
+def _join_close(boxes: list[Roi], gap: int) -> list[Roi]:
+    """Union boxes less than `gap` apart on both axes (one object seen in two cells)."""
+
+    def close(a: Roi, b: Roi) -> bool:
+        return (max(a.x0, b.x0) - min(a.x1, b.x1) <= gap
+                and max(a.y0, b.y0) - min(a.y1, b.y1) <= gap)
+
+    return _union_while(boxes, close)
+
+
 def merge_rois(rois: list[Roi]) -> list[Roi]:
     """Replace overlapping rectangles by their union until none overlap."""
-    out = list(rois)
-    changed = True
-    while changed and len(out) > 1:
-        changed = False
-        for i in range(len(out)):
-            for j in range(i + 1, len(out)):
-                if out[i].overlaps(out[j]):
-                    out[i] = out[i].union(out.pop(j))
-                    changed = True
-                    break
-            if changed:
-                break
-    return sorted(out)
+    return sorted(_union_while(rois, Roi.overlaps))
 
 
 def roi_fraction(rois: list[Roi], shape: tuple[int, int]) -> float:
