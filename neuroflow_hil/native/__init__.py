@@ -1,0 +1,110 @@
+"""Compiled kernels for the per-frame hot path, built from the C files beside this module.
+
+Right after the flow engine has had the caches, every Python step and numpy call of the cue
+stage starts cold; a few compiled functions touch far less memory and code. Each kernel is one
+C file here, compiled on first use with the system C compiler (`$CC`, else `cc`) into the user
+cache (`$XDG_CACHE_HOME/neuroflow-hil/native`, else `~/.cache/...`; `NEUROFLOW_HIL_CACHE`
+overrides), named by a hash of its source, the compiler and the flags, so an edit or another
+compiler builds afresh and a stale library is never loaded. Calls go through ctypes, which
+releases the GIL for the length of the call.
+
+Without a compiler, or with `NEUROFLOW_HIL_NATIVE=0`, `library()` returns None and the callers
+use their Python code: the same results (the cue stage bit for bit; the physics within float32
+rounding of its transcendental functions, see physics/fgt.py). `status()` says which is in use.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+# No FMA contraction: the kernels must round like the Python code they replace.
+CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-strict-aliasing")
+_loaded: dict[str, ctypes.CDLL | None] = {}
+_why_not: dict[str, str] = {}
+
+
+def enabled() -> bool:
+    """False when `NEUROFLOW_HIL_NATIVE` is 0/no/off/false."""
+    return os.environ.get("NEUROFLOW_HIL_NATIVE", "1").strip().lower() not in ("0", "no", "off",
+                                                                                  "false")
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("NEUROFLOW_HIL_CACHE")
+    if base:
+        return Path(base).expanduser() / "native"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    root = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return root / "neuroflow-hil" / "native"
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc) or shutil.which("gcc") or shutil.which("clang")
+
+
+def _compiler_id(cc: str) -> str:
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+        return out.stdout.splitlines()[0] if out.stdout else cc
+    except (OSError, subprocess.SubprocessError):
+        return cc
+
+
+def build(name: str) -> Path:
+    """Compile `<name>.c` (if its library is not cached yet) and return the library's path;
+    raises OSError with the compiler's message when that fails."""
+    source = _HERE / f"{name}.c"
+    cc = _compiler()
+    if cc is None:
+        raise OSError("no C compiler found (set CC)")
+    key = hashlib.sha256()
+    key.update(source.read_bytes())
+    for header in sorted(_HERE.glob("*.h")):
+        key.update(header.read_bytes())
+    key.update(" ".join((_compiler_id(cc), *CFLAGS, sys.platform)).encode())
+    out = cache_dir() / f"lib{name}-{key.hexdigest()[:16]}.so"
+    if out.exists():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Compile to a temporary name and rename: two processes building at once both succeed.
+    fd, tmp = tempfile.mkstemp(prefix=f".lib{name}-", suffix=".so", dir=out.parent)
+    os.close(fd)
+    try:
+        res = subprocess.run([cc, *CFLAGS, "-I", str(_HERE), "-o", tmp, str(source), "-lm"],
+                             capture_output=True, text=True, timeout=120)
+        if res.returncode != 0:
+            raise OSError(f"compiling {source.name} failed: {res.stderr.strip()[-2000:]}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def library(name: str) -> ctypes.CDLL | None:
+    """The loaded kernel `name` (built on first use), or None if it cannot be had here."""
+    if not enabled():
+        return None
+    if name not in _loaded:
+        try:
+            _loaded[name] = ctypes.CDLL(str(build(name)))
+        except OSError as exc:
+            _loaded[name] = None
+            _why_not[name] = str(exc)
+    return _loaded[name]
+
+
+def status(name: str) -> str:
+    """"native" or "python (<why>)" for kernel `name`."""
+    if library(name) is not None:
+        return "native"
+    return f"python ({_why_not.get(name, 'NEUROFLOW_HIL_NATIVE=0')})"
