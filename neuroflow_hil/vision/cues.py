@@ -24,6 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.native import status as native_status
+from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.cue_kernel import CueKernel
 from neuroflow_hil.vision.encoder import BlockGrid
 
 
@@ -212,7 +215,10 @@ class CueParams:
 
 
 class CueDetector:
-    def __init__(self, grid: BlockGrid, params: CueParams | None = None) -> None:
+    def __init__(self, grid: BlockGrid, params: CueParams | None = None,
+                 native: bool | None = None) -> None:
+        """`native`: `detect_currents` through the compiled kernel (None: where available and
+        the settings are covered, i.e. no region expansion; False: the Python code)."""
         self.params = params or CueParams()
         if self.params.connectivity not in (4, 8):
             raise ConfigError(f"connectivity must be 4 or 8, got {self.params.connectivity}")
@@ -222,6 +228,39 @@ class CueDetector:
         self.grid = grid
         k = 2 * self.params.expand_cells + 1
         self._kernel = np.ones((k, k), np.uint8)
+        cells = grid.grid_shape[0] * grid.grid_shape[1]
+        self._native: CueKernel | None = None
+        if native is not False and CueKernel.covers(pp, cells) and cue_kernel.available():
+            self._native = CueKernel(grid, pp, Roi)
+        elif native:
+            raise ConfigError("the compiled cue detector is not available here "
+                              f"({native_status('cue_kernel')}) or does not cover these "
+                              "settings (region expansion)")
+
+    @property
+    def native(self) -> bool:
+        """Whether `detect_currents` goes through the compiled kernel."""
+        return self._native is not None
+
+    def detect_currents(
+        self,
+        currents: NDArray[np.float64],
+        threshold_a: NDArray[np.float64],
+        change: NDArray[np.uint8] | None = None,
+        row_step: int = 1,
+        common_mode: float = 0.0,
+    ) -> tuple[NDArray[np.bool_], list[Roi], list[Roi]]:
+        """The chip's read currents to (active cells, flow ROIs, cue boxes): the threshold
+        (a cell is active above `threshold_a`), then `detect_with_cores`."""
+        kernel = self._native
+        if kernel is not None and currents.dtype == np.float64 and threshold_a.dtype == np.float64 \
+                and currents.flags.c_contiguous and threshold_a.flags.c_contiguous \
+                and (change is None or change.flags.c_contiguous):
+            out = kernel(currents, threshold_a, change, row_step, common_mode)
+            if out is not None:
+                return out
+        active = currents > threshold_a
+        return (active, *self.detect_with_cores(active, change, row_step, common_mode))
 
     def components(self, active: NDArray[np.bool_]) -> list[tuple[int, int, int, int]]:
         """Cell rectangles (r0, c0, r1, c1), inclusive, of the connected active regions."""

@@ -21,6 +21,7 @@ depressed again and the array forgets old motion: the ROI follows the object.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -29,6 +30,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.native import status as native_status
+from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.cue_kernel import EncodeKernel
 
 F64 = NDArray[np.float64]
 
@@ -129,7 +133,7 @@ class Encoded:
     """One frame through Eq. 1-3. `change`, `v` and `v_abs` are built when asked: the
     per-frame path works on the cells as plain floats."""
 
-    cells: list[float]  # change per cell, row-major, grey levels (before common mode)
+    cells: Sequence[float]  # change per cell, row-major, grey levels (before common mode)
     grid_shape: tuple[int, int]
     a: float  # Eq. 1 gain (V per grey level)
     common_mode: float  # grey levels
@@ -164,7 +168,10 @@ class Encoder:
         grid_shape: tuple[int, int],
         params: EncoderParams | None = None,
         vmax_abs: float = 15.0,
+        native: bool | None = None,
     ) -> None:
+        """`native`: use the compiled kernel (None: where it is available and covers the
+        settings; False: the Python code, e.g. to compare the two)."""
         self.params = params or EncoderParams()
         if self.params.change not in ("mean-abs", "block-mean"):
             raise ConfigError(f"encoder change must be 'mean-abs' or 'block-mean', "
@@ -187,6 +194,20 @@ class Encoder:
         self._diff = [np.empty((rows, frame_shape[1]), np.uint8) for _ in range(2)]
         self._flip = 0
         self._eq3_x, self._eq3_v = self._eq3_table()
+        self._kernel: EncodeKernel | None = None
+        if native is not False and self.params.change == "mean-abs" \
+                and n_cells <= cue_kernel.MAX_CELLS and cue_kernel.available():
+            self._kernel = EncodeKernel(self._sampled if step > 1 else self.grid, step,
+                                        self.params, self.vmax_abs, self._cm_rank)
+        elif native:
+            raise ConfigError("the compiled encoder is not available here "
+                              f"({native_status('cue_kernel')}) or does not cover change="
+                              f"{self.params.change!r}")
+
+    @property
+    def native(self) -> bool:
+        """Whether frames go through the compiled kernel."""
+        return self._kernel is not None
 
     def _eq3(self, v_abs: F64) -> F64:
         p = self.params
@@ -236,6 +257,15 @@ class Encoder:
         st = self._step
         absdiff = None
         grid = self._sampled if st > 1 else self.grid
+        kernel = self._kernel
+        if kernel is not None and kernel.accepts(prev, self.grid.frame_shape) \
+                and kernel.accepts(cur, self.grid.frame_shape):
+            self._flip ^= 1
+            absdiff = self._diff[self._flip]
+            out = kernel(prev, cur, absdiff)
+            k = kernel.cells
+            return Encoded(out[:k], self.grid.grid_shape, p.a, float(out[2 * k]),
+                           out[k : 2 * k].reshape(self.grid.grid_shape), absdiff, st)
         if p.change == "mean-abs":
             self._flip ^= 1
             absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])

@@ -21,8 +21,10 @@ no cues. The first frame only primes the loop (no flow, `res.flow is None`). In 
 neuromorphic mode `res.flow` and `res.mask` come from pools that reuse an array only once
 nothing references it (`vision/buffers.py`): keep a result and it stays intact.
 
-Timings (ms): `grid_encode` (block means, Eq. 1-3), `chip` (pulses, read, the Eq. 4 threshold,
-applied to the currents), `cues` (sum: `cue_ms`), `inference`, one entry per task
+Timings (ms): `grid_encode` (block means, Eq. 1-3), `chip` (pulses and read), `cues` (the
+Eq. 4 threshold, applied to the currents, and the ROIs; the three sum to `cue_ms`; the
+compiled kernels of `vision/cue_kernel.py` do the first and the last where available),
+`inference`, one entry per task
 (`tasks_ms`), `processing_ms` = cues + inference + tasks, and `wall` (`wall_ms`: the step's
 wall time without scoring). `vision/overlap.py` runs the cue stage of the next frame on a
 worker thread while this frame's flow is computed, with the same results. Scores (not timed) use the ground
@@ -183,11 +185,12 @@ class Pipeline:
         t0 = perf_counter()
         enc = self._encoder.encode(prev, cur)
         t1 = perf_counter()
-        step = self._array.step(enc.pulses)
+        currents = self._array.read(enc.pulses)
         t2 = perf_counter()
-        rois, cores = self._cues.detect_with_cores(step.active, enc.absdiff, enc.row_step,
-                                                   enc.common_mode)
+        active, rois, cores = self._cues.detect_currents(
+            currents, self._array.threshold_a, enc.absdiff, enc.row_step, enc.common_mode)
         t3 = perf_counter()
+        step = ChipStep(currents, active)
         timings = {"grid_encode": (t1 - t0) * 1e3, "chip": (t2 - t1) * 1e3,
                    "cues": (t3 - t2) * 1e3}
         return CueResult(rois, cores, step, enc.pulses, timings)

@@ -106,10 +106,21 @@ class TemporalArray:
         self._threshold_a = current_for_level(cal.threshold)
         return cal
 
-    def step(self, pulses: NDArray[np.float64]) -> ChipStep:
-        """One frame: every cell's pulse, one read at V_ds, Eq. 4, threshold."""
+    @property
+    def threshold_a(self) -> NDArray[np.float64]:
+        """Per cell, the current above which a cell counts as changed (A)."""
         if self.calibration is None:
             self.calibrate()
-        assert self.calibration is not None
-        cur = self.chip.pulse_and_read(pulses, self.width_s, vds_v=self.vds_v)
+        return self._threshold_a
+
+    def read(self, pulses: NDArray[np.float64]) -> NDArray[np.float64]:
+        """One frame's chip step without the threshold: every cell's pulse, one read at V_ds
+        (the currents, A). The vision loop thresholds them with the cue stage."""
+        if self.calibration is None:
+            self.calibrate()
+        return self.chip.pulse_and_read(pulses, self.width_s, vds_v=self.vds_v)
+
+    def step(self, pulses: NDArray[np.float64]) -> ChipStep:
+        """One frame: every cell's pulse, one read at V_ds, Eq. 4, threshold."""
+        cur = self.read(pulses)
         return ChipStep(cur, cur > self._threshold_a)

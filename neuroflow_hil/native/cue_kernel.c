@@ -1,0 +1,502 @@
+/* The cue stage's host side in C: Eq. 1-3 of a frame pair, and active cells to ROIs.
+ *
+ * A line-by-line twin of vision/encoder.py (`Encoder.encode`, change "mean-abs") and
+ * vision/cues.py (`CueDetector.detect_with_cores` without region expansion): the same
+ * integer sums, the same double arithmetic in the same order (built without FMA
+ * contraction), the same loops, so the results equal the Python code's bit for bit.
+ * tests/test_cue_kernel.py checks that on the synthetic scenes and on random inputs.
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    int x0, y0, x1, y1; /* exclusive ends */
+} box_t;
+
+/* ------------------------------------------------------------------------------------------
+ * Eq. 1-3
+ */
+
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* |cur - prev| of every `step`-th row (rows_s rows of w pixels) into `diff` (contiguous),
+ * block sums over the R x C cells of m x n sampled pixels, and Eq. 1-3.
+ * eq = {a, vth, plus1, bia1, plus2, bia2, vmax}; cm_rank < 0: no common mode.
+ * out = {cells[K], pulses[K], common mode}, K = R * C. */
+void nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
+                        ptrdiff_t cur_stride, int rows_s, int w, int step, uint8_t *diff,
+                        int R, int C, int m, int n, int cm_rank, const double *eq,
+                        double *out) {
+    const int K = R * C;
+    int64_t sums[K];
+    memset(sums, 0, sizeof sums);
+    for (int s = 0; s < rows_s; s++) {
+        const uint8_t *a = prev + (ptrdiff_t)s * step * prev_stride;
+        const uint8_t *b = cur + (ptrdiff_t)s * step * cur_stride;
+        uint8_t *d = diff + (ptrdiff_t)s * w;
+        for (int x = 0; x < w; x++) {
+            int v = (int)b[x] - (int)a[x];
+            d[x] = (uint8_t)(v < 0 ? -v : v);
+        }
+        int r = s / m;
+        if (r >= R) continue; /* remainder rows: in the change image, not in a cell */
+        int64_t *row = sums + r * C;
+        for (int c = 0; c < C; c++) {
+            uint32_t acc = 0;
+            const uint8_t *p = d + c * n;
+            for (int x = 0; x < n; x++) acc += p[x];
+            row[c] += acc;
+        }
+    }
+    const double inv = 1.0 / (double)(m * n);
+    double *cells = out, *pulses = out + K;
+    for (int k = 0; k < K; k++) cells[k] = (double)sums[k] * inv;
+    double cm = 0.0;
+    if (cm_rank >= 0) {
+        double sorted[K];
+        memcpy(sorted, cells, sizeof sorted);
+        qsort(sorted, (size_t)K, sizeof(double), cmp_double);
+        cm = sorted[cm_rank];
+    }
+    const double a = eq[0], vth = eq[1], g1 = eq[2], b1 = eq[3], g2 = eq[4], b2 = eq[5],
+                 vmax = eq[6];
+    for (int k = 0; k < K; k++) {
+        double v_abs = fabs((cells[k] - cm) * a);
+        double x = v_abs > vth ? g1 * (v_abs - b1) : g2 * (v_abs - b2);
+        pulses[k] = x > vmax ? vmax : x < -vmax ? -vmax : x;
+    }
+    out[2 * K] = cm;
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Active cells to ROIs
+ */
+
+/* Integer parameters, in this order (vision/cue_kernel.py packs them). */
+enum {
+    P_CONNECTIVITY, P_PAD, P_MIN_SIDE, P_MIN_LONG_SIDE, P_TASK_PAD, P_TIGHTEN, P_MIN_COUNT,
+    P_GROW_MARGIN, P_SPLIT_GAP, P_MIN_BAND, P_INT_COUNT
+};
+/* Double parameters. */
+enum { D_MIN_LEVEL, D_NOISE_FACTOR, D_MIN_SHARE, D_BAND_SHARE, D_COUNT };
+
+typedef struct {
+    const int *ip;
+    const double *dp;
+    int R, C, H, W, m, n;
+    const int *y_edges, *x_edges; /* R + 1 and C + 1 pixel edges */
+    const uint8_t *active;        /* R x C */
+    const uint8_t *change;        /* sampled |I(t) - I(t-1)|, NULL: no tightening */
+    int change_rows, step;
+    int ithresh; /* cv2.threshold's integer threshold for uint8: floor(level) */
+    uint8_t *bin;   /* scratch: thresholded crop */
+    int *cols, *rows, *idx;
+    int overflow;
+} ctx_t;
+
+typedef struct {
+    box_t *b;
+    int n, cap;
+} boxes_t;
+
+static int push(ctx_t *k, boxes_t *l, box_t b) {
+    if (l->n >= l->cap) {
+        k->overflow = 1;
+        return 0;
+    }
+    l->b[l->n++] = b;
+    return 1;
+}
+
+static inline int imin(int a, int b) { return a < b ? a : b; }
+static inline int imax(int a, int b) { return a > b ? a : b; }
+static inline int ceil_div(int a, int b) { return -((-a) / b - ((-a) % b != 0 ? 1 : 0)); }
+/* Python's max over mixed int/float values, compared as doubles. */
+static inline double dmax(double a, double b) { return b > a ? b : a; }
+
+static box_t cell_rect(const ctx_t *k, int r0, int c0, int r1, int c1) {
+    box_t b = {k->x_edges[c0], k->y_edges[r0], k->x_edges[c1 + 1], k->y_edges[r1 + 1]};
+    return b;
+}
+
+static box_t box_union(box_t a, box_t b) {
+    box_t u = {imin(a.x0, b.x0), imin(a.y0, b.y0), imax(a.x1, b.x1), imax(a.y1, b.y1)};
+    return u;
+}
+
+static int overlaps(box_t a, box_t b, int gap) {
+    (void)gap;
+    return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;
+}
+
+static int close_to(box_t a, box_t b, int gap) {
+    return imax(a.x0, b.x0) - imin(a.x1, b.x1) <= gap &&
+           imax(a.y0, b.y0) - imin(a.y1, b.y1) <= gap;
+}
+
+/* cues.py `_union_while`: replace the first pair `together` holds for by its union. */
+static void union_while(boxes_t *l, int (*together)(box_t, box_t, int), int gap) {
+    int joined = 1;
+    while (joined && l->n > 1) {
+        joined = 0;
+        for (int i = 0; i < l->n && !joined; i++) {
+            for (int j = i + 1; j < l->n; j++) {
+                if (together(l->b[i], l->b[j], gap)) {
+                    box_t u = box_union(l->b[i], l->b[j]);
+                    memmove(l->b + j, l->b + j + 1, (size_t)(l->n - j - 1) * sizeof(box_t));
+                    l->n--;
+                    l->b[i] = u;
+                    joined = 1;
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/* cues.py `_runs`: runs (first, last) of the sorted indices idx[0..n), split where
+ * consecutive ones are more than `gap` apart; returns the number of runs in `out`. */
+static int runs(const int *idx, int n, int gap, int *out) {
+    if (n == 0) return 0;
+    int count = 0, start = idx[0];
+    for (int i = 1; i < n; i++) {
+        if (idx[i] - idx[i - 1] > gap) {
+            out[2 * count] = start;
+            out[2 * count + 1] = idx[i - 1];
+            count++;
+            start = idx[i];
+        }
+    }
+    out[2 * count] = start;
+    out[2 * count + 1] = idx[n - 1];
+    return count + 1;
+}
+
+/* cues.py `CueDetector._tighten`. Returns the fullest column count (`top`). */
+static double tighten(ctx_t *k, box_t r, double floor_, boxes_t *out) {
+    const int step = k->step;
+    int s0 = ceil_div(r.y0, step), s1 = ceil_div(r.y1, step);
+    if (s1 > k->change_rows) s1 = k->change_rows;
+    if (s1 <= s0) return 0.0;
+    const int wd = r.x1 - r.x0, ht = s1 - s0;
+    int *cols = k->cols, *rows = k->rows, *idx = k->idx;
+    uint8_t *bin = k->bin;
+    memset(cols, 0, (size_t)wd * sizeof(int));
+    for (int s = 0; s < ht; s++) {
+        const uint8_t *src = k->change + (ptrdiff_t)(s0 + s) * k->W + r.x0;
+        uint8_t *dst = bin + (ptrdiff_t)s * wd;
+        if (k->ithresh < 0) {
+            memset(dst, 1, (size_t)wd);
+        } else if (k->ithresh >= 255) {
+            memset(dst, 0, (size_t)wd);
+        } else {
+            const int t = k->ithresh;
+            for (int x = 0; x < wd; x++) dst[x] = src[x] > t;
+        }
+        for (int x = 0; x < wd; x++) cols[x] += dst[x];
+    }
+    const int *ip = k->ip;
+    const double *dp = k->dp;
+    int top_i = cols[0];
+    for (int x = 1; x < wd; x++) top_i = imax(top_i, cols[x]);
+    const double top = (double)top_i;
+    const double col_min = (double)ip[P_MIN_COUNT];
+    double level = dmax(col_min, floor_);
+    int nx = 0;
+    for (int x = 0; x < wd; x++)
+        if ((double)cols[x] >= level) idx[nx++] = x;
+    int *xruns = (int *)malloc(sizeof(int) * 2 * (size_t)(nx + 1));
+    int *yruns = (int *)malloc(sizeof(int) * 2 * (size_t)(ht + 1));
+    if (!xruns || !yruns) {
+        free(xruns);
+        free(yruns);
+        k->overflow = 1;
+        return top;
+    }
+    int nrx = runs(idx, nx, ip[P_SPLIT_GAP], xruns);
+    const int ygap = ceil_div(ip[P_SPLIT_GAP], step);
+    for (int q = 0; q < nrx; q++) {
+        int xa = xruns[2 * q], xb = xruns[2 * q + 1];
+        int band_top_i = cols[xa];
+        for (int x = xa + 1; x <= xb; x++) band_top_i = imax(band_top_i, cols[x]);
+        const double band_top = (double)band_top_i;
+        if (xb - xa + 1 < ip[P_MIN_BAND] || band_top < dp[D_BAND_SHARE] * top) continue;
+        double keep = dmax(dmax(col_min, dp[D_MIN_SHARE] * band_top), floor_);
+        int first = -1, last = -1;
+        for (int x = xa; x <= xb; x++) {
+            if ((double)cols[x] >= keep) {
+                if (first < 0) first = x;
+                last = x;
+            }
+        }
+        if (first < 0) continue; /* (Python would fail here: min_share > 1) */
+        xa = first;
+        xb = last;
+        int rtop = 0;
+        for (int s = 0; s < ht; s++) {
+            const uint8_t *p = bin + (ptrdiff_t)s * wd;
+            int acc = 0;
+            for (int x = xa; x <= xb; x++) acc += p[x];
+            rows[s] = acc;
+            rtop = imax(rtop, acc);
+        }
+        double rlevel = dmax((double)ip[P_MIN_COUNT], dp[D_MIN_SHARE] * (double)rtop);
+        int ny = 0;
+        for (int s = 0; s < ht; s++)
+            if ((double)rows[s] >= rlevel) idx[ny++] = s;
+        int nry = runs(idx, ny, ygap, yruns);
+        for (int u = 0; u < nry; u++) {
+            int ya = yruns[2 * u], yb = yruns[2 * u + 1];
+            box_t b = {r.x0 + xa, imax((s0 + ya) * step - step + 1, r.y0), r.x0 + xb + 1,
+                       imin((s0 + yb + 1) * step, r.y1)};
+            if (!push(k, out, b)) break;
+        }
+    }
+    free(xruns);
+    free(yruns);
+    return top;
+}
+
+/* cues.py `CueDetector._on_active`. */
+static int on_active(const ctx_t *k, box_t b) {
+    int r0 = imin(b.y0 / k->m, k->R - 1), r1 = imin((b.y1 - 1) / k->m, k->R - 1);
+    int c0 = imin(b.x0 / k->n, k->C - 1), c1 = imin((b.x1 - 1) / k->n, k->C - 1);
+    for (int r = r0; r <= r1; r++)
+        for (int c = c0; c <= c1; c++)
+            if (k->active[r * k->C + c]) return 1;
+    return 0;
+}
+
+/* cues.py `CueDetector._tighten_grow`: the boxes of one component into `out`. */
+static void tighten_grow(ctx_t *k, int r0, int c0, int r1, int c1, boxes_t *out) {
+    const int R = k->R, C = k->C;
+    box_t region = cell_rect(k, r0, c0, r1, c1);
+    const int start = out->n;
+    double top = tighten(k, region, 0.0, out);
+    if (out->n == start) {
+        push(k, out, region); /* nothing passes the pixel test: the chip's word wins */
+        return;
+    }
+    const double floor_ = k->dp[D_MIN_SHARE] * top;
+    const int g = k->ip[P_GROW_MARGIN];
+    for (int it = 0; it < 2; it++) {
+        box_t tight = out->b[start];
+        for (int i = start + 1; i < out->n; i++) tight = box_union(tight, out->b[i]);
+        int strips[4][4], ns = 0;
+        if (tight.y0 - region.y0 < g && r0 > 0) {
+            r0 -= 1;
+            int s[4] = {r0, c0, r0, c1};
+            memcpy(strips[ns++], s, sizeof s);
+        }
+        if (region.y1 - tight.y1 < g && r1 < R - 1) {
+            r1 += 1;
+            int s[4] = {r1, c0, r1, c1};
+            memcpy(strips[ns++], s, sizeof s);
+        }
+        if (tight.x0 - region.x0 < g && c0 > 0) {
+            c0 -= 1;
+            int s[4] = {r0, c0, r1, c0};
+            memcpy(strips[ns++], s, sizeof s);
+        }
+        if (region.x1 - tight.x1 < g && c1 < C - 1) {
+            c1 += 1;
+            int s[4] = {r0, c1, r1, c1};
+            memcpy(strips[ns++], s, sizeof s);
+        }
+        if (ns == 0) break;
+        region = cell_rect(k, r0, c0, r1, c1);
+        for (int i = 0; i < ns; i++)
+            tighten(k, cell_rect(k, strips[i][0], strips[i][1], strips[i][2], strips[i][3]),
+                    floor_, out);
+    }
+    if (out->n - start == 1) return;
+    boxes_t mine = {out->b + start, out->n - start, out->cap - start};
+    union_while(&mine, close_to, k->ip[P_SPLIT_GAP]);
+    int kept = 0;
+    for (int i = 0; i < mine.n; i++)
+        if (on_active(k, mine.b[i])) kept++;
+    if (kept > 0) { /* a box only in cells the chip left alone is not a cue (unless all are) */
+        int w = 0;
+        for (int i = 0; i < mine.n; i++)
+            if (on_active(k, mine.b[i])) mine.b[w++] = mine.b[i];
+        mine.n = w;
+    }
+    out->n = start + mine.n;
+}
+
+static box_t padded(box_t b, int pad, int W, int H) {
+    box_t p = {imax(b.x0 - pad, 0), imax(b.y0 - pad, 0), imin(b.x1 + pad, W),
+               imin(b.y1 + pad, H)};
+    return p;
+}
+
+/* cues.py `_grow_span`. */
+static void grow_span(int *a, int *b, int side, int limit) {
+    int want = imin(side, limit);
+    int missing = want - (*b - *a);
+    if (missing <= 0) return;
+    /* Python's floor division of a non-negative number */
+    *a = imax(*a - missing / 2, 0);
+    *b = *a + want;
+    if (*b > limit) {
+        *a = limit - want;
+        *b = limit;
+    }
+}
+
+static box_t at_least(box_t r, int side, int W, int H) {
+    grow_span(&r.x0, &r.x1, side, W);
+    grow_span(&r.y0, &r.y1, side, H);
+    return r;
+}
+
+static box_t long_side_at_least(box_t r, int side, int W, int H) {
+    int wd = r.x1 - r.x0, ht = r.y1 - r.y0;
+    if (imax(wd, ht) >= side) return r;
+    int along_x;
+    if (W >= side && H >= side)
+        along_x = wd >= ht;
+    else if (W >= side || H >= side)
+        along_x = W >= side;
+    else
+        along_x = W >= H;
+    if (along_x)
+        grow_span(&r.x0, &r.x1, side, W);
+    else
+        grow_span(&r.y0, &r.y1, side, H);
+    return r;
+}
+
+static int box_cmp(const void *pa, const void *pb) {
+    const box_t *a = (const box_t *)pa, *b = (const box_t *)pb;
+    if (a->x0 != b->x0) return a->x0 < b->x0 ? -1 : 1;
+    if (a->y0 != b->y0) return a->y0 < b->y0 ? -1 : 1;
+    if (a->x1 != b->x1) return a->x1 < b->x1 ? -1 : 1;
+    if (a->y1 != b->y1) return a->y1 < b->y1 ? -1 : 1;
+    return 0;
+}
+
+/* The cue stage after the chip: threshold the read currents, then `detect_with_cores`.
+ *
+ * currents, threshold: R x C (A); active_out: R x C (0/1). grid = {R, C, H, W, m, n};
+ * y_edges/x_edges: the cells' pixel edges. change: the sampled change image (change_rows x
+ * W, contiguous) or NULL; common_mode in grey levels. rois/cores: room for `cap` boxes of
+ * 4 ints each. Returns 0 (counts in n_out[0], n_out[1]), -1 if more than `cap` boxes were
+ * needed or memory ran out, -2 for settings this kernel does not cover (region expansion). */
+int nf_cues(const double *currents, const double *threshold, uint8_t *active_out,
+            const int *grid, const int *y_edges, const int *x_edges, const uint8_t *change,
+            int change_rows, int step, double common_mode, const int *ip, const double *dp,
+            int *rois, int *cores, int cap, int *n_out) {
+    ctx_t k = {0};
+    k.ip = ip;
+    k.dp = dp;
+    k.R = grid[0];
+    k.C = grid[1];
+    k.H = grid[2];
+    k.W = grid[3];
+    k.m = grid[4];
+    k.n = grid[5];
+    k.y_edges = y_edges;
+    k.x_edges = x_edges;
+    k.active = active_out;
+    k.change = ip[P_TIGHTEN] ? change : NULL;
+    k.change_rows = change_rows;
+    k.step = step;
+    n_out[0] = n_out[1] = 0;
+    const int R = k.R, C = k.C, K = R * C;
+    int any = 0;
+    for (int i = 0; i < K; i++) {
+        active_out[i] = currents[i] > threshold[i];
+        any |= active_out[i];
+    }
+    if (!any) return 0;
+    double level = dmax(dp[D_MIN_LEVEL], dp[D_NOISE_FACTOR] * common_mode);
+    k.ithresh = (int)floor(level);
+    if (level >= 2147483647.0) k.ithresh = 255;
+    if (level < -2147483647.0) k.ithresh = -1;
+
+    box_t *store = (box_t *)malloc(sizeof(box_t) * (size_t)(3 * cap));
+    int *scratch = NULL;
+    uint8_t *bin = NULL;
+    if (k.change) {
+        /* cols (W), rows (change_rows), idx (column or row indices: the larger) */
+        scratch = (int *)malloc(sizeof(int) * (size_t)(k.W + 2 * change_rows + k.W + 6));
+        bin = (uint8_t *)malloc((size_t)k.W * (size_t)(change_rows + 1));
+    }
+    if (!store || (k.change && (!scratch || !bin))) {
+        free(store);
+        free(scratch);
+        free(bin);
+        return -1;
+    }
+    k.bin = bin;
+    k.cols = scratch;
+    k.rows = scratch ? scratch + k.W + 1 : NULL;
+    k.idx = scratch ? scratch + k.W + change_rows + 2 : NULL; /* room: W + change_rows + 4 */
+    boxes_t boxes = {store, 0, cap};
+    boxes_t rl = {store + cap, 0, cap}, cl = {store + 2 * cap, 0, cap};
+
+    /* components, in raster order of their first cell (cues.py `_grid_components`) */
+    uint8_t seen[K];
+    memset(seen, 0, sizeof seen);
+    int stack[K];
+    const int eight = ip[P_CONNECTIVITY] == 8;
+    static const int dr[8] = {-1, 1, 0, 0, -1, -1, 1, 1}, dc[8] = {0, 0, -1, 1, -1, 1, -1, 1};
+    for (int r = 0; r < R && !k.overflow; r++) {
+        for (int c = 0; c < C && !k.overflow; c++) {
+            if (!active_out[r * C + c] || seen[r * C + c]) continue;
+            seen[r * C + c] = 1;
+            int top = 0, r0 = r, c0 = c, r1 = r, c1 = c;
+            stack[top++] = r * C + c;
+            while (top) {
+                int cell = stack[--top], i = cell / C, j = cell % C;
+                r0 = imin(r0, i);
+                r1 = imax(r1, i);
+                c0 = imin(c0, j);
+                c1 = imax(c1, j);
+                for (int d = 0; d < (eight ? 8 : 4); d++) {
+                    int y = i + dr[d], x = j + dc[d];
+                    if (y >= 0 && y < R && x >= 0 && x < C && active_out[y * C + x] &&
+                        !seen[y * C + x]) {
+                        seen[y * C + x] = 1;
+                        stack[top++] = y * C + x;
+                    }
+                }
+            }
+            boxes.n = 0;
+            if (k.change)
+                tighten_grow(&k, r0, c0, r1, c1, &boxes);
+            else
+                push(&k, &boxes, cell_rect(&k, r0, c0, r1, c1));
+            for (int i = 0; i < boxes.n; i++) {
+                box_t b = boxes.b[i];
+                push(&k, &cl, padded(b, ip[P_TASK_PAD], k.W, k.H));
+                box_t roi = padded(b, ip[P_PAD], k.W, k.H);
+                if (ip[P_MIN_SIDE]) roi = at_least(roi, ip[P_MIN_SIDE], k.W, k.H);
+                if (ip[P_MIN_LONG_SIDE]) roi = long_side_at_least(roi, ip[P_MIN_LONG_SIDE], k.W, k.H);
+                push(&k, &rl, roi);
+            }
+        }
+    }
+    int status = k.overflow ? -1 : 0;
+    if (!status) {
+        union_while(&rl, overlaps, 0);
+        union_while(&cl, overlaps, 0);
+        qsort(rl.b, (size_t)rl.n, sizeof(box_t), box_cmp);
+        qsort(cl.b, (size_t)cl.n, sizeof(box_t), box_cmp);
+        memcpy(rois, rl.b, sizeof(box_t) * (size_t)rl.n);
+        memcpy(cores, cl.b, sizeof(box_t) * (size_t)cl.n);
+        n_out[0] = rl.n;
+        n_out[1] = cl.n;
+    }
+    free(store);
+    free(scratch);
+    free(bin);
+    return status;
+}
