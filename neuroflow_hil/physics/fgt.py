@@ -19,16 +19,20 @@ Arrays are float32 internally (the model's own spread dwarfs float32 rounding) s
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
 from numpy.typing import NDArray
 
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.physics import fgt_native
 from neuroflow_hil.physics.calibration import Calibration
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 _INV_LN10 = np.float32(1.0 / np.log(10.0))
+_INF = math.inf
 #: Wear changes over thousands of cycles; refreshing it every few pulses is exact enough.
 _WEAR_REFRESH_PULSES = 32
 #: Up to this many cells the noise pools are also kept pre-scaled (a few MB at most): one
@@ -75,7 +79,10 @@ class _NoisePool:
 class FloatingGateArray:
     """The device physics of `rows x cols` transistors sharing one calibration and seed."""
 
-    def __init__(self, calibration: Calibration, rows: int = 4, cols: int = 4, seed: int = 0):
+    def __init__(self, calibration: Calibration, rows: int = 4, cols: int = 4, seed: int = 0,
+                 native: bool | None = None):
+        """`native`: step through the compiled kernel (None: where it loads and the array is
+        small; True: insist, ConfigError if it cannot; False: the numpy code)."""
         self.cal = calibration
         self.shape = (int(rows), int(cols))
         ss = np.random.SeedSequence(int(seed))
@@ -86,7 +93,21 @@ class FloatingGateArray:
         self._constants()
         self._prescale_noise()
         self._width_key: float | None = None  # last uniform pulse width and what follows from it
+        self._st: fgt_native.State | None = None
         self.reset_state()
+        if native is not False:
+            lib = fgt_native.kernel() if self._pre is not None else None
+            if lib is not None:
+                self._bind_native(lib)
+            elif native:
+                why = ("the array is too large for it" if self._pre is None
+                       else fgt_native.status())
+                raise ConfigError(f"the compiled floating-gate step is not available: {why}")
+
+    @property
+    def native(self) -> bool:
+        """True when pulses and reads run through the compiled kernel."""
+        return self._st is not None
 
     # ----- construction -------------------------------------------------------------------
     def _draw_devices(self, rng: np.random.Generator) -> None:
@@ -153,6 +174,15 @@ class FloatingGateArray:
     def reset_state(self, shift_v: float = 0.0) -> None:
         """Put every device at a given threshold shift with no wear (a fresh chip)."""
         self.clock_s = 0.0
+        st = self._st
+        if st is not None:  # the kernel holds these arrays' addresses: refill them in place
+            self._x_prog.fill(shift_v)
+            self._t_prog.fill(0.0)
+            self.moved_v.fill(0.0)
+            self._wear.fill(1.0)
+            np.multiply(self.window, self._wear, out=self._window_eff)
+            st.t_uniform, st.t_uniform_valid, st.pulses_since_wear = 0.0, 1, 0
+            return
         self._x_prog = np.full(self.shape, shift_v, dtype=np.float32)  # shift when last programmed
         self._t_prog = np.zeros(self.shape)  # clock time of the last programming (float64)
         self._t_uniform: float | None = 0.0  # set while every cell shares one programming time
@@ -317,3 +347,98 @@ class FloatingGateArray:
         else:
             self.advance(t.read_time_s)
         return self.current(vgs, vds, noisy=noisy, ceiling_a=ceiling_a)
+
+    # ----- the compiled step ----------------------------------------------------------------
+    def _bind_native(self, lib: ctypes.CDLL) -> None:
+        """Point the kernel at this array's state once; from then on pulses, reads, shifts and
+        wear refreshes run in C on these arrays in place (the per-step scalars, the retention
+        mode, the wear counter and the noise cursor, live in `self._st`)."""
+        def c32(a: np.ndarray) -> F32:
+            return np.ascontiguousarray(a, dtype=np.float32)
+
+        self.window, self._log_rate_ref = c32(self.window), c32(self._log_rate_ref)
+        self._vt0_minus, self._k_ss_alpha = c32(self._vt0_minus), c32(self._k_ss_alpha)
+        self._window_eff = c32(self._window_eff)
+        self._offsets = np.asarray(self._noise._offsets, dtype=np.int64)
+        self._amps_in = np.zeros(self.shape)
+        self._widths_in = np.zeros(self.shape)
+        self._vgs_in = np.zeros(self.shape)
+        self._cur_out = np.zeros(self.shape)
+        self._shift_out = np.zeros(self.shape, dtype=np.float32)
+        cal = self.cal
+        st = fgt_native.State(
+            t_uniform=0.0 if self._t_uniform is None else self._t_uniform,
+            inv_t0=self._inv_t0, width_key=math.nan, read_time=cal.transfer.read_time_s,
+            n=self._cells, noise_next=self._noise._next,
+            pulses_since_wear=self._pulses_since_wear,
+            t_uniform_valid=self._t_uniform is not None,
+            inv_sat=self._inv_sat, fn=self._fn, log_pos_scale=self._log_pos_scale,
+            inv_ss=self._inv_ss, alpha=self._alpha, rs=self._rs, floor_a_per_v=self._floor,
+            ret_loss=self._ret_loss, wear_per_decade=np.float32(cal.endurance.wear_per_decade),
+            q0=np.float32(cal.endurance.q0_v),
+        )
+        arrays = {
+            "window": self.window, "log_rate_ref": self._log_rate_ref,
+            "vt0_minus": self._vt0_minus, "k_ss_alpha": self._k_ss_alpha,
+            "x_prog": self._x_prog, "moved_v": self.moved_v, "wear": self._wear,
+            "window_eff": self._window_eff, "t_prog": self._t_prog,
+            "pre_rate": self._pre[0], "pre_target": self._pre[1], "pre_gain": self._pre[2],
+            "pre_offset": self._pre[3], "offsets": self._offsets, "amps": self._amps_in,
+            "widths": self._widths_in, "vgs": self._vgs_in, "cur": self._cur_out,
+            "shift": self._shift_out,
+        }
+        for name, arr in arrays.items():
+            assert arr.flags.c_contiguous and arr.flags.writeable, name
+            setattr(st, name, arr.ctypes.data)
+        self._st = st
+        self._sp = ctypes.addressof(st)
+        self._k_pulse, self._k_read = lib.fgt_pulse, lib.fgt_read
+        self._k_current, self._k_shift = lib.fgt_current, lib.fgt_shift
+        self._k_wear = lib.fgt_refresh_wear
+        # Instance attributes shadow the numpy methods: one Python frame per call, no branch.
+        self.pulse = self._pulse_native  # type: ignore[method-assign]
+        self.read = self._read_native  # type: ignore[method-assign]
+        self.current = self._current_native  # type: ignore[method-assign]
+        self._shift32 = self._shift32_native  # type: ignore[method-assign]
+        self._refresh_wear = self._refresh_wear_native  # type: ignore[method-assign]
+
+    def _pulse_native(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
+        self._amps_in[...] = amps
+        if isinstance(widths, float):
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths, noisy)
+        elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
+                and not any(widths.strides):  # a broadcast scalar, as `Chip` passes it
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths.item(0), noisy)
+        else:
+            self._widths_in[...] = widths
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, 0.0, noisy | fgt_native.CELLS)
+
+    def _read_native(self, vds: float, vgs: float = 0.0, noisy: bool = True,
+                     ceiling_a: float | None = None) -> F64:
+        ceiling = _INF if ceiling_a is None else ceiling_a
+        try:
+            self.clock_s = self._k_read(self._sp, self.clock_s, vds, vgs, ceiling, noisy)
+        except ctypes.ArgumentError:  # numpy scalars other than float64
+            self.clock_s = self._k_read(self._sp, self.clock_s, float(vds), float(vgs),
+                                        float(ceiling), bool(noisy))
+        return self._cur_out.copy()
+
+    def _current_native(self, vgs: float | F64, vds: float, noisy: bool = True,
+                        ceiling_a: float | None = None) -> F64:
+        ceiling = float(_INF if ceiling_a is None else ceiling_a)
+        flags = bool(noisy)
+        if isinstance(vgs, float | int):
+            v = float(vgs)
+        else:  # one gate bias per device
+            self._vgs_in[...] = vgs
+            v, flags = 0.0, flags | fgt_native.CELLS
+        self._k_current(self._sp, self.clock_s, float(vds), v, ceiling, flags)
+        return self._cur_out.copy()
+
+    def _shift32_native(self) -> F32:
+        """The shift now, in a buffer the next call overwrites (callers convert it)."""
+        self._k_shift(self._sp, self.clock_s)
+        return self._shift_out
+
+    def _refresh_wear_native(self) -> None:
+        self._k_wear(self._sp)

@@ -1,0 +1,226 @@
+/* The floating-gate array's pulse and read step for small arrays (physics/fgt.py).
+ *
+ * Each function does, cell by cell in float32, what FloatingGateArray's numpy code does array
+ * by array, in the same order of operations (no FMA: the loader passes -ffp-contract=off), so
+ * the two agree to float32 rounding of exp/log/tanh/pow (numpy's vectorised versions differ
+ * from libm in the last bit on some inputs). Noise comes from the same pre-scaled pools at the
+ * same offsets. All state lives in numpy arrays owned by the Python object, written in place;
+ * the few scalars that change per step live in the struct.
+ */
+#include <math.h>
+#include <stdint.h>
+
+#define FGT_NOISY 1     /* draw pulse / read noise */
+#define FGT_CELLS 2     /* per-cell widths (pulse) or gate biases (current) from the struct */
+#define FGT_OFFSETS 4096
+#define FGT_WEAR_REFRESH_PULSES 32
+#define FGT_LOGE2F 0.693147180559945309417232121458176568f
+
+typedef struct {
+    double t_uniform;      /* programming time shared by every cell, if t_uniform_valid */
+    double inv_t0;         /* 1 / retention t0 */
+    double width_key;      /* last uniform width (NaN: none yet) */
+    double read_time;      /* how long a read holds its gate bias */
+    int32_t n;             /* cells */
+    int32_t noise_next;    /* cursor into offsets */
+    int32_t pulses_since_wear;
+    int32_t t_uniform_valid;
+    float log_width;       /* log term of width_key */
+    float inv_sat, fn, log_pos_scale, inv_ss, alpha, rs, floor_a_per_v, ret_loss;
+    float wear_per_decade, q0;
+    float pad_;
+    /* per-cell constants */
+    const float *window, *log_rate_ref, *vt0_minus, *k_ss_alpha;
+    /* per-cell state */
+    float *x_prog, *moved_v, *wear, *window_eff;
+    double *t_prog;
+    /* noise: four pools (rate, target, read gain, read offset) and the window offsets */
+    const float *pre_rate, *pre_target, *pre_gain, *pre_offset;
+    const int64_t *offsets;
+    /* per-call inputs and outputs (persistent buffers) */
+    const double *amps, *widths, *vgs;
+    double *cur;
+    float *shift;
+} fgt_state;
+
+/* np.maximum: the first operand when it is >= or NaN */
+static inline float np_maxf(float a, float b) { return (a >= b || isnan(a)) ? a : b; }
+
+static int64_t next_offset(fgt_state *s) {
+    int64_t off = s->offsets[s->noise_next];
+    s->noise_next = (s->noise_next + 1) & (FGT_OFFSETS - 1);
+    return off;
+}
+
+/* Retention: the factor every cell shares while they were programmed at one time. */
+static float uniform_keep(const fgt_state *s, double clock) {
+    double age = (clock - s->t_uniform) * s->inv_t0;
+    double keep = 1.0 - (double)s->ret_loss * log1p(age);
+    if (keep < 0.0) keep = 0.0;
+    return (float)keep;
+}
+
+static inline float shift_at(const fgt_state *s, int i, double clock, int uniform, float keep_u) {
+    if (s->ret_loss == 0.0f) return s->x_prog[i];
+    if (uniform) return s->x_prog[i] * keep_u;
+    float age = (float)((clock - s->t_prog[i]) * s->inv_t0);
+    float keep = log1pf(age);
+    keep *= -s->ret_loss;
+    keep += 1.0f;
+    keep = np_maxf(keep, 0.0f);
+    return keep * s->x_prog[i];
+}
+
+void fgt_refresh_wear(fgt_state *s) {
+    for (int i = 0; i < s->n; i++) {
+        float m = s->moved_v[i] / s->q0;
+        m = 1.0f + m;
+        m = log10f(m);
+        m = s->wear_per_decade * m;
+        m = 1.0f - m;
+        m = np_maxf(m, 0.0f);
+        s->wear[i] = m;
+        s->window_eff[i] = s->window[i] * m;
+    }
+    s->pulses_since_wear = 0;
+}
+
+void fgt_shift(fgt_state *s, double clock) {
+    int uniform = s->t_uniform_valid;
+    float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
+    for (int i = 0; i < s->n; i++) s->shift[i] = shift_at(s, i, clock, uniform, keep_u);
+}
+
+/* One pulse per cell from s->amps (0 V = none) of `width` (or s->widths with FGT_CELLS),
+ * all amplitudes first rounded to float32; returns the clock after the pulse. */
+static double pulse(fgt_state *s, double clock, double width, int flags) {
+    const int n = s->n;
+    const double *amps = s->amps;
+    const int cells = flags & FGT_CELLS;
+    int any = 0, all = 1;
+    for (int i = 0; i < n; i++) {
+        if ((float)amps[i] != 0.0f) any = 1;
+        else all = 0;
+    }
+    float wmax;
+    if (cells) {
+        wmax = (float)s->widths[0];
+        for (int i = 1; i < n; i++) {  /* np.max: NaN wins */
+            float w = (float)s->widths[i];
+            if (w > wmax || isnan(w)) wmax = w;
+            if (isnan(wmax)) break;
+        }
+    } else {
+        wmax = (float)width;
+        if (!(width == s->width_key)) {
+            s->width_key = width;
+            s->log_width = logf(np_maxf(wmax, 1e-12f));
+        }
+    }
+    if (!any) return clock + (double)wmax;
+    if (s->pulses_since_wear >= FGT_WEAR_REFRESH_PULSES) fgt_refresh_wear(s);
+    s->pulses_since_wear++;
+
+    const int uniform = s->t_uniform_valid;
+    const float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
+    const int noisy = flags & FGT_NOISY;
+    const int64_t off = noisy ? next_offset(s) : 0;
+    const float *nrate = s->pre_rate + off, *ntarget = s->pre_target + off + n;
+    for (int i = 0; i < n; i++) {
+        const float a = (float)amps[i];
+        if (a == 0.0f) {  /* no pulse: state and retention clock stay */
+            if (uniform) s->t_prog[i] = s->t_uniform;
+            continue;
+        }
+        const float x = shift_at(s, i, clock, uniform, keep_u);
+        const float drive = copysignf(1.0f, a);
+        const float mag = np_maxf(fabsf(a), 1e-3f);
+        float reach = tanhf(mag * s->inv_sat);
+        reach *= s->window_eff[i];
+        float lograte = logf(mag);
+        lograte *= 2.0f;
+        lograte -= s->fn / mag;
+        lograte += s->log_rate_ref[i];
+        if (s->log_pos_scale != 0.0f && a > 0.0f) lograte += s->log_pos_scale;
+        lograte += cells ? logf(np_maxf((float)s->widths[i], 1e-12f)) : s->log_width;
+        if (noisy) {
+            lograte += nrate[i];
+            reach += ntarget[i];
+        }
+        float decay = expf(lograte);
+        decay = -decay;
+        decay = expf(decay);
+        const float y = x * drive;
+        float y_new = y - reach;
+        y_new *= decay;
+        y_new += reach;
+        y_new = np_maxf(y_new, y);
+        const float x_new = y_new * drive;
+        if (all) {
+            s->moved_v[i] += fabsf(y_new - y);
+        } else {  /* pulsed cells restart their retention clock */
+            s->moved_v[i] += fabsf(x_new - x);
+            s->t_prog[i] = clock;
+        }
+        s->x_prog[i] = x_new;
+    }
+    s->t_uniform_valid = all;
+    if (all) s->t_uniform = clock;
+    return clock + (double)wmax;
+}
+
+double fgt_pulse(fgt_state *s, double clock, double width, int flags) {
+    return pulse(s, clock, width, flags);
+}
+
+/* Drain currents into s->cur at gate bias vgs (or s->vgs with FGT_CELLS), at most ceiling. */
+void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags) {
+    const int n = s->n;
+    const int uniform = s->t_uniform_valid;
+    const float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
+    const float vgs32 = (float)vgs, vds32 = (float)vds;
+    const int per_cell = flags & FGT_CELLS, add_vgs = vgs != 0.0;
+    const int series = vds > 0.0 && s->rs > 0.0f;
+    const float rs_per_vds = series ? s->rs / vds32 : 0.0f;
+    const float leak = s->floor_a_per_v * vds32;
+    const int noisy = flags & FGT_NOISY;
+    const int64_t off = noisy ? next_offset(s) : 0;
+    const float *gain = s->pre_gain + off, *offset = s->pre_offset + off + n;
+    for (int i = 0; i < n; i++) {
+        float over = s->vt0_minus[i] - shift_at(s, i, clock, uniform, keep_u);
+        if (per_cell) over += (float)s->vgs[i];
+        else if (add_vgs) over += vgs32;
+        over *= s->inv_ss;
+        /* numpy's logaddexp(0, over) */
+        float sp;
+        if (over == 0.0f) sp = FGT_LOGE2F;
+        else if (-over > 0.0f) sp = log1pf(expf(over));
+        else if (-over <= 0.0f) sp = over + log1pf(expf(-over));
+        else sp = -over;  /* NaN */
+        sp = powf(sp, s->alpha);
+        sp *= s->k_ss_alpha[i];
+        float c = sp * vds32;
+        if (series) c /= c * rs_per_vds + 1.0f;
+        c += leak;
+        if (noisy) {
+            c *= gain[i];
+            c += offset[i];
+        }
+        const double d = (double)c;
+        s->cur[i] = (d <= ceiling || isnan(d)) ? d : ceiling;  /* np.minimum */
+    }
+}
+
+/* A read: hold vgs for the read time (a disturbing pulse, without noise, if vgs != 0), then
+ * the currents into s->cur; returns the clock after the read. s->amps is scratch here. */
+double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags) {
+    if (vgs != 0.0) {
+        double *amps = (double *)s->amps;
+        for (int i = 0; i < s->n; i++) amps[i] = vgs;
+        clock = pulse(s, clock, s->read_time, 0);
+    } else {
+        clock += s->read_time;
+    }
+    fgt_current(s, clock, vds, vgs, ceiling, flags & FGT_NOISY);
+    return clock;
+}
