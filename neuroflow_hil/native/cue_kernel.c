@@ -11,6 +11,9 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 typedef struct {
     int x0, y0, x1, y1; /* exclusive ends */
@@ -23,6 +26,35 @@ typedef struct {
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
+}
+
+/* Sampled rows fetched ahead of the one being worked on. */
+#ifndef AHEAD
+#define AHEAD 8
+#endif
+
+/* d[0..n) = |a - b|; returns their sum. */
+static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int n) {
+    uint64_t acc = 0;
+    int x = 0;
+#ifdef __SSE2__
+    __m128i total = _mm_setzero_si128();
+    for (; x + 16 <= n; x += 16) {
+        __m128i va = _mm_loadu_si128((const __m128i *)(a + x));
+        __m128i vb = _mm_loadu_si128((const __m128i *)(b + x));
+        _mm_storeu_si128((__m128i *)(d + x), _mm_or_si128(_mm_subs_epu8(va, vb),
+                                                           _mm_subs_epu8(vb, va)));
+        total = _mm_add_epi64(total, _mm_sad_epu8(va, vb)); /* sums of |a - b| */
+    }
+    acc = (uint64_t)_mm_cvtsi128_si64(total) +
+          (uint64_t)_mm_cvtsi128_si64(_mm_unpackhi_epi64(total, total));
+#endif
+    for (; x < n; x++) {
+        uint8_t v = (uint8_t)(b[x] > a[x] ? b[x] - a[x] : a[x] - b[x]);
+        d[x] = v;
+        acc += v;
+    }
+    return acc;
 }
 
 /* |cur - prev| of every `step`-th row (rows_s rows of w pixels) into `diff` (contiguous),
@@ -40,19 +72,24 @@ void nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_
         const uint8_t *a = prev + (ptrdiff_t)s * step * prev_stride;
         const uint8_t *b = cur + (ptrdiff_t)s * step * cur_stride;
         uint8_t *d = diff + (ptrdiff_t)s * w;
-        for (int x = 0; x < w; x++) {
-            int v = (int)b[x] - (int)a[x];
-            d[x] = (uint8_t)(v < 0 ? -v : v);
+        if (AHEAD && s + AHEAD < rows_s) {
+            /* The sampled rows are far apart: ask for the rows a few ahead now, so their
+             * fetch overlaps this row's work (the hardware prefetcher sees no stream). */
+            const uint8_t *na = a + (ptrdiff_t)AHEAD * step * prev_stride;
+            const uint8_t *nb = b + (ptrdiff_t)AHEAD * step * cur_stride;
+            for (int x = 0; x < w; x += 64) {
+                __builtin_prefetch(na + x);
+                __builtin_prefetch(nb + x);
+            }
         }
         int r = s / m;
-        if (r >= R) continue; /* remainder rows: in the change image, not in a cell */
-        int64_t *row = sums + r * C;
-        for (int c = 0; c < C; c++) {
-            uint32_t acc = 0;
-            const uint8_t *p = d + c * n;
-            for (int x = 0; x < n; x++) acc += p[x];
-            row[c] += acc;
+        if (r >= R) { /* remainder rows: in the change image, not in a cell */
+            absdiff_sum(a, b, d, w);
+            continue;
         }
+        int64_t *row = sums + r * C;
+        for (int c = 0; c < C; c++) row[c] += absdiff_sum(a + c * n, b + c * n, d + c * n, n);
+        if (C * n < w) absdiff_sum(a + C * n, b + C * n, d + C * n, w - C * n);
     }
     const double inv = 1.0 / (double)(m * n);
     double *cells = out, *pulses = out + K;
