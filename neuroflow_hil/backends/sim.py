@@ -34,6 +34,7 @@ class SimChip(Chip):
         rows: int | None = None,
         cols: int | None = None,
         calibration_path: str | None = None,
+        native: bool | None = None,
     ) -> None:
         board = board or load_board("sim")
         rows = board.rows if rows is None else rows
@@ -46,7 +47,7 @@ class SimChip(Chip):
         self.calibration = calibration or load_calibration(calibration_path)
         self.calibration_path = calibration_path
         self.seed = seed
-        self.model = FloatingGateArray(self.calibration, rows, cols, seed)
+        self.model = FloatingGateArray(self.calibration, rows, cols, seed, native=native)
         self._compliance = board.limits.compliance_a
 
     @classmethod
@@ -92,9 +93,12 @@ class SimChip(Chip):
     def _pulse_and_read(
         self, amps: NDArray[np.float64], widths: NDArray[np.float64], vds_v: float, vgs_v: float
     ) -> NDArray[np.float64]:
-        # The frame step of the vision loop: straight to the model, no hook in between.
-        self.model.pulse(amps, widths)
-        return self.model.read(vds_v, vgs_v, ceiling_a=self._compliance)
+        # The frame step of the vision loop: straight to the model, one call. A scalar width
+        # reaches here as the checks' broadcast view of `_last_width`: hand the model the float.
+        if widths is self._last_widths:
+            return self.model.pulse_and_read(amps, self._last_width, vds_v, vgs_v,
+                                             ceiling_a=self._compliance)
+        return self.model.pulse_and_read(amps, widths, vds_v, vgs_v, ceiling_a=self._compliance)
 
     def _sweep_transfer(
         self, cell: tuple[int, int], vgs: NDArray[np.float64], vds_v: float, dwell_s: float

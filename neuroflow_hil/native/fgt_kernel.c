@@ -39,7 +39,6 @@ typedef struct {
     const int64_t *offsets;
     /* per-call inputs and outputs (persistent buffers) */
     const double *amps, *widths, *vgs;
-    double *cur;
     float *shift;
 } fgt_state;
 
@@ -173,8 +172,9 @@ double fgt_pulse(fgt_state *s, double clock, double width, int flags) {
     return pulse(s, clock, width, flags);
 }
 
-/* Drain currents into s->cur at gate bias vgs (or s->vgs with FGT_CELLS), at most ceiling. */
-void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags) {
+/* Drain currents into out at gate bias vgs (or s->vgs with FGT_CELLS), at most ceiling. */
+void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags,
+                 double *out) {
     const int n = s->n;
     const int uniform = s->t_uniform_valid;
     const float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
@@ -207,13 +207,14 @@ void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceil
             c += offset[i];
         }
         const double d = (double)c;
-        s->cur[i] = (d <= ceiling || isnan(d)) ? d : ceiling;  /* np.minimum */
+        out[i] = (d <= ceiling || isnan(d)) ? d : ceiling;  /* np.minimum */
     }
 }
 
 /* A read: hold vgs for the read time (a disturbing pulse, without noise, if vgs != 0), then
- * the currents into s->cur; returns the clock after the read. s->amps is scratch here. */
-double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags) {
+ * the currents into out; returns the clock after the read. s->amps is scratch here. */
+double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags,
+                double *out) {
     if (vgs != 0.0) {
         double *amps = (double *)s->amps;
         for (int i = 0; i < s->n; i++) amps[i] = vgs;
@@ -221,6 +222,13 @@ double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceili
     } else {
         clock += s->read_time;
     }
-    fgt_current(s, clock, vds, vgs, ceiling, flags & FGT_NOISY);
+    fgt_current(s, clock, vds, vgs, ceiling, flags & FGT_NOISY, out);
     return clock;
+}
+
+/* One frame step: the pulses (as fgt_pulse), then a read (as fgt_read) into out. */
+double fgt_step(fgt_state *s, double clock, double width, double vds, double vgs,
+                double ceiling, int flags, double *out) {
+    clock = pulse(s, clock, width, flags);
+    return fgt_read(s, clock, vds, vgs, ceiling, flags & FGT_NOISY, out);
 }

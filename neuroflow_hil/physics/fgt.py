@@ -160,11 +160,15 @@ class FloatingGateArray:
 
     def _uniform_width(self, widths: F64 | float) -> tuple[float, F32] | None:
         """(largest width, log width term) for a width matrix holding one value everywhere
-        (a broadcast scalar, as `Chip` passes it), cached per value; None otherwise."""
-        if not isinstance(widths, np.ndarray) or widths.shape != self.shape \
+        (a float, or a broadcast scalar as `Chip` passes it), cached per value; None
+        otherwise."""
+        if isinstance(widths, float):
+            value = widths
+        elif not isinstance(widths, np.ndarray) or widths.shape != self.shape \
                 or any(widths.strides):
             return None
-        value = widths.item(0)
+        else:
+            value = widths.item(0)
         if value != self._width_key:
             w = np.full(self.shape, value, np.float32)
             self._width_terms = (float(w.max()), np.log(np.maximum(w, np.float32(1e-12))))
@@ -348,6 +352,12 @@ class FloatingGateArray:
             self.advance(t.read_time_s)
         return self.current(vgs, vds, noisy=noisy, ceiling_a=ceiling_a)
 
+    def pulse_and_read(self, amps: F64, widths: F64 | float, vds: float, vgs: float = 0.0,
+                       noisy: bool = True, ceiling_a: float | None = None) -> F64:
+        """`pulse` then `read`: one frame step (one kernel call on the compiled path)."""
+        self.pulse(amps, widths, noisy=noisy)
+        return self.read(vds, vgs, noisy=noisy, ceiling_a=ceiling_a)
+
     # ----- the compiled step ----------------------------------------------------------------
     def _bind_native(self, lib: ctypes.CDLL) -> None:
         """Point the kernel at this array's state once; from then on pulses, reads, shifts and
@@ -363,8 +373,9 @@ class FloatingGateArray:
         self._amps_in = np.zeros(self.shape)
         self._widths_in = np.zeros(self.shape)
         self._vgs_in = np.zeros(self.shape)
-        self._cur_out = np.zeros(self.shape)
         self._shift_out = np.zeros(self.shape, dtype=np.float32)
+        self._out_views: list[F64] = []
+        self._out_next = 0
         cal = self.cal
         st = fgt_native.State(
             t_uniform=0.0 if self._t_uniform is None else self._t_uniform,
@@ -384,20 +395,20 @@ class FloatingGateArray:
             "window_eff": self._window_eff, "t_prog": self._t_prog,
             "pre_rate": self._pre[0], "pre_target": self._pre[1], "pre_gain": self._pre[2],
             "pre_offset": self._pre[3], "offsets": self._offsets, "amps": self._amps_in,
-            "widths": self._widths_in, "vgs": self._vgs_in, "cur": self._cur_out,
-            "shift": self._shift_out,
+            "widths": self._widths_in, "vgs": self._vgs_in, "shift": self._shift_out,
         }
         for name, arr in arrays.items():
             assert arr.flags.c_contiguous and arr.flags.writeable, name
             setattr(st, name, arr.ctypes.data)
         self._st = st
         self._sp = ctypes.addressof(st)
-        self._k_pulse, self._k_read = lib.fgt_pulse, lib.fgt_read
+        self._k_pulse, self._k_read, self._k_step = lib.fgt_pulse, lib.fgt_read, lib.fgt_step
         self._k_current, self._k_shift = lib.fgt_current, lib.fgt_shift
         self._k_wear = lib.fgt_refresh_wear
         # Instance attributes shadow the numpy methods: one Python frame per call, no branch.
         self.pulse = self._pulse_native  # type: ignore[method-assign]
         self.read = self._read_native  # type: ignore[method-assign]
+        self.pulse_and_read = self._pulse_and_read_native  # type: ignore[method-assign]
         self.current = self._current_native  # type: ignore[method-assign]
         self._shift32 = self._shift32_native  # type: ignore[method-assign]
         self._refresh_wear = self._refresh_wear_native  # type: ignore[method-assign]
@@ -413,15 +424,52 @@ class FloatingGateArray:
             self._widths_in[...] = widths
             self.clock_s = self._k_pulse(self._sp, self.clock_s, 0.0, noisy | fgt_native.CELLS)
 
-    def _read_native(self, vds: float, vgs: float = 0.0, noisy: bool = True,
-                     ceiling_a: float | None = None) -> F64:
+    def _output(self) -> tuple[F64, int]:
+        """A fresh result array and its address. Results are handed out from blocks of
+        several, each slot once, so that a call allocates nothing and costs no numpy call;
+        a kept result is never written again."""
+        k = self._out_next
+        if k == len(self._out_views):
+            block = np.empty((max(1, min(64, 16384 // self._cells)), *self.shape))
+            self._out_views = list(block)
+            self._out_base, self._out_bytes = block.ctypes.data, block[0].nbytes
+            k = 0
+        self._out_next = k + 1
+        return self._out_views[k], self._out_base + k * self._out_bytes
+
+    def _pulse_and_read_native(self, amps: F64, widths: F64 | float, vds: float,
+                               vgs: float = 0.0, noisy: bool = True,
+                               ceiling_a: float | None = None) -> F64:
+        self._amps_in[...] = amps
+        flags = noisy
+        if isinstance(widths, float):
+            width = widths
+        elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
+                and not any(widths.strides):
+            width = widths.item(0)
+        else:
+            self._widths_in[...] = widths
+            width, flags = 0.0, noisy | fgt_native.CELLS
+        out, addr = self._output()
         ceiling = _INF if ceiling_a is None else ceiling_a
         try:
-            self.clock_s = self._k_read(self._sp, self.clock_s, vds, vgs, ceiling, noisy)
+            self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,
+                                        addr)
+        except ctypes.ArgumentError:  # numpy scalars other than float64
+            self.clock_s = self._k_step(self._sp, self.clock_s, width, float(vds), float(vgs),
+                                        float(ceiling), int(flags), addr)
+        return out
+
+    def _read_native(self, vds: float, vgs: float = 0.0, noisy: bool = True,
+                     ceiling_a: float | None = None) -> F64:
+        out, addr = self._output()
+        ceiling = _INF if ceiling_a is None else ceiling_a
+        try:
+            self.clock_s = self._k_read(self._sp, self.clock_s, vds, vgs, ceiling, noisy, addr)
         except ctypes.ArgumentError:  # numpy scalars other than float64
             self.clock_s = self._k_read(self._sp, self.clock_s, float(vds), float(vgs),
-                                        float(ceiling), bool(noisy))
-        return self._cur_out.copy()
+                                        float(ceiling), bool(noisy), addr)
+        return out
 
     def _current_native(self, vgs: float | F64, vds: float, noisy: bool = True,
                         ceiling_a: float | None = None) -> F64:
@@ -432,8 +480,9 @@ class FloatingGateArray:
         else:  # one gate bias per device
             self._vgs_in[...] = vgs
             v, flags = 0.0, flags | fgt_native.CELLS
-        self._k_current(self._sp, self.clock_s, float(vds), v, ceiling, flags)
-        return self._cur_out.copy()
+        out, addr = self._output()
+        self._k_current(self._sp, self.clock_s, float(vds), v, ceiling, flags, addr)
+        return out
 
     def _shift32_native(self) -> F32:
         """The shift now, in a buffer the next call overwrites (callers convert it)."""

@@ -31,7 +31,7 @@ class State(ctypes.Structure):
         ("x_prog", _P), ("moved_v", _P), ("wear", _P), ("window_eff", _P), ("t_prog", _P),
         ("pre_rate", _P), ("pre_target", _P), ("pre_gain", _P), ("pre_offset", _P),
         ("offsets", _P),
-        ("amps", _P), ("widths", _P), ("vgs", _P), ("cur", _P), ("shift", _P),
+        ("amps", _P), ("widths", _P), ("vgs", _P), ("shift", _P),
     ]
 
 
@@ -49,9 +49,11 @@ def kernel() -> ctypes.CDLL | None:
             lib.fgt_pulse.restype = _D
             lib.fgt_pulse.argtypes = [_P, _D, _D, ctypes.c_int]
             lib.fgt_read.restype = _D
-            lib.fgt_read.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int]
+            lib.fgt_read.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int, _P]
             lib.fgt_current.restype = None
-            lib.fgt_current.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int]
+            lib.fgt_current.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int, _P]
+            lib.fgt_step.restype = _D
+            lib.fgt_step.argtypes = [_P, _D, _D, _D, _D, _D, ctypes.c_int, _P]
             lib.fgt_shift.restype = None
             lib.fgt_shift.argtypes = [_P, _D]
             lib.fgt_refresh_wear.restype = None
