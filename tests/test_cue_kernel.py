@@ -198,7 +198,7 @@ def test_native_equals_python_on_random_inputs(seed, grid, shape, boxes, noise, 
 def test_python_fallback_when_turned_off():
     code = ("from neuroflow_hil.vision.encoder import Encoder\n"
             "from neuroflow_hil import native\n"
-            "print(Encoder((100, 100), (4, 4)).native, native.status('cue_kernel'))\n")
+            "print(Encoder((100, 100), (4, 4)).native, native.status('cue_module'))\n")
     env = dict(os.environ, NEUROFLOW_HIL_NATIVE="0")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=120, check=True)

@@ -8,6 +8,11 @@ overrides), named by a hash of its source, the compiler and the flags, so an edi
 compiler builds afresh and a stale library is never loaded. Calls go through ctypes, which
 releases the GIL for the length of the call.
 
+A kernel called once per frame is better built as a Python extension (`extension()`, the
+same C plus a thin wrapper taking numpy arrays through the buffer protocol, needs Python's C
+headers): right after other work, the first ctypes call of a frame (argument conversion,
+`ndarray.ctypes`) costs ~0.1 ms before the kernel itself starts.
+
 Without a compiler, or with `NEUROFLOW_HIL_NATIVE=0`, `library()` returns None and the callers
 use their Python code: the same results (the cue stage bit for bit; the physics within float32
 rounding of its transcendental functions, see physics/fgt.py). `status()` says which is in use.
@@ -17,17 +22,21 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.util
 import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 from pathlib import Path
+from types import ModuleType
 
 _HERE = Path(__file__).resolve().parent
 # No FMA contraction: the kernels must round like the Python code they replace.
 CFLAGS = ("-O3", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-strict-aliasing")
 _loaded: dict[str, ctypes.CDLL | None] = {}
+_modules: dict[str, ModuleType | None] = {}
 _why_not: dict[str, str] = {}
 
 
@@ -59,18 +68,24 @@ def _compiler_id(cc: str) -> str:
         return cc
 
 
-def build(name: str) -> Path:
+def build(name: str, python_extension: bool = False) -> Path:
     """Compile `<name>.c` (if its library is not cached yet) and return the library's path;
     raises OSError with the compiler's message when that fails."""
     source = _HERE / f"{name}.c"
     cc = _compiler()
     if cc is None:
         raise OSError("no C compiler found (set CC)")
+    flags = list(CFLAGS)
+    if python_extension:
+        include = sysconfig.get_paths()["include"]
+        if not (Path(include) / "Python.h").exists():
+            raise OSError(f"Python's C headers are missing (no Python.h in {include})")
+        flags += ["-I", include]
     key = hashlib.sha256()
-    key.update(source.read_bytes())
-    for header in sorted(_HERE.glob("*.h")):
-        key.update(header.read_bytes())
-    key.update(" ".join((_compiler_id(cc), *CFLAGS, sys.platform)).encode())
+    # every C file here: a source may include another
+    for part in sorted((*_HERE.glob("*.c"), *_HERE.glob("*.h"))):
+        key.update(part.name.encode() + part.read_bytes())
+    key.update(" ".join((_compiler_id(cc), *flags, sys.platform, sys.version)).encode())
     out = cache_dir() / f"lib{name}-{key.hexdigest()[:16]}.so"
     if out.exists():
         return out
@@ -79,7 +94,7 @@ def build(name: str) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".lib{name}-", suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        res = subprocess.run([cc, *CFLAGS, "-I", str(_HERE), "-o", tmp, str(source), "-lm"],
+        res = subprocess.run([cc, *flags, "-I", str(_HERE), "-o", tmp, str(source), "-lm"],
                              capture_output=True, text=True, timeout=120)
         if res.returncode != 0:
             raise OSError(f"compiling {source.name} failed: {res.stderr.strip()[-2000:]}")
@@ -103,8 +118,32 @@ def library(name: str) -> ctypes.CDLL | None:
     return _loaded[name]
 
 
+def extension(name: str) -> ModuleType | None:
+    """`<name>.c` built and imported as the extension module `neuroflow_hil.native.<name>`
+    (its init function `PyInit_<name>`), or None if it cannot be had here."""
+    if not enabled():
+        return None
+    key = f"ext:{name}"
+    if key not in _modules:
+        try:
+            path = build(name, python_extension=True)
+            full = f"{__name__}.{name}"
+            spec = importlib.util.spec_from_file_location(full, path)
+            if spec is None or spec.loader is None:
+                raise OSError(f"cannot load {path}")
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            _modules[key] = module
+        except (OSError, ImportError) as exc:
+            _modules[key] = None
+            _why_not[name] = str(exc)
+    return _modules[key]
+
+
 def status(name: str) -> str:
-    """"native" or "python (<why>)" for kernel `name`."""
-    if library(name) is not None:
+    """"native" or "python (<why>)" for kernel `name` (a library or an extension)."""
+    if _loaded.get(name) is not None or _modules.get(f"ext:{name}") is not None:
+        return "native"
+    if name not in _why_not and library(name) is not None:
         return "native"
     return f"python ({_why_not.get(name, 'NEUROFLOW_HIL_NATIVE=0')})"

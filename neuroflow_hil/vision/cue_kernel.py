@@ -1,15 +1,17 @@
-"""ctypes bindings of the compiled cue stage (`neuroflow_hil/native/cue_kernel.c`).
+"""Bindings of the compiled cue stage (`neuroflow_hil/native/cue_kernel.c`, as the
+extension module `cue_module.c`).
 
-`Encoder` and `CueDetector` call these when the kernel is available (`native.library`) and
-their settings are ones it covers; their results equal the Python code's bit for bit. Each
-binding packs what does not change per frame once, so a frame costs one foreign call plus the
-conversion of its few results.
+`Encoder` and `CueDetector` call these when the kernel is available (`native.extension`) and
+their settings are ones it covers; their results equal the Python code's bit for bit. What
+does not change per frame is packed once into a context, so a frame costs one call each with
+the arrays as they are plus the conversion of its few results.
 """
 
 from __future__ import annotations
 
-import ctypes
+import struct
 from collections.abc import Callable
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,37 +25,28 @@ if TYPE_CHECKING:
 
 #: Larger arrays keep the Python code (the kernel sizes its per-cell scratch on the stack).
 MAX_CELLS = 4096
-#: ROIs a frame may produce in the kernel; more (never seen) falls back to Python.
-MAX_BOXES = 1024
+NAME = "cue_module"
 
-_P = ctypes.c_void_p
-_I = ctypes.c_int
-_lib: ctypes.CDLL | None = None
-_bound = False
+_module: ModuleType | None = None
+_tried = False
 
 
-def _kernel() -> ctypes.CDLL | None:
-    global _lib, _bound
-    if not _bound:
-        _bound = True
-        lib = native.library("cue_kernel")
-        if lib is not None:
-            lib.nf_encode_mean_abs.restype = None
-            lib.nf_encode_mean_abs.argtypes = [_P, ctypes.c_ssize_t, _P, ctypes.c_ssize_t, _I, _I,
-                                               _I, _P, _I, _I, _I, _I, _I, _P, _P]
-            lib.nf_cues.restype = _I
-            lib.nf_cues.argtypes = [_P, _P, _P, _P, _P, _P, _P, _I, _I, ctypes.c_double, _P, _P,
-                                    _P, _P, _I, _P]
-        _lib = lib
-    return _lib
+def _kernel() -> ModuleType | None:
+    global _module, _tried
+    if not _tried:
+        _tried = True
+        _module = native.extension(NAME)
+    return _module
 
 
 def available() -> bool:
     return _kernel() is not None
 
 
-def _addr(a: np.ndarray) -> int:
-    return a.ctypes.data
+def status() -> str:
+    """"native" or "python (<why not>)"."""
+    _kernel()
+    return native.status(NAME)
 
 
 class EncodeKernel:
@@ -61,26 +54,23 @@ class EncodeKernel:
 
     def __init__(self, sampled: BlockGrid, step: int, params: EncoderParams, vmax: float,
                  cm_rank: int | None) -> None:
-        lib = _kernel()
-        assert lib is not None
-        self._fn = lib.nf_encode_mean_abs
+        mod = _kernel()
+        assert mod is not None
+        self._fn = mod.encode
         R, C = sampled.grid_shape
         self.cells = R * C
-        self.rows, self.width = sampled.frame_shape
-        self._geometry = (self.rows, self.width, step, R, C, sampled.m, sampled.n,
-                          -1 if cm_rank is None else cm_rank)
-        self._eq = np.array([params.a, params.vth, params.plus1, params.bia1, params.plus2,
-                             params.bia2, vmax], np.float64)
-        self._eq_addr = _addr(self._eq)
+        rows, width = sampled.frame_shape
+        self._ctx = struct.pack("=8i7d", rows, width, step, R, C, sampled.m, sampled.n,
+                                -1 if cm_rank is None else cm_rank, params.a, params.vth,
+                                params.plus1, params.bia1, params.plus2, params.bia2, vmax)
+        assert len(self._ctx) == mod.layout()["encode_ctx"]
 
     def __call__(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
                  diff: NDArray[np.uint8]) -> NDArray[np.float64]:
         """-> [cells (K), pulses (K), common mode] as one float64 array (a fresh one per
         frame: results that are kept stay intact). `diff` receives the change image."""
         out = np.empty(2 * self.cells + 1)
-        rows, w, step, R, C, m, n, rank = self._geometry
-        self._fn(_addr(prev), prev.strides[0], _addr(cur), cur.strides[0], rows, w, step,
-                 _addr(diff), R, C, m, n, rank, self._eq_addr, _addr(out))
+        self._fn(self._ctx, prev, cur, diff, out)
         return out
 
     @staticmethod
@@ -94,26 +84,23 @@ class CueKernel:
     """Threshold of the read currents and `CueDetector.detect_with_cores` in one call."""
 
     def __init__(self, grid: BlockGrid, params: CueParams, make_roi: Callable[..., Roi]) -> None:
-        lib = _kernel()
-        assert lib is not None
-        self._fn = lib.nf_cues
+        mod = _kernel()
+        assert mod is not None
+        self._fn = mod.cues
         R, C = grid.grid_shape
         H, W = grid.frame_shape
         self.shape = (R, C)
-        self._grid = np.array([R, C, H, W, grid.m, grid.n], np.int32)
-        self._y = np.array(grid.y_edges, np.int32)
-        self._x = np.array(grid.x_edges, np.int32)
         p = params
-        self._ip = np.array([p.connectivity, p.pad_px, p.min_side_px, p.min_long_side_px,
-                             p.task_pad_px, int(p.tighten), p.min_count, p.grow_margin_px,
-                             p.split_gap_px, p.min_band_px], np.int32)
-        self._dp = np.array([p.min_level, p.noise_factor, p.min_share, p.band_share], np.float64)
-        self._rois = np.empty((MAX_BOXES, 4), np.int32)
-        self._cores = np.empty((MAX_BOXES, 4), np.int32)
-        self._counts = np.zeros(2, np.int32)
-        self._fixed = tuple(_addr(a) for a in (self._grid, self._y, self._x))
-        self._params = (_addr(self._ip), _addr(self._dp), _addr(self._rois), _addr(self._cores),
-                        MAX_BOXES, _addr(self._counts))
+        ints = (R, C, H, W, grid.m, grid.n, p.connectivity, p.pad_px, p.min_side_px,
+                p.min_long_side_px, p.task_pad_px, int(p.tighten), p.min_count,
+                p.grow_margin_px, p.split_gap_px, p.min_band_px, 0)
+        layout = mod.layout()
+        head = struct.pack(f"={len(ints)}i", *ints)
+        head += bytes(layout["cue_dp"] - len(head))
+        head += struct.pack("=4d", p.min_level, p.noise_factor, p.min_share, p.band_share)
+        assert len(head) == layout["cue_ctx"]
+        edges = [*grid.y_edges, *grid.x_edges]
+        self._ctx = head + struct.pack(f"={len(edges)}i", *edges)
         self._roi = make_roi
 
     def __call__(self, currents: NDArray[np.float64], threshold: NDArray[np.float64],
@@ -122,21 +109,11 @@ class CueKernel:
         """(active cells, ROIs, cue boxes), or None where the kernel gives up (more boxes
         than it has room for): the caller then runs the Python code."""
         active = np.empty(self.shape, np.bool_)
-        grid, y, x = self._fixed
-        ip, dp, rois, cores, cap, counts = self._params
-        if change is None:
-            status = self._fn(_addr(currents), _addr(threshold), _addr(active), grid, y, x,
-                              None, 0, 1, common_mode, ip, dp, rois, cores, cap, counts)
-        else:
-            status = self._fn(_addr(currents), _addr(threshold), _addr(active), grid, y, x,
-                              _addr(change), change.shape[0], step, common_mode, ip, dp, rois,
-                              cores, cap, counts)
-        if status != 0:
+        out = self._fn(self._ctx, currents, threshold, active, change, step, common_mode)
+        if out is None:
             return None
-        n_rois, n_cores = self._counts.tolist()
         make = self._roi
-        return (active, [make(*b) for b in self._rois[:n_rois].tolist()],
-                [make(*b) for b in self._cores[:n_cores].tolist()])
+        return active, [make(*b) for b in out[0]], [make(*b) for b in out[1]]
 
     @staticmethod
     def covers(params: CueParams, cells: int) -> bool:

@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
-from neuroflow_hil.native import status as native_status
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import CueKernel
 from neuroflow_hil.vision.encoder import BlockGrid
@@ -234,7 +233,7 @@ class CueDetector:
             self._native = CueKernel(grid, pp, Roi)
         elif native:
             raise ConfigError("the compiled cue detector is not available here "
-                              f"({native_status('cue_kernel')}) or does not cover these "
+                              f"({cue_kernel.status()}) or does not cover these "
                               "settings (region expansion)")
 
     @property

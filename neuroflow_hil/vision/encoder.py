@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
-from neuroflow_hil.native import status as native_status
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
 
@@ -201,7 +200,7 @@ class Encoder:
                                         self.params, self.vmax_abs, self._cm_rank)
         elif native:
             raise ConfigError("the compiled encoder is not available here "
-                              f"({native_status('cue_kernel')}) or does not cover change="
+                              f"({cue_kernel.status()}) or does not cover change="
                               f"{self.params.change!r}")
 
     @property

@@ -1,0 +1,201 @@
+/* The cue kernel (cue_kernel.c) as a Python extension module, `neuroflow_hil.native.cue_module`.
+ *
+ * Called once per frame right after other work, a ctypes call spends ~0.1 ms on its own
+ * machinery before the kernel starts (argument conversion, `ndarray.ctypes`); here numpy
+ * arrays come in through the buffer protocol and the ROIs go out as tuples. The GIL is
+ * released while the kernel runs.
+ *
+ *   encode(ctx, prev, cur, diff, out) -> None
+ *       ctx: bytes, the packed `encode_ctx` (vision/cue_kernel.py builds it once)
+ *   cues(ctx, currents, threshold, active, change | None, step, common_mode)
+ *       -> (rois, cores) as lists of (x0, y0, x1, y1), or None if the kernel gave up
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include "cue_kernel.c"
+
+typedef struct {
+    int32_t rows, width, step, R, C, m, n, cm_rank;
+    double eq[7];
+} encode_ctx;
+
+typedef struct {
+    int32_t grid[6];
+    int32_t ip[P_INT_COUNT];
+    int32_t pad_;
+    double dp[D_COUNT];
+    int32_t edges[]; /* R + 1 row edges, then C + 1 column edges */
+} cue_ctx;
+
+static int get(PyObject *obj, Py_buffer *view, int flags, const char *what) {
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: not a suitable array", what);
+        return -1;
+    }
+    return 0;
+}
+
+static int check(int ok, const char *what) {
+    if (!ok) PyErr_Format(PyExc_ValueError, "%s: wrong shape, type or layout", what);
+    return ok;
+}
+
+static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, out)");
+        return NULL;
+    }
+    if (!PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)sizeof(encode_ctx)) {
+        PyErr_SetString(PyExc_TypeError, "encode: bad context");
+        return NULL;
+    }
+    const encode_ctx *c = (const encode_ctx *)PyBytes_AS_STRING(args[0]);
+    Py_buffer prev, cur, diff, out;
+    if (get(args[1], &prev, PyBUF_STRIDED_RO, "prev")) return NULL;
+    if (get(args[2], &cur, PyBUF_STRIDED_RO, "cur")) goto fail_prev;
+    if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "diff")) goto fail_cur;
+    if (get(args[4], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "out")) goto fail_diff;
+    const int K = c->R * c->C;
+    /* frames: uint8, H x W with H covering the sampled rows, pixels adjacent in a row */
+    int ok = check(prev.ndim == 2 && cur.ndim == 2 && prev.itemsize == 1 && cur.itemsize == 1 &&
+                       prev.strides[1] == 1 && cur.strides[1] == 1 && prev.shape[1] == c->width &&
+                       cur.shape[1] == c->width && prev.shape[0] == cur.shape[0] &&
+                       (prev.shape[0] + c->step - 1) / c->step == c->rows &&
+                       prev.strides[0] > 0 && cur.strides[0] > 0,
+                   "frames") &&
+             check(diff.len == (Py_ssize_t)c->rows * c->width, "diff") &&
+             check(out.len == (Py_ssize_t)sizeof(double) * (2 * K + 1), "out");
+    if (ok) {
+        Py_BEGIN_ALLOW_THREADS
+        nf_encode_mean_abs(prev.buf, prev.strides[0], cur.buf, cur.strides[0], c->rows,
+                           c->width, c->step, diff.buf, c->R, c->C, c->m, c->n, c->cm_rank,
+                           c->eq, out.buf);
+        Py_END_ALLOW_THREADS
+    }
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&diff);
+    PyBuffer_Release(&cur);
+    PyBuffer_Release(&prev);
+    if (!ok) return NULL;
+    Py_RETURN_NONE;
+fail_diff:
+    PyBuffer_Release(&diff);
+fail_cur:
+    PyBuffer_Release(&cur);
+fail_prev:
+    PyBuffer_Release(&prev);
+    return NULL;
+}
+
+static PyObject *boxes_to_list(const int *b, int n) {
+    PyObject *list = PyList_New(n);
+    if (!list) return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *t = Py_BuildValue("(iiii)", b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]);
+        if (!t) {
+            Py_DECREF(list);
+            return NULL;
+        }
+        PyList_SET_ITEM(list, i, t);
+    }
+    return list;
+}
+
+#define MAX_BOXES 1024
+
+static PyObject *py_cues(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError,
+                        "cues(ctx, currents, threshold, active, change, step, common_mode)");
+        return NULL;
+    }
+    if (!PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) < (Py_ssize_t)sizeof(cue_ctx)) {
+        PyErr_SetString(PyExc_TypeError, "cues: bad context");
+        return NULL;
+    }
+    const cue_ctx *c = (const cue_ctx *)PyBytes_AS_STRING(args[0]);
+    const int R = c->grid[0], C = c->grid[1], K = R * C, W = c->grid[3];
+    if (PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)(sizeof(cue_ctx) + sizeof(int32_t) * (R + C + 2))) {
+        PyErr_SetString(PyExc_TypeError, "cues: bad context");
+        return NULL;
+    }
+    int step = (int)PyLong_AsLong(args[5]);
+    double cm = PyFloat_AsDouble(args[6]);
+    if (PyErr_Occurred()) return NULL;
+    Py_buffer cur, thr, act, chg = {0};
+    const int has_change = args[4] != Py_None;
+    if (get(args[1], &cur, PyBUF_C_CONTIGUOUS, "currents")) return NULL;
+    if (get(args[2], &thr, PyBUF_C_CONTIGUOUS, "threshold")) goto fail_cur;
+    if (get(args[3], &act, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "active")) goto fail_thr;
+    if (has_change && get(args[4], &chg, PyBUF_C_CONTIGUOUS, "change")) goto fail_act;
+    int ok = check(cur.len == (Py_ssize_t)sizeof(double) * K && cur.itemsize == 8, "currents") &&
+             check(thr.len == (Py_ssize_t)sizeof(double) * K && thr.itemsize == 8, "threshold") &&
+             check(act.len == K && act.itemsize == 1, "active") &&
+             check(!has_change || (chg.itemsize == 1 && chg.ndim == 2 && chg.shape[1] == W),
+                   "change") &&
+             check(step >= 1, "step");
+    PyObject *result = NULL;
+    if (ok) {
+        int *rois = PyMem_Malloc(sizeof(int) * 8 * MAX_BOXES), counts[2] = {0, 0}, status = -1;
+        if (!rois) {
+            PyErr_NoMemory();
+        } else {
+            Py_BEGIN_ALLOW_THREADS
+            status = nf_cues(cur.buf, thr.buf, act.buf, c->grid, c->edges, c->edges + R + 1,
+                             has_change ? chg.buf : NULL,
+                             has_change ? (int)chg.shape[0] : 0, step, cm, c->ip, c->dp, rois,
+                             rois + 4 * MAX_BOXES, MAX_BOXES, counts);
+            Py_END_ALLOW_THREADS
+            if (status != 0) {
+                result = Py_NewRef(Py_None);
+            } else {
+                PyObject *a = boxes_to_list(rois, counts[0]);
+                PyObject *b = a ? boxes_to_list(rois + 4 * MAX_BOXES, counts[1]) : NULL;
+                result = b ? PyTuple_Pack(2, a, b) : NULL;
+                Py_XDECREF(a);
+                Py_XDECREF(b);
+            }
+            PyMem_Free(rois);
+        }
+    }
+    if (has_change) PyBuffer_Release(&chg);
+    PyBuffer_Release(&act);
+    PyBuffer_Release(&thr);
+    PyBuffer_Release(&cur);
+    return result;
+fail_act:
+    PyBuffer_Release(&act);
+fail_thr:
+    PyBuffer_Release(&thr);
+fail_cur:
+    PyBuffer_Release(&cur);
+    return NULL;
+}
+
+static PyObject *py_layout(PyObject *self, PyObject *unused) {
+    (void)self;
+    (void)unused;
+    /* sizes and offsets, so the Python side can check its packing */
+    return Py_BuildValue("{s:n,s:n,s:n,s:n,s:i}", "encode_ctx", (Py_ssize_t)sizeof(encode_ctx),
+                         "cue_ctx", (Py_ssize_t)sizeof(cue_ctx), "cue_dp",
+                         (Py_ssize_t)offsetof(cue_ctx, dp), "encode_eq",
+                         (Py_ssize_t)offsetof(encode_ctx, eq), "max_boxes", MAX_BOXES);
+}
+
+static PyMethodDef methods[] = {
+    {"encode", (PyCFunction)(void (*)(void))py_encode, METH_FASTCALL,
+     "Eq. 1-3 of a frame pair into diff and out"},
+    {"cues", (PyCFunction)(void (*)(void))py_cues, METH_FASTCALL,
+     "threshold the currents and find the ROIs"},
+    {"layout", py_layout, METH_NOARGS, "struct sizes and offsets"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "cue_module",
+                                    "The compiled cue stage (see cue_kernel.c).", -1, methods,
+                                    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit_cue_module(void) { return PyModule_Create(&module); }
