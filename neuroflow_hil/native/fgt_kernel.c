@@ -34,8 +34,9 @@ typedef struct {
     /* per-cell state */
     float *x_prog, *moved_v, *wear, *window_eff;
     double *t_prog;
-    /* noise: four pools (rate, target, read gain, read offset) and the window offsets */
-    const float *pre_rate, *pre_target, *pre_gain, *pre_offset;
+    /* noise: the four pre-scaled pools interleaved, [pool length][4] (rate, target, read
+     * gain, read offset: one step touches one short run of memory), and the window offsets */
+    const float *noise;
     const int64_t *offsets;
     /* per-call inputs and outputs (persistent buffers) */
     const double *amps, *widths, *vgs;
@@ -124,7 +125,7 @@ static double pulse(fgt_state *s, double clock, double width, int flags) {
     const float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
     const int noisy = flags & FGT_NOISY;
     const int64_t off = noisy ? next_offset(s) : 0;
-    const float *nrate = s->pre_rate + off, *ntarget = s->pre_target + off + n;
+    const float *nrate = s->noise + 4 * off, *ntarget = s->noise + 4 * (off + n) + 1;
     for (int i = 0; i < n; i++) {
         const float a = (float)amps[i];
         if (a == 0.0f) {  /* no pulse: state and retention clock stay */
@@ -143,8 +144,8 @@ static double pulse(fgt_state *s, double clock, double width, int flags) {
         if (s->log_pos_scale != 0.0f && a > 0.0f) lograte += s->log_pos_scale;
         lograte += cells ? logf(np_maxf((float)s->widths[i], 1e-12f)) : s->log_width;
         if (noisy) {
-            lograte += nrate[i];
-            reach += ntarget[i];
+            lograte += nrate[4 * i];
+            reach += ntarget[4 * i];
         }
         float decay = expf(lograte);
         decay = -decay;
@@ -185,7 +186,7 @@ void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceil
     const float leak = s->floor_a_per_v * vds32;
     const int noisy = flags & FGT_NOISY;
     const int64_t off = noisy ? next_offset(s) : 0;
-    const float *gain = s->pre_gain + off, *offset = s->pre_offset + off + n;
+    const float *gain = s->noise + 4 * off + 2, *offset = s->noise + 4 * (off + n) + 3;
     for (int i = 0; i < n; i++) {
         float over = s->vt0_minus[i] - shift_at(s, i, clock, uniform, keep_u);
         if (per_cell) over += (float)s->vgs[i];
@@ -203,8 +204,8 @@ void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceil
         if (series) c /= c * rs_per_vds + 1.0f;
         c += leak;
         if (noisy) {
-            c *= gain[i];
-            c += offset[i];
+            c *= gain[4 * i];
+            c += offset[4 * i];
         }
         const double d = (double)c;
         out[i] = (d <= ceiling || isnan(d)) ? d : ceiling;  /* np.minimum */

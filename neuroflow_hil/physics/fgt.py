@@ -363,17 +363,23 @@ class FloatingGateArray:
         """Point the kernel at this array's state once; from then on pulses, reads, shifts and
         wear refreshes run in C on these arrays in place (the per-step scalars, the retention
         mode, the wear counter and the noise cursor, live in `self._st`)."""
-        def c32(a: np.ndarray) -> F32:
-            return np.ascontiguousarray(a, dtype=np.float32)
-
-        self.window, self._log_rate_ref = c32(self.window), c32(self._log_rate_ref)
-        self._vt0_minus, self._k_ss_alpha = c32(self._vt0_minus), c32(self._k_ss_alpha)
-        self._window_eff = c32(self._window_eff)
+        # Every per-cell array in two blocks (float32, float64) and the noise pools
+        # interleaved: after other work has had the caches, a step then touches a few pages
+        # instead of one per array.
+        n = self._cells
+        f32 = np.empty((9, n), dtype=np.float32)
+        f64 = np.zeros((4, n))
+        views = [row.reshape(self.shape) for row in f32] + [row.reshape(self.shape) for row in f64]
+        for view, arr in zip(views[:8], (self.window, self._log_rate_ref, self._vt0_minus,
+                                     self._k_ss_alpha, self._x_prog, self.moved_v, self._wear,
+                                     self._window_eff), strict=True):
+            view[...] = arr
+        (self.window, self._log_rate_ref, self._vt0_minus, self._k_ss_alpha, self._x_prog,
+         self.moved_v, self._wear, self._window_eff, self._shift_out) = views[:9]
+        views[9][...] = self._t_prog
+        self._t_prog, self._amps_in, self._widths_in, self._vgs_in = views[9:]
+        self._noise4 = np.ascontiguousarray(np.stack(self._pre, axis=1))
         self._offsets = np.asarray(self._noise._offsets, dtype=np.int64)
-        self._amps_in = np.zeros(self.shape)
-        self._widths_in = np.zeros(self.shape)
-        self._vgs_in = np.zeros(self.shape)
-        self._shift_out = np.zeros(self.shape, dtype=np.float32)
         self._out_views: list[F64] = []
         self._out_next = 0
         cal = self.cal
@@ -393,8 +399,7 @@ class FloatingGateArray:
             "vt0_minus": self._vt0_minus, "k_ss_alpha": self._k_ss_alpha,
             "x_prog": self._x_prog, "moved_v": self.moved_v, "wear": self._wear,
             "window_eff": self._window_eff, "t_prog": self._t_prog,
-            "pre_rate": self._pre[0], "pre_target": self._pre[1], "pre_gain": self._pre[2],
-            "pre_offset": self._pre[3], "offsets": self._offsets, "amps": self._amps_in,
+            "noise": self._noise4, "offsets": self._offsets, "amps": self._amps_in,
             "widths": self._widths_in, "vgs": self._vgs_in, "shift": self._shift_out,
         }
         for name, arr in arrays.items():
@@ -450,7 +455,12 @@ class FloatingGateArray:
         else:
             self._widths_in[...] = widths
             width, flags = 0.0, noisy | fgt_native.CELLS
-        out, addr = self._output()
+        k = self._out_next  # self._output() inline: this is the frame step
+        if k == len(self._out_views):
+            out, addr = self._output()
+        else:
+            self._out_next = k + 1
+            out, addr = self._out_views[k], self._out_base + k * self._out_bytes
         ceiling = _INF if ceiling_a is None else ceiling_a
         try:
             self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,

@@ -29,8 +29,7 @@ class State(ctypes.Structure):
         ("wear_per_decade", _F), ("q0", _F), ("pad_", _F),
         ("window", _P), ("log_rate_ref", _P), ("vt0_minus", _P), ("k_ss_alpha", _P),
         ("x_prog", _P), ("moved_v", _P), ("wear", _P), ("window_eff", _P), ("t_prog", _P),
-        ("pre_rate", _P), ("pre_target", _P), ("pre_gain", _P), ("pre_offset", _P),
-        ("offsets", _P),
+        ("noise", _P), ("offsets", _P),
         ("amps", _P), ("widths", _P), ("vgs", _P), ("shift", _P),
     ]
 
