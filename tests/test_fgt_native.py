@@ -65,10 +65,11 @@ def test_the_kernel_builds_here_and_is_the_path_in_use() -> None:
 def test_numpy_path_on_request_and_for_large_arrays() -> None:
     cal = load_calibration(None)
     assert not FloatingGateArray(cal, 4, 4, native=False).native
-    big = FloatingGateArray(cal, 65, 65)  # beyond the pre-scaled pools: numpy
+    assert FloatingGateArray(cal, 32, 32).native  # the largest the kernel takes
+    big = FloatingGateArray(cal, 33, 33)  # beyond it numpy is faster
     assert not big.native
     with pytest.raises(ConfigError, match="too large"):
-        FloatingGateArray(cal, 65, 65, native=True)
+        FloatingGateArray(cal, 33, 33, native=True)
 
 
 def random_steps(a: FloatingGateArray, b: FloatingGateArray, steps: int, seed: int,
@@ -133,6 +134,8 @@ def test_positive_pulse_rate_scale_and_other_shapes() -> None:
     random_steps(a, b, 300, seed=5)
     a1, b1 = pair(rows=1, cols=1, seed=2)
     random_steps(a1, b1, 200, seed=6)
+    a2, b2 = pair(rows=32, cols=32, seed=2)
+    random_steps(a2, b2, 60, seed=7)
 
 
 def test_no_retention_loss_calibration() -> None:

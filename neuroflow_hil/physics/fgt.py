@@ -15,6 +15,19 @@ clock, so a 1e4 s retention run costs nothing.
 
 Arrays are float32 internally (the model's own spread dwarfs float32 rounding) so that a
 256 x 256 array steps in about a millisecond; the API returns float64.
+
+Small arrays (up to 1024 cells, where it is faster than numpy) step through a compiled
+kernel, `neuroflow_hil/native/fgt_kernel.c`: the same float32 arithmetic in the same order,
+cell by cell, with the same noise windows from the same seed, one foreign call per pulse,
+read or frame step (`pulse_and_read`) instead of ~40 numpy calls. It agrees with the numpy
+code to float32 rounding, not bit for bit (numpy's vectorised exp/log/tanh/pow differ from
+libm in the last bit on some inputs, and between CPUs): after 2,000 random steps shifts
+differ by at most a few 1e-6 V and currents by ~5e-6 relative; the clock matches exactly.
+`FloatingGateArray(..., native=False)` keeps the numpy code for one array,
+`NEUROFLOW_HIL_NATIVE=0` for the whole process (also when no C compiler is found). On the
+compiled path the per-step scalars (retention mode, wear counter, noise cursor) live in the
+kernel's state and the arrays are updated in place; like the numpy path, one array serves one
+thread at a time (the kernel runs without the GIL).
 """
 
 from __future__ import annotations
@@ -38,6 +51,9 @@ _WEAR_REFRESH_PULSES = 32
 #: Up to this many cells the noise pools are also kept pre-scaled (a few MB at most): one
 #: numpy call per noise term instead of two or three, which is most of a small array's step.
 _PRESCALED_MAX_CELLS = 4096
+#: Up to this many cells the compiled kernel steps the array: its scalar libm calls cost ~95 ns
+#: per cell, which numpy's vectorised code beats on larger arrays (equal at 32 x 32, hot).
+_NATIVE_MAX_CELLS = 1024
 
 
 class _NoisePool:
@@ -96,12 +112,13 @@ class FloatingGateArray:
         self._st: fgt_native.State | None = None
         self.reset_state()
         if native is not False:
-            lib = fgt_native.kernel() if self._pre is not None else None
+            small = self._pre is not None and self._cells <= _NATIVE_MAX_CELLS
+            lib = fgt_native.kernel() if small else None
             if lib is not None:
                 self._bind_native(lib)
             elif native:
-                why = ("the array is too large for it" if self._pre is None
-                       else fgt_native.status())
+                why = (f"the array is too large for it (more than {_NATIVE_MAX_CELLS} cells)"
+                       if not small else fgt_native.status())
                 raise ConfigError(f"the compiled floating-gate step is not available: {why}")
 
     @property
