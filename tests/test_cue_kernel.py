@@ -203,3 +203,22 @@ def test_python_fallback_when_turned_off():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=120, check=True)
     assert res.stdout.split()[0] == "False" and "python" in res.stdout
+
+
+def test_detect_currents_takes_any_array_the_python_code_takes():
+    """Currents of another type or layout than the chip's float64 go to the Python code,
+    with the same answer as the kernel gives on float64."""
+    with open_source("synthetic:vehicle", max_frames=4) as src:
+        frames = [f.image for f in src]
+    enc = Encoder(frames[0].shape, (4, 4))
+    out = enc.encode(frames[2], frames[3])
+    det = CueDetector(enc.grid, CueParams(pad_px=16))
+    currents = np.where(out.pulses < 0, 1e-5, 1e-9)
+    threshold = np.full((4, 4), 1e-7)
+    want = det.detect_currents(currents, threshold, out.absdiff, out.row_step, out.common_mode)
+    assert want[1], "the vehicle pair must give a cue"
+    wide = np.zeros((4, 8))
+    wide[:, ::2] = currents
+    for other in (currents.astype(np.float32), wide[:, ::2], currents.astype(">f8")):
+        got = det.detect_currents(other, threshold, out.absdiff, out.row_step, out.common_mode)
+        assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]

@@ -5,6 +5,9 @@
  * arrays come in through the buffer protocol and the ROIs go out as tuples. The GIL is
  * released while the kernel runs.
  *
+ * Arrays of another type or layout raise TypeError, of another shape ValueError (the callers
+ * then run the Python code).
+ *
  *   encode(ctx, prev, cur, diff, out) -> None
  *       ctx: bytes, the packed `encode_ctx` (vision/cue_kernel.py builds it once)
  *   cues(ctx, currents, threshold, active, change | None, step, common_mode)
@@ -28,9 +31,16 @@ typedef struct {
     int32_t edges[]; /* R + 1 row edges, then C + 1 column edges */
 } cue_ctx;
 
-static int get(PyObject *obj, Py_buffer *view, int flags, const char *what) {
-    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+/* A buffer of `obj` with the item format `fmt` ("B" uint8, "d" float64, "?" bool). */
+static int get(PyObject *obj, Py_buffer *view, int flags, const char *fmt, const char *what) {
+    if (PyObject_GetBuffer(obj, view, flags | PyBUF_FORMAT) != 0) {
+        PyErr_Clear();
         PyErr_Format(PyExc_TypeError, "%s: not a suitable array", what);
+        return -1;
+    }
+    if (view->format == NULL || strcmp(view->format, fmt) != 0) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_TypeError, "%s: items must be of format %s", what, fmt);
         return -1;
     }
     return 0;
@@ -53,10 +63,10 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
     }
     const encode_ctx *c = (const encode_ctx *)PyBytes_AS_STRING(args[0]);
     Py_buffer prev, cur, diff, out;
-    if (get(args[1], &prev, PyBUF_STRIDED_RO, "prev")) return NULL;
-    if (get(args[2], &cur, PyBUF_STRIDED_RO, "cur")) goto fail_prev;
-    if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "diff")) goto fail_cur;
-    if (get(args[4], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "out")) goto fail_diff;
+    if (get(args[1], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
+    if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
+    if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "B", "diff")) goto fail_cur;
+    if (get(args[4], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "out")) goto fail_diff;
     const int K = c->R * c->C;
     /* frames: uint8, H x W with H covering the sampled rows, pixels adjacent in a row */
     int ok = check(prev.ndim == 2 && cur.ndim == 2 && prev.itemsize == 1 && cur.itemsize == 1 &&
@@ -127,10 +137,10 @@ static PyObject *py_cues(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     if (PyErr_Occurred()) return NULL;
     Py_buffer cur, thr, act, chg = {0};
     const int has_change = args[4] != Py_None;
-    if (get(args[1], &cur, PyBUF_C_CONTIGUOUS, "currents")) return NULL;
-    if (get(args[2], &thr, PyBUF_C_CONTIGUOUS, "threshold")) goto fail_cur;
-    if (get(args[3], &act, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "active")) goto fail_thr;
-    if (has_change && get(args[4], &chg, PyBUF_C_CONTIGUOUS, "change")) goto fail_act;
+    if (get(args[1], &cur, PyBUF_C_CONTIGUOUS, "d", "currents")) return NULL;
+    if (get(args[2], &thr, PyBUF_C_CONTIGUOUS, "d", "threshold")) goto fail_cur;
+    if (get(args[3], &act, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "?", "active")) goto fail_thr;
+    if (has_change && get(args[4], &chg, PyBUF_C_CONTIGUOUS, "B", "change")) goto fail_act;
     int ok = check(cur.len == (Py_ssize_t)sizeof(double) * K && cur.itemsize == 8, "currents") &&
              check(thr.len == (Py_ssize_t)sizeof(double) * K && thr.itemsize == 8, "threshold") &&
              check(act.len == K && act.itemsize == 1, "active") &&

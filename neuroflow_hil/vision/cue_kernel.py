@@ -70,14 +70,8 @@ class EncodeKernel:
         """-> [cells (K), pulses (K), common mode] as one float64 array (a fresh one per
         frame: results that are kept stay intact). `diff` receives the change image."""
         out = np.empty(2 * self.cells + 1)
-        self._fn(self._ctx, prev, cur, diff, out)
+        self._fn(self._ctx, prev, cur, diff, out)  # TypeError/ValueError: frames it cannot read
         return out
-
-    @staticmethod
-    def accepts(a: NDArray, shape: tuple[int, int]) -> bool:
-        """Frames the kernel reads as they are: uint8, `shape`, pixels adjacent in a row."""
-        return (a.dtype == np.uint8 and a.shape == shape and a.strides[1] == 1
-                and a.strides[0] > 0)
 
 
 class CueKernel:
@@ -107,7 +101,8 @@ class CueKernel:
                  change: NDArray[np.uint8] | None, step: int, common_mode: float
                  ) -> tuple[NDArray[np.bool_], list[Roi], list[Roi]] | None:
         """(active cells, ROIs, cue boxes), or None where the kernel gives up (more boxes
-        than it has room for): the caller then runs the Python code."""
+        than it has room for): the caller then runs the Python code, as it does on TypeError
+        or ValueError (arrays of another type, layout or shape)."""
         active = np.empty(self.shape, np.bool_)
         out = self._fn(self._ctx, currents, threshold, active, change, step, common_mode)
         if out is None:

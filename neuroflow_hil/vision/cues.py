@@ -252,10 +252,11 @@ class CueDetector:
         """The chip's read currents to (active cells, flow ROIs, cue boxes): the threshold
         (a cell is active above `threshold_a`), then `detect_with_cores`."""
         kernel = self._native
-        if kernel is not None and currents.dtype == np.float64 and threshold_a.dtype == np.float64 \
-                and currents.flags.c_contiguous and threshold_a.flags.c_contiguous \
-                and (change is None or change.flags.c_contiguous):
-            out = kernel(currents, threshold_a, change, row_step, common_mode)
+        if kernel is not None:
+            try:
+                out = kernel(currents, threshold_a, change, row_step, common_mode)
+            except (TypeError, ValueError):  # arrays of another type, layout or shape
+                out = None
             if out is not None:
                 return out
         active = currents > threshold_a

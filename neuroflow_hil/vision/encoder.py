@@ -257,14 +257,17 @@ class Encoder:
         absdiff = None
         grid = self._sampled if st > 1 else self.grid
         kernel = self._kernel
-        if kernel is not None and kernel.accepts(prev, self.grid.frame_shape) \
-                and kernel.accepts(cur, self.grid.frame_shape):
-            self._flip ^= 1
-            absdiff = self._diff[self._flip]
-            out = kernel(prev, cur, absdiff)
-            k = kernel.cells
-            return Encoded(out[:k], self.grid.grid_shape, p.a, float(out[2 * k]),
-                           out[k : 2 * k].reshape(self.grid.grid_shape), absdiff, st)
+        if kernel is not None and prev.shape == cur.shape == self.grid.frame_shape:
+            absdiff = self._diff[self._flip ^ 1]
+            try:
+                out = kernel(prev, cur, absdiff)
+            except (TypeError, ValueError):  # not uint8, or a layout it cannot read
+                out = None
+            if out is not None:
+                self._flip ^= 1
+                k = kernel.cells
+                return Encoded(out[:k], self.grid.grid_shape, p.a, float(out[2 * k]),
+                               out[k : 2 * k].reshape(self.grid.grid_shape), absdiff, st)
         if p.change == "mean-abs":
             self._flip ^= 1
             absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])
