@@ -15,9 +15,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# Debian packages for the firmware (Cortex-M toolchain, QEMU, clang for fuzzing).
+# Debian packages for the firmware (Cortex-M toolchain, QEMU, clang for fuzzing) and Python's C
+# headers for the compiled kernels.
 system-deps:
-	bash scripts/install_system_deps.sh
+	PYTHON=$(PYTHON) bash scripts/install_system_deps.sh
 
 # Every firmware image: emulated board (Cortex-M3 and M4), the neuroflow-r1 board, the host port.
 firmware: install system-deps

@@ -9,6 +9,12 @@ command -v qemu-system-arm >/dev/null 2>&1 || need+=(qemu-system-arm)
 command -v gcc >/dev/null 2>&1 || need+=(gcc)
 [ -e /usr/include/stdio.h ] || need+=(libc6-dev)
 command -v clang >/dev/null 2>&1 || need+=(clang)
+# Python's C headers, for the compiled kernels (neuroflow_hil/native); a Debian Python keeps
+# them in libpythonX.Y-dev
+py_include="$("${PYTHON:-python3}" -c 'import sysconfig; print(sysconfig.get_paths()["include"])' 2>/dev/null || true)"
+if [ -n "$py_include" ] && [ ! -e "$py_include/Python.h" ]; then
+    case "$py_include" in /usr/include/python3*) need+=("lib$(basename "$py_include")-dev") ;; esac
+fi
 # libFuzzer's runtime is only a Recommends of clang: check that a fuzz target links.
 fuzz_probe="$(mktemp -d)"
 echo 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }' \
