@@ -62,6 +62,28 @@ def test_the_kernel_builds_here_and_is_the_path_in_use() -> None:
     assert m._st.noise_next == cursor + 10  # one window per pulse and one per read
 
 
+def test_frame_step_through_the_extension_and_its_general_path() -> None:
+    # CI installs Python's C headers: the extension must load there too.
+    assert native.extension("fgt_module") is not None, native.status("fgt_module")
+    a, b = pair(seed=6)
+    assert a._x_step is not None
+    rng = np.random.default_rng(8)
+    for k in range(200):
+        amps = rng.uniform(-10, 10, (4, 4))
+        a._amps_in.fill(np.nan)
+        if k % 2:  # C-contiguous float64: read in place, the ctypes buffer stays untouched
+            ia = a.pulse_and_read(amps, 1e-4, 1.0, ceiling_a=1e-5)
+            assert np.isnan(a._amps_in).all()
+        else:  # another layout or type: copied into the buffer, stepped through ctypes
+            arg = np.asfortranarray(amps) if k % 4 == 0 else amps.astype(np.float32)
+            ia = a.pulse_and_read(arg, 1e-4, 1.0, ceiling_a=1e-5)
+            np.testing.assert_array_equal(a._amps_in, np.asarray(arg, dtype=np.float64))
+            amps = np.asarray(arg, dtype=np.float64)
+        ib = b.pulse_and_read(amps, 1e-4, 1.0, ceiling_a=1e-5)
+        np.testing.assert_allclose(ia, ib, rtol=CURRENT_RTOL)
+    assert_same_state(a, b)
+
+
 def test_numpy_path_on_request_and_for_large_arrays() -> None:
     cal = load_calibration(None)
     assert not FloatingGateArray(cal, 4, 4, native=False).native

@@ -91,15 +91,16 @@ void fgt_shift(fgt_state *s, double clock) {
     for (int i = 0; i < s->n; i++) s->shift[i] = shift_at(s, i, clock, uniform, keep_u);
 }
 
-/* One pulse per cell from s->amps (0 V = none) of `width` (or s->widths with FGT_CELLS),
- * all amplitudes first rounded to float32; returns the clock after the pulse. */
-static double pulse(fgt_state *s, double clock, double width, int flags) {
+/* One pulse per cell from amps[i * stride] (0 V = none; stride 0: one amplitude for all) of
+ * `width` (or s->widths with FGT_CELLS), all amplitudes first rounded to float32; returns the
+ * clock after the pulse. */
+static double pulse(fgt_state *s, double clock, const double *amps, int stride, double width,
+                    int flags) {
     const int n = s->n;
-    const double *amps = s->amps;
     const int cells = flags & FGT_CELLS;
     int any = 0, all = 1;
     for (int i = 0; i < n; i++) {
-        if ((float)amps[i] != 0.0f) any = 1;
+        if ((float)amps[i * stride] != 0.0f) any = 1;
         else all = 0;
     }
     float wmax;
@@ -127,7 +128,7 @@ static double pulse(fgt_state *s, double clock, double width, int flags) {
     const int64_t off = noisy ? next_offset(s) : 0;
     const float *nrate = s->noise + 4 * off, *ntarget = s->noise + 4 * (off + n) + 1;
     for (int i = 0; i < n; i++) {
-        const float a = (float)amps[i];
+        const float a = (float)amps[i * stride];
         if (a == 0.0f) {  /* no pulse: state and retention clock stay */
             if (uniform) s->t_prog[i] = s->t_uniform;
             continue;
@@ -170,7 +171,7 @@ static double pulse(fgt_state *s, double clock, double width, int flags) {
 }
 
 double fgt_pulse(fgt_state *s, double clock, double width, int flags) {
-    return pulse(s, clock, width, flags);
+    return pulse(s, clock, s->amps, 1, width, flags);
 }
 
 /* Drain currents into out at gate bias vgs (or s->vgs with FGT_CELLS), at most ceiling. */
@@ -213,13 +214,11 @@ void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceil
 }
 
 /* A read: hold vgs for the read time (a disturbing pulse, without noise, if vgs != 0), then
- * the currents into out; returns the clock after the read. s->amps is scratch here. */
+ * the currents into out; returns the clock after the read. */
 double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags,
                 double *out) {
     if (vgs != 0.0) {
-        double *amps = (double *)s->amps;
-        for (int i = 0; i < s->n; i++) amps[i] = vgs;
-        clock = pulse(s, clock, s->read_time, 0);
+        clock = pulse(s, clock, &vgs, 0, s->read_time, 0);
     } else {
         clock += s->read_time;
     }
@@ -227,9 +226,14 @@ double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceili
     return clock;
 }
 
-/* One frame step: the pulses (as fgt_pulse), then a read (as fgt_read) into out. */
+/* One frame step: the pulses amps[0..n) (as fgt_pulse), then a read (as fgt_read) into out. */
+static double step(fgt_state *s, const double *amps, double clock, double width, double vds,
+                   double vgs, double ceiling, int flags, double *out) {
+    clock = pulse(s, clock, amps, 1, width, flags);
+    return fgt_read(s, clock, vds, vgs, ceiling, flags & FGT_NOISY, out);
+}
+
 double fgt_step(fgt_state *s, double clock, double width, double vds, double vgs,
                 double ceiling, int flags, double *out) {
-    clock = pulse(s, clock, width, flags);
-    return fgt_read(s, clock, vds, vgs, ceiling, flags & FGT_NOISY, out);
+    return step(s, s->amps, clock, width, vds, vgs, ceiling, flags, out);
 }

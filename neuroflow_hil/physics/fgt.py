@@ -27,7 +27,8 @@ differ by at most a few 1e-6 V and currents by ~5e-6 relative; the clock matches
 `NEUROFLOW_HIL_NATIVE=0` for the whole process (also when no C compiler is found). On the
 compiled path the per-step scalars (retention mode, wear counter, noise cursor) live in the
 kernel's state and the arrays are updated in place; like the numpy path, one array serves one
-thread at a time (the kernel runs without the GIL).
+thread at a time. Where Python's C headers are installed the frame step goes through the same
+kernel built as an extension module (`fgt_module.c`), whose call costs less than ctypes'.
 """
 
 from __future__ import annotations
@@ -427,6 +428,8 @@ class FloatingGateArray:
         self._k_pulse, self._k_read, self._k_step = lib.fgt_pulse, lib.fgt_read, lib.fgt_step
         self._k_current, self._k_shift = lib.fgt_current, lib.fgt_shift
         self._k_wear = lib.fgt_refresh_wear
+        ext = fgt_native.module()
+        self._x_step = None if ext is None else ext.step
         # Instance attributes shadow the numpy methods: one Python frame per call, no branch.
         self.pulse = self._pulse_native  # type: ignore[method-assign]
         self.read = self._read_native  # type: ignore[method-assign]
@@ -462,6 +465,20 @@ class FloatingGateArray:
     def _pulse_and_read_native(self, amps: F64, widths: F64 | float, vds: float,
                                vgs: float = 0.0, noisy: bool = True,
                                ceiling_a: float | None = None) -> F64:
+        k = self._out_next  # self._output() inline: this is the frame step
+        if k == len(self._out_views):
+            out, addr = self._output()
+        else:
+            self._out_next = k + 1
+            out, addr = self._out_views[k], self._out_base + k * self._out_bytes
+        ceiling = _INF if ceiling_a is None else ceiling_a
+        if self._x_step is not None and isinstance(widths, float):
+            try:  # the extension reads amps where they are and writes out
+                self.clock_s = self._x_step(self._sp, self.clock_s, amps, widths, vds, vgs,
+                                            ceiling, noisy, out)
+                return out
+            except TypeError:  # amps of another type, layout or size: the general path
+                pass
         self._amps_in[...] = amps
         flags = noisy
         if isinstance(widths, float):
@@ -472,13 +489,6 @@ class FloatingGateArray:
         else:
             self._widths_in[...] = widths
             width, flags = 0.0, noisy | fgt_native.CELLS
-        k = self._out_next  # self._output() inline: this is the frame step
-        if k == len(self._out_views):
-            out, addr = self._output()
-        else:
-            self._out_next = k + 1
-            out, addr = self._out_views[k], self._out_base + k * self._out_bytes
-        ceiling = _INF if ceiling_a is None else ceiling_a
         try:
             self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,
                                         addr)

@@ -1,12 +1,14 @@
 """ctypes binding of the compiled small-array step (`neuroflow_hil/native/fgt_kernel.c`).
 
-`FloatingGateArray` uses it when the kernel loads and the array keeps pre-scaled noise pools;
-the layout of `State` mirrors the C struct `fgt_state` field by field.
+`FloatingGateArray` uses it when the kernel loads and the array is small; the layout of
+`State` mirrors the C struct `fgt_state` field by field. The frame step also comes as an
+extension module (`fgt_module.c`, the same kernel) where Python's C headers are installed.
 """
 
 from __future__ import annotations
 
 import ctypes
+from types import ModuleType
 
 from neuroflow_hil import native
 
@@ -59,6 +61,12 @@ def kernel() -> ctypes.CDLL | None:
             lib.fgt_refresh_wear.argtypes = [_P]
         _lib = lib
     return _lib
+
+
+def module() -> ModuleType | None:
+    """The frame step as an extension module (cheaper per call than ctypes), or None (no
+    Python C headers, no compiler, or disabled)."""
+    return native.extension("fgt_module")
 
 
 def status() -> str:
