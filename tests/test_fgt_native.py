@@ -224,6 +224,22 @@ def test_driver_checks_refuse_bad_amplitudes_before_the_model() -> None:
         with pytest.raises(LimitError, match=why):
             chip.pulse_and_read(amps, 1e-4)
     assert chip.model.clock_s == before
+    # the compiled peak (C-contiguous float64) and the Python checks (any other layout)
+    assert native.extension("limits_module") is not None, native.status("limits_module")
+    assert chip._peak_abs is not None
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        m = rng.uniform(-20, 20, (4, 4)) * rng.choice([0.0, 1.0], (4, 4))
+        assert chip._peak_abs(m) == np.abs(m).max()
+    for bad, why in ((np.nan, "finite"), (np.inf, "finite"), (15.5, "exceeds")):
+        amps = np.full((4, 4), 1.0)
+        amps[0, 1] = bad
+        for arg in (amps.T, amps.T.copy()):  # a transposed view is not C-contiguous
+            with pytest.raises(LimitError, match=why):
+                chip.pulse_and_read(arg, 1e-4)
+    assert chip.model.clock_s == before
+    np.testing.assert_array_equal(chip.pulse_and_read(np.full((4, 4), 2.0).T, 1e-4).shape,
+                                  (4, 4))
     big = SimChip("sim://?rows=16&cols=16", rows=16, cols=16)  # beyond the plain-float check
     amps = np.zeros((16, 16))
     amps[3, 3] = np.nan
@@ -245,8 +261,18 @@ except ConfigError as exc:
     refused = str(exc)
 rng = np.random.default_rng(0)
 out = [m.pulse_and_read(rng.uniform(-9, 9, (4, 4)), 1e-4, 1.0).tolist() for _ in range(50)]
+from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.driver.errors import LimitError
+chip = SimChip("sim://", seed=1)
+limits = []
+for bad in (float("nan"), 15.5):
+    try:
+        chip.pulse_and_read(np.full((4, 4), bad), 1e-4)
+    except LimitError as exc:
+        limits.append(str(exc))
 print(json.dumps({"library": library("fgt_kernel") is not None, "native": m.native,
-                  "refused": refused, "out": out}))
+                  "refused": refused, "out": out, "compiled_check": chip._peak_abs is not None,
+                  "limits": limits}))
 """
 
 
@@ -258,6 +284,8 @@ def test_native_off_in_a_subprocess_runs_the_numpy_code() -> None:
     got = json.loads(res.stdout)
     assert got["library"] is False and got["native"] is False
     assert "NEUROFLOW_HIL_NATIVE=0" in got["refused"]
+    assert got["compiled_check"] is False  # the driver checks in Python, refusing the same
+    assert "finite" in got["limits"][0] and "exceeds" in got["limits"][1]
     # the same numpy code in this process gives the same numbers, bit for bit
     m = FloatingGateArray(load_calibration(None), 4, 4, seed=13, native=False)
     rng = np.random.default_rng(0)

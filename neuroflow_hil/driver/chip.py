@@ -9,17 +9,28 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from neuroflow_hil import native
 from neuroflow_hil.driver.boards import Board, Limits
 from neuroflow_hil.driver.errors import ChipClosedError, LimitError
 
 #: Up to this many cells the per-frame amplitude check runs on plain floats (see _check_pulses).
 _PLAIN_FLOAT_CELLS = 64
+_F64 = np.dtype(np.float64)
+
+
+def _compiled_peak_abs() -> Callable[[NDArray[np.float64]], float] | None:
+    """`peak_abs` of the compiled amplitude check (native/limits_module.c: the largest |value|
+    of a C-contiguous float64 array, NaN if any is not finite), or None where it cannot be
+    built; `Chip._check_pulses` then uses numpy or plain floats, with the same outcome."""
+    module = native.extension("limits_module")
+    return None if module is None else module.peak_abs
 
 
 @dataclass(frozen=True)
@@ -62,6 +73,7 @@ class Chip(abc.ABC):
         self._closed = False
         self._last_width = float("nan")
         self._last_widths: NDArray[np.float64] = np.zeros(self.shape)
+        self._peak_abs = _compiled_peak_abs()
 
     # ----- construction -------------------------------------------------------------------
     @classmethod
@@ -224,30 +236,41 @@ class Chip(abc.ABC):
     def _check_pulses(
         self, amplitudes_v: ArrayLike, width_s: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        # This runs once per frame in the live loop: keep it to a few cheap reductions.
-        amps = np.asarray(amplitudes_v, dtype=np.float64)
+        # This runs once per frame in the live loop: keep it to a few cheap steps.
+        if type(amplitudes_v) is np.ndarray and amplitudes_v.dtype is _F64:
+            amps = amplitudes_v  # what np.asarray returns, without its conversion machinery
+        else:
+            amps = np.asarray(amplitudes_v, dtype=np.float64)
         if amps.shape != self.shape:
             raise LimitError(f"amplitude matrix has shape {amps.shape}, the array is {self.shape}")
         lim = self.limits
-        if amps.size <= _PLAIN_FLOAT_CELLS:
-            # Plain floats, not two numpy reductions: right after a flow call has had the
-            # caches these cost ~50 us instead of ~115 us. The sum is finite only if every
-            # value is (NaN and inf propagate; a sum of finite values that overflows fails the
-            # peak check below).
-            rows = amps.tolist()
-            if not math.isfinite(sum(map(sum, rows))) and not np.isfinite(amps).all():
-                raise LimitError("pulse amplitudes must be finite numbers")
-            peak = max(max(map(max, rows)), -min(map(min, rows)))
-        else:
-            peak = max(-float(amps.min()), float(amps.max()))
-            if not math.isfinite(peak):
-                raise LimitError("pulse amplitudes must be finite numbers")
+        # Right after a flow call has had the caches, two numpy reductions cost ~115 us, the
+        # plain-float pass below ~50 us and the compiled one a fraction of that.
+        peak = math.nan
+        if self._peak_abs is not None:
+            try:  # noqa: SIM105 - contextlib.suppress costs a Python-level context manager
+                peak = self._peak_abs(amps)  # NaN if any value is NaN or infinite
+            except TypeError:  # not C-contiguous: the checks below
+                pass
+        if peak != peak:  # NaN: not checked yet, or a value that is not finite
+            if amps.size <= _PLAIN_FLOAT_CELLS:
+                # The sum is finite only if every value is (NaN and inf propagate; a sum of
+                # finite values that overflows fails the peak check below).
+                rows = amps.tolist()
+                if not math.isfinite(sum(map(sum, rows))) and not np.isfinite(amps).all():
+                    raise LimitError("pulse amplitudes must be finite numbers")
+                peak = max(max(map(max, rows)), -min(map(min, rows)))
+            else:
+                peak = max(-float(amps.min()), float(amps.max()))
+                if not math.isfinite(peak):
+                    raise LimitError("pulse amplitudes must be finite numbers")
         if not peak <= lim.vgs_max_abs_v:
             raise LimitError(
                 f"pulse amplitude |V_gs| = {peak:g} V exceeds the board limit "
                 f"{lim.vgs_max_abs_v:g} V"
             )
-        if isinstance(width_s, float | int) or np.ndim(width_s) == 0:
+        # a tuple: `float | int` would build a union object on every call
+        if isinstance(width_s, (float, int)) or np.ndim(width_s) == 0:  # noqa: UP038
             w = float(width_s)  # type: ignore[arg-type]
             if not lim.pulse_width_min_s <= w <= lim.pulse_width_max_s and peak > 0:
                 self._check_width(np.asarray(w, dtype=np.float64))
