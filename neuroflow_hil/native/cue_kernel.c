@@ -60,11 +60,11 @@ static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int 
 /* |cur - prev| of every `step`-th row (rows_s rows of w pixels) into `diff` (contiguous),
  * block sums over the R x C cells of m x n sampled pixels, and Eq. 1-3.
  * eq = {a, vth, plus1, bia1, plus2, bia2, vmax}; cm_rank < 0: no common mode.
- * out = {cells[K], pulses[K], common mode}, K = R * C. */
-void nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
-                        ptrdiff_t cur_stride, int rows_s, int w, int step, uint8_t *diff,
-                        int R, int C, int m, int n, int cm_rank, const double *eq,
-                        double *out) {
+ * Writes the change per cell and the pulses (R * C each), returns the common mode. */
+double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
+                          ptrdiff_t cur_stride, int rows_s, int w, int step, uint8_t *diff,
+                          int R, int C, int m, int n, int cm_rank, const double *eq,
+                          double *cells, double *pulses) {
     const int K = R * C;
     int64_t sums[K];
     memset(sums, 0, sizeof sums);
@@ -92,7 +92,6 @@ void nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_
         if (C * n < w) absdiff_sum(a + C * n, b + C * n, d + C * n, w - C * n);
     }
     const double inv = 1.0 / (double)(m * n);
-    double *cells = out, *pulses = out + K;
     for (int k = 0; k < K; k++) cells[k] = (double)sums[k] * inv;
     double cm = 0.0;
     if (cm_rank >= 0) {
@@ -108,7 +107,7 @@ void nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_
         double x = v_abs > vth ? g1 * (v_abs - b1) : g2 * (v_abs - b2);
         pulses[k] = x > vmax ? vmax : x < -vmax ? -vmax : x;
     }
-    out[2 * K] = cm;
+    return cm;
 }
 
 /* ------------------------------------------------------------------------------------------

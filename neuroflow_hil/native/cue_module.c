@@ -8,7 +8,7 @@
  * Arrays of another type or layout raise TypeError, of another shape ValueError (the callers
  * then run the Python code).
  *
- *   encode(ctx, prev, cur, diff, out) -> None
+ *   encode(ctx, prev, cur, diff, cells, pulses) -> common mode (float)
  *       ctx: bytes, the packed `encode_ctx` (vision/cue_kernel.py builds it once)
  *   cues(ctx, currents, threshold, active, change | None, step, common_mode)
  *       -> (rois, cores) as lists of (x0, y0, x1, y1), or None if the kernel gave up
@@ -53,8 +53,8 @@ static int check(int ok, const char *what) {
 
 static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, out)");
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, cells, pulses)");
         return NULL;
     }
     if (!PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)sizeof(encode_ctx)) {
@@ -62,11 +62,12 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
         return NULL;
     }
     const encode_ctx *c = (const encode_ctx *)PyBytes_AS_STRING(args[0]);
-    Py_buffer prev, cur, diff, out;
+    Py_buffer prev, cur, diff, cells, pulses;
     if (get(args[1], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
     if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
     if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "B", "diff")) goto fail_cur;
-    if (get(args[4], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "out")) goto fail_diff;
+    if (get(args[4], &cells, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "cells")) goto fail_diff;
+    if (get(args[5], &pulses, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "pulses")) goto fail_cells;
     const int K = c->R * c->C;
     /* frames: uint8, H x W with H covering the sampled rows, pixels adjacent in a row */
     int ok = check(prev.ndim == 2 && cur.ndim == 2 && prev.itemsize == 1 && cur.itemsize == 1 &&
@@ -76,20 +77,25 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
                        prev.strides[0] > 0 && cur.strides[0] > 0,
                    "frames") &&
              check(diff.len == (Py_ssize_t)c->rows * c->width, "diff") &&
-             check(out.len == (Py_ssize_t)sizeof(double) * (2 * K + 1), "out");
+             check(cells.len == (Py_ssize_t)sizeof(double) * K, "cells") &&
+             check(pulses.len == (Py_ssize_t)sizeof(double) * K, "pulses");
+    double cm = 0.0;
     if (ok) {
         Py_BEGIN_ALLOW_THREADS
-        nf_encode_mean_abs(prev.buf, prev.strides[0], cur.buf, cur.strides[0], c->rows,
-                           c->width, c->step, diff.buf, c->R, c->C, c->m, c->n, c->cm_rank,
-                           c->eq, out.buf);
+        cm = nf_encode_mean_abs(prev.buf, prev.strides[0], cur.buf, cur.strides[0], c->rows,
+                                c->width, c->step, diff.buf, c->R, c->C, c->m, c->n,
+                                c->cm_rank, c->eq, cells.buf, pulses.buf);
         Py_END_ALLOW_THREADS
     }
-    PyBuffer_Release(&out);
+    PyBuffer_Release(&pulses);
+    PyBuffer_Release(&cells);
     PyBuffer_Release(&diff);
     PyBuffer_Release(&cur);
     PyBuffer_Release(&prev);
     if (!ok) return NULL;
-    Py_RETURN_NONE;
+    return PyFloat_FromDouble(cm);
+fail_cells:
+    PyBuffer_Release(&cells);
 fail_diff:
     PyBuffer_Release(&diff);
 fail_cur:

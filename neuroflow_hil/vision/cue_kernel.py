@@ -58,6 +58,7 @@ class EncodeKernel:
         assert mod is not None
         self._fn = mod.encode
         R, C = sampled.grid_shape
+        self.shape = (R, C)
         self.cells = R * C
         rows, width = sampled.frame_shape
         self._ctx = struct.pack("=8i7d", rows, width, step, R, C, sampled.m, sampled.n,
@@ -66,12 +67,13 @@ class EncodeKernel:
         assert len(self._ctx) == mod.layout()["encode_ctx"]
 
     def __call__(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
-                 diff: NDArray[np.uint8]) -> NDArray[np.float64]:
-        """-> [cells (K), pulses (K), common mode] as one float64 array (a fresh one per
-        frame: results that are kept stay intact). `diff` receives the change image."""
-        out = np.empty(2 * self.cells + 1)
-        self._fn(self._ctx, prev, cur, diff, out)  # TypeError/ValueError: frames it cannot read
-        return out
+                 diff: NDArray[np.uint8]) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """-> (change per cell (K), pulses (R x C), common mode), fresh arrays per frame (so
+        results that are kept stay intact); `diff` receives the change image. TypeError or
+        ValueError: frames it cannot read as they are."""
+        cells = np.empty(self.cells)
+        pulses = np.empty(self.shape)
+        return cells, pulses, self._fn(self._ctx, prev, cur, diff, cells, pulses)
 
 
 class CueKernel:

@@ -260,14 +260,12 @@ class Encoder:
         if kernel is not None and prev.shape == cur.shape == self.grid.frame_shape:
             absdiff = self._diff[self._flip ^ 1]
             try:
-                out = kernel(prev, cur, absdiff)
+                cells, pulses, cm = kernel(prev, cur, absdiff)
             except (TypeError, ValueError):  # not uint8, or a layout it cannot read
-                out = None
-            if out is not None:
+                pass
+            else:
                 self._flip ^= 1
-                k = kernel.cells
-                return Encoded(out[:k], self.grid.grid_shape, p.a, float(out[2 * k]),
-                               out[k : 2 * k].reshape(self.grid.grid_shape), absdiff, st)
+                return Encoded(cells, self.grid.grid_shape, p.a, cm, pulses, absdiff, st)
         if p.change == "mean-abs":
             self._flip ^= 1
             absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])
