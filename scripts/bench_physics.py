@@ -10,7 +10,8 @@ alternating step by step so machine load hits them alike:
 Cold steps are also split into the driver's limit checks (`Chip._check_pulses`, each after
 its own Farneback call) and the model's step alone (`FloatingGateArray.pulse_and_read`).
 A 256x256 array (beyond the kernel's size; numpy) is measured hot for comparison with earlier
-runs. Medians and 90th percentiles in microseconds.
+runs. Medians and 90th percentiles in microseconds; "in_use" says how the frame step ran
+(extension module, ctypes library or numpy).
 
     .venv/bin/python scripts/bench_physics.py [--cold-steps 60] [--hot-steps 2000]
 """
@@ -96,7 +97,11 @@ def main() -> None:
     result: dict[str, object] = {"kernel": fgt_native.status(), "array": "4x4",
                                  "pulse_width_s": WIDTH_S}
     for name, c in chips.items():
-        result[name] = {"in_use": "native" if c.model.native else "numpy",
+        frame_step = "numpy"
+        if c.model.native:
+            frame_step = "extension" if c.model._x_step is not None else "ctypes"
+        result[name] = {"in_use": frame_step,
+                        "compiled_limit_check": c._peak_abs is not None,
                         "hot": _us(hot[name]),
                         "cold": {part: _us(ts) for part, ts in cold[name].items()}}
     result["ratio_native_over_numpy"] = {

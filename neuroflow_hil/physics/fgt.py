@@ -440,14 +440,15 @@ class FloatingGateArray:
 
     def _pulse_native(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
         self._amps_in[...] = amps
+        flags = 1 if noisy else 0
         if isinstance(widths, float):
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths, noisy)
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths, flags)
         elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
                 and not any(widths.strides):  # a broadcast scalar, as `Chip` passes it
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths.item(0), noisy)
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths.item(0), flags)
         else:
             self._widths_in[...] = widths
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, 0.0, noisy | fgt_native.CELLS)
+            self.clock_s = self._k_pulse(self._sp, self.clock_s, 0.0, flags | fgt_native.CELLS)
 
     def _output(self) -> tuple[F64, int]:
         """A fresh result array and its address. Results are handed out from blocks of
@@ -480,7 +481,7 @@ class FloatingGateArray:
             except TypeError:  # amps of another type, layout or size: the general path
                 pass
         self._amps_in[...] = amps
-        flags = noisy
+        flags = 1 if noisy else 0
         if isinstance(widths, float):
             width = widths
         elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
@@ -488,7 +489,7 @@ class FloatingGateArray:
             width = widths.item(0)
         else:
             self._widths_in[...] = widths
-            width, flags = 0.0, noisy | fgt_native.CELLS
+            width, flags = 0.0, flags | fgt_native.CELLS
         try:
             self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,
                                         addr)
