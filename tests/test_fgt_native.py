@@ -291,3 +291,18 @@ def test_native_off_in_a_subprocess_runs_the_numpy_code() -> None:
     rng = np.random.default_rng(0)
     want = [m.pulse_and_read(rng.uniform(-9, 9, (4, 4)), 1e-4, 1.0).tolist() for _ in range(50)]
     assert got["out"] == want
+
+
+def test_bench_physics_prints_its_json() -> None:
+    """scripts/bench_physics.py keeps working and keeps its JSON shape (numbers not checked)."""
+    res = subprocess.run([sys.executable, str(REPO / "scripts" / "bench_physics.py"),
+                          "--cold-steps", "2", "--hot-steps", "20"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["native"]["in_use"] == "extension" and data["numpy"]["in_use"] == "numpy"
+    assert data["256x256"]["in_use"] == "numpy"
+    for path in ("native", "numpy"):
+        assert set(data[path]["cold"]) == {"step", "checks", "model_step"}
+        assert data[path]["hot"]["median_us"] > 0
+    assert set(data["ratio_native_over_numpy"]) == {"hot", "cold"}
