@@ -89,6 +89,20 @@ def test_encoder_cells_equal_the_array_formulas():
     assert (out.pulses < 0).sum() == 1
 
 
+def test_row_sampling_follows_the_cell_height():
+    """By default every 4th row, every 8th where each cell keeps >= 25 sampled rows; a given
+    row_step is kept, and a frame too short for it is read whole."""
+    a = _textured((800, 800))
+    assert Encoder(a.shape, (4, 4)).encode(a, a).row_step == 8  # 200-row cells
+    assert Encoder(a.shape, (8, 8)).encode(a, a).row_step == 4  # 100-row cells
+    assert Encoder((480, 640), (4, 4)).encode(a[:480, :640], a[:480, :640]).row_step == 4
+    assert Encoder(a.shape, (4, 4), EncoderParams(row_step=4)).encode(a, a).row_step == 4
+    assert Encoder((12, 12), (4, 4), EncoderParams(row_step=4)).encode(a[:12, :12],
+                                                                        a[:12, :12]).row_step == 1
+    with pytest.raises(ConfigError):
+        Encoder(a.shape, (4, 4), EncoderParams(row_step=-1))
+
+
 def test_pulses_follow_eq3_piecewise():
     p = EncoderParams(a=1.0, vth=2.0, plus1=-1.0, bia1=-10.0, plus2=-0.5, bia2=30.0)
     enc = Encoder((4, 4), (4, 4), p)

@@ -34,6 +34,11 @@ from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
 
 F64 = NDArray[np.float64]
+#: `row_step=0`: every DEFAULT_ROW_STEP-th row, or every SPARSE_ROW_STEP-th where a cell then
+#: still keeps MIN_SAMPLED_ROWS sampled rows.
+DEFAULT_ROW_STEP = 4
+SPARSE_ROW_STEP = 8
+MIN_SAMPLED_ROWS = 25
 
 
 @dataclass(frozen=True)
@@ -49,7 +54,11 @@ class EncoderParams:
     bia2: float = 30.0  # mild branch: V~ = 15 - V^/2 V, a full depress
     width_s: float = 1e-4  # pulse width
     change: str = "mean-abs"  # or "block-mean" (the paper's literal Eq. 1 on block means)
-    row_step: int = 4  # average every row_step-th pixel row of each block (memory-bound stage)
+    # Average every row_step-th pixel row of each block (the stage is bound by reading the
+    # frames). 0: every 4th row, every 8th where each cell still keeps >= 25 sampled rows
+    # (cells of >= 200 rows, e.g. 800 x 800 on 4 x 4: the same recall and ROIs within a few
+    # px, ~30 us less per frame right after the flow engine).
+    row_step: int = 0
     common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
 
     @classmethod
@@ -176,9 +185,13 @@ class Encoder:
             raise ConfigError(f"encoder change must be 'mean-abs' or 'block-mean', "
                               f"got {self.params.change!r}")
         self.grid = BlockGrid(frame_shape, grid_shape)
-        if self.params.row_step < 1:
-            raise ConfigError("encoder row_step must be at least 1")
-        step = self.params.row_step if frame_shape[0] >= grid_shape[0] * self.params.row_step else 1
+        if self.params.row_step < 0:
+            raise ConfigError("encoder row_step must be at least 1 (or 0: chosen by frame size)")
+        step = self.params.row_step
+        if step == 0:
+            sparse = frame_shape[0] // grid_shape[0] >= SPARSE_ROW_STEP * MIN_SAMPLED_ROWS
+            step = SPARSE_ROW_STEP if sparse else DEFAULT_ROW_STEP
+        step = step if frame_shape[0] >= grid_shape[0] * step else 1
         self._step = step
         # The same cells over the row-sampled image.
         self._sampled = BlockGrid(((frame_shape[0] + step - 1) // step, frame_shape[1]), grid_shape)
