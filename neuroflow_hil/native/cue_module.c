@@ -18,6 +18,9 @@
 
 #include "cue_kernel.c"
 
+/* The kernels keep per-cell scratch on the stack: vision/cue_kernel.py's MAX_CELLS. */
+#define MAX_CELLS 4096
+
 typedef struct {
     int32_t rows, width, step, R, C, m, n, cm_rank;
     double eq[7];
@@ -62,6 +65,10 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
         return NULL;
     }
     const encode_ctx *c = (const encode_ctx *)PyBytes_AS_STRING(args[0]);
+    if (c->R < 1 || c->C < 1 || c->R * c->C > MAX_CELLS || c->step < 1 || c->m < 1 || c->n < 1) {
+        PyErr_SetString(PyExc_ValueError, "encode: bad context");
+        return NULL;
+    }
     Py_buffer prev, cur, diff, cells, pulses;
     if (get(args[1], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
     if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
@@ -134,6 +141,10 @@ static PyObject *py_cues(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     }
     const cue_ctx *c = (const cue_ctx *)PyBytes_AS_STRING(args[0]);
     const int R = c->grid[0], C = c->grid[1], K = R * C, W = c->grid[3];
+    if (R < 1 || C < 1 || K > MAX_CELLS || c->grid[4] < 1 || c->grid[5] < 1) {
+        PyErr_SetString(PyExc_ValueError, "cues: bad context");
+        return NULL;
+    }
     if (PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)(sizeof(cue_ctx) + sizeof(int32_t) * (R + C + 2))) {
         PyErr_SetString(PyExc_TypeError, "cues: bad context");
         return NULL;
