@@ -196,6 +196,8 @@ def test_bench_json_contract_on_synthetic():
     data = json.loads(res.output)
     assert data["source"] == "synthetic:pingpong?seed=1" and data["frames"] == 6
     assert set(data["engines"]) == {"dis-ultrafast", "farneback"}
+    # CI builds the compiled cue stage and simulator step: the benchmark says it used them
+    assert data["kernels"] == {"cue_stage": "native", "simulator": "native"}
     for e in data["engines"].values():
         assert set(e) >= ENGINE_KEYS
         for mode in ("conventional", "neuromorphic"):

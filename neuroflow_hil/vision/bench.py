@@ -36,6 +36,8 @@ from tqdm import tqdm
 from neuroflow_hil.driver.chip import Chip
 from neuroflow_hil.driver.errors import ChipConnectionError, ChipError, ConfigError
 from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.physics import fgt_native
+from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cues import roi_fraction
 from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
@@ -299,6 +301,11 @@ def bench_engine(
     }
 
 
+def kernels() -> dict[str, str]:
+    """Which parts of the cue stage ran compiled ("native") or in Python (and why)."""
+    return {"cue_stage": cue_kernel.status(), "simulator": fgt_native.status()}
+
+
 def run_bench(
     source: str,
     engines: Sequence[str],
@@ -327,7 +334,7 @@ def run_bench(
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
                            "threads": cv2.getNumThreads(), "passes": passes,
-                           "overlap": overlap, "engines": {}}
+                           "overlap": overlap, "kernels": kernels(), "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
               leave=False, delay=1.0) as bar:
         for name in engines:
@@ -352,6 +359,9 @@ def format_table(result: dict[str, Any]) -> str:
              + (f"  passes {result['passes']}" if result.get("passes", "interleaved") != "interleaved"
                 else "")
              + ("  overlap on" if result.get("overlap") else "")]
+    slow = {k: v for k, v in result.get("kernels", {}).items() if v != "native"}
+    if slow:  # times from the Python code are not comparable with the compiled ones
+        lines.append("not compiled here: " + "; ".join(f"{k} {v}" for k, v in slow.items()))
     head = (f"{'engine':<14}{'mode':<13}{'cue ms':>8}{'flow ms':>9}{'proc ms':>9}"
             f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'IoU':>7}")
     lines += [head, "-" * len(head)]
