@@ -5,8 +5,9 @@ stage starts cold; a few compiled functions touch far less memory and code. Each
 C file here, compiled on first use with the system C compiler (`$CC`, else `cc`) into the user
 cache (`$XDG_CACHE_HOME/neuroflow-hil/native`, else `~/.cache/...`; `NEUROFLOW_HIL_CACHE`
 overrides), named by a hash of its source, the compiler and the flags, so an edit or another
-compiler builds afresh and a stale library is never loaded. Calls go through ctypes, which
-releases the GIL for the length of the call.
+compiler builds afresh and a stale library is never loaded. `library()` calls go through
+ctypes, which releases the GIL for the length of the call; the extension kernels hold it
+(their calls are too short to be worth another thread's turn, see cue_module.c).
 
 A kernel called once per frame is better built as a Python extension (`extension()`, the
 same C plus a thin wrapper taking numpy arrays through the buffer protocol, needs Python's C

@@ -2,8 +2,9 @@
  *
  * Called once per frame right after other work, a ctypes call spends ~0.1 ms on its own
  * machinery before the kernel starts (argument conversion, `ndarray.ctypes`); here numpy
- * arrays come in through the buffer protocol and the ROIs go out as tuples. The GIL is
- * released while the kernel runs.
+ * arrays come in through the buffer protocol and the ROIs go out as tuples. The kernels hold
+ * the GIL: they take tens of microseconds, and releasing the GIL for that long let the live
+ * loop's capture and recording threads in, after which taking it back cost ~0.2 ms a frame.
  *
  * Arrays of another type or layout raise TypeError, of another shape ValueError (the callers
  * then run the Python code).
@@ -88,11 +89,11 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
              check(pulses.len == (Py_ssize_t)sizeof(double) * K, "pulses");
     double cm = 0.0;
     if (ok) {
-        Py_BEGIN_ALLOW_THREADS
+        {
         cm = nf_encode_mean_abs(prev.buf, prev.strides[0], cur.buf, cur.strides[0], c->rows,
                                 c->width, c->step, diff.buf, c->R, c->C, c->m, c->n,
                                 c->cm_rank, c->eq, cells.buf, pulses.buf);
-        Py_END_ALLOW_THREADS
+        }
     }
     PyBuffer_Release(&pulses);
     PyBuffer_Release(&cells);
@@ -170,12 +171,12 @@ static PyObject *py_cues(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         if (!rois) {
             PyErr_NoMemory();
         } else {
-            Py_BEGIN_ALLOW_THREADS
+            {
             status = nf_cues(cur.buf, thr.buf, act.buf, c->grid, c->edges, c->edges + R + 1,
                              has_change ? chg.buf : NULL,
                              has_change ? (int)chg.shape[0] : 0, step, cm, c->ip, c->dp, rois,
                              rois + 4 * MAX_BOXES, MAX_BOXES, counts);
-            Py_END_ALLOW_THREADS
+            }
             if (status != 0) {
                 result = Py_NewRef(Py_None);
             } else {
