@@ -5,9 +5,10 @@ stage starts cold; a few compiled functions touch far less memory and code. Each
 C file here, compiled on first use with the system C compiler (`$CC`, else `cc`) into the user
 cache (`$XDG_CACHE_HOME/neuroflow-hil/native`, else `~/.cache/...`; `NEUROFLOW_HIL_CACHE`
 overrides), named by a hash of its source, the compiler and the flags, so an edit or another
-compiler builds afresh and a stale library is never loaded. `library()` calls go through
-ctypes, which releases the GIL for the length of the call; the extension kernels hold it
-(their calls are too short to be worth another thread's turn, see cue_module.c).
+compiler builds afresh and a stale library is never loaded. Every kernel call keeps the GIL
+(`library()` loads with `ctypes.PyDLL`, the extensions do not release it): the calls take
+microseconds, and handing the GIL to another thread for that long (the live loop's capture and
+recording threads) costs far more in getting it back (see cue_module.c).
 
 A kernel called once per frame is better built as a Python extension (`extension()`, the
 same C plus a thin wrapper taking numpy arrays through the buffer protocol, needs Python's C
@@ -112,7 +113,8 @@ def library(name: str) -> ctypes.CDLL | None:
         return None
     if name not in _loaded:
         try:
-            _loaded[name] = ctypes.CDLL(str(build(name)))
+            # PyDLL: the call keeps the GIL (see the module docstring)
+            _loaded[name] = ctypes.PyDLL(str(build(name)))
         except OSError as exc:
             _loaded[name] = None
             _why_not[name] = str(exc)
