@@ -1,7 +1,8 @@
 """A `Chip` proxy that times the frame step the pipeline makes through it.
 
-For the simulator the combined pulse-and-read is split into its two calls, which costs nothing
-and shows the pulse and the read as separate stages. A hardware backend keeps its single round
+For the simulator the combined pulse-and-read is split into its two calls, which shows the
+pulse and the read as separate stages for the cost of a second limit check and kernel call
+(tens of microseconds on a 4 x 4 array). A hardware backend keeps its single round
 trip (splitting would double the link latency); its time is reported as `chip` and, because it
 is dominated by the transport, also as the link latency.
 """
