@@ -23,7 +23,7 @@ import statistics
 import sys
 
 from neuroflow_hil.driver.registry import open_chip
-from neuroflow_hil.vision.bench import PASSES, format_table, run_bench
+from neuroflow_hil.vision.bench import PASSES, format_table, kernels, run_bench
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
@@ -106,6 +106,7 @@ def main() -> None:
         "load_average_at_start": [round(x, 2) for x in load_at_start],
         "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
         "passes": args.passes,
+        "kernels": kernels(),
         "cue_ms_median_vehicle": veh_fb["cue_ms"] if veh_fb else None,
         "cue_only_ms_median_vehicle": veh_fb["cue_only_ms"] if veh_fb else None,
         "vehicle_farneback_inference_ratio": veh_fb["inference_ratio"] if veh_fb else None,
