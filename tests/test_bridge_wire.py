@@ -4,11 +4,11 @@ frames they stand for, and malformed ones are refused with a clear error."""
 
 from __future__ import annotations
 
-import socket
 import struct
 
 import numpy as np
 import pytest
+from bridge_client import BridgeClient, dac_word
 
 from neuroflow_hil.driver.boards import load_board
 from neuroflow_hil.firmware.bridge import VERSION, BridgeServer
@@ -18,43 +18,16 @@ from neuroflow_hil.firmware.bridge import VERSION, BridgeServer
 GATE, BIAS, SWITCH, GAIN, ADC0, ADC1 = range(6)
 
 
-class Client:
+class Client(BridgeClient):
     """Speaks BRIDGE.md like the firmware's bridge client."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port))
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-    def send(self, op: int, dev: int, payload: bytes = b"", dt_ns: int = 0) -> None:
-        varint = bytearray()
-        while True:
-            b, dt_ns = dt_ns & 0x7F, dt_ns >> 7
-            varint.append(b | (0x80 if dt_ns else 0))
-            if not dt_ns:
-                break
-        self.sock.sendall(bytes([op << 4 | dev, len(payload)]) + varint + payload)
-
-    def exact(self, n: int) -> bytes:
-        buf = b""
-        while len(buf) < n:
-            chunk = self.sock.recv(n - len(buf))
-            if not chunk:
-                raise ConnectionError("the bridge closed the connection")
-            buf += chunk
-        return buf
-
-    def answer(self) -> tuple[int, bytes]:
-        tag, n = self.exact(2)
-        return tag, self.exact(n)
 
     def hello(self) -> bytes:
         self.send(OP_HELLO, 0, b"NFAB" + struct.pack("<H", VERSION))
-        return self.answer()[1]
+        return self.reply()
 
 
 def _word(ch: int, volts: float, lo: float = -15.0, hi: float = 15.0) -> bytes:
-    code = min(0xFFFF, round((volts - lo) / (hi - lo) * 65536))
-    return bytes([0x40 + ch, code >> 8, code & 0xFF])
+    return dac_word(ch, volts, lo, hi)
 
 
 def _setup(c: Client, batched: bool) -> None:

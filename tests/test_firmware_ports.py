@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomli_w
+from bridge_client import BridgeClient, dac_word
 from processes import alive, wait_gone
 
 from neuroflow_hil.driver.boards import load_board, parse_board
@@ -293,26 +294,8 @@ def test_core_unit_tests_pass_on_emulated_cortex_m(cpu: str) -> None:
 
 
 # ----- analog bridge -------------------------------------------------------------------------
-class _Firmware:
+class _Firmware(BridgeClient):
     """Speaks BRIDGE.md like the C client does, so the bridge can be checked on its own."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port))
-        self.t_ns = 0
-
-    def send(self, op: int, dev: int, payload: bytes = b"", dt_ns: int = 0) -> None:
-        self.t_ns += dt_ns
-        varint, dt = b"", dt_ns
-        while True:
-            b, dt = dt & 0x7F, dt >> 7
-            varint += bytes([b | (0x80 if dt else 0)])
-            if not dt:
-                break
-        self.sock.sendall(bytes([op << 4 | dev, len(payload)]) + varint + payload)
-
-    def reply(self) -> bytes:
-        _, n = self._exact(2)
-        return self._exact(n)
 
     def hello(self, op: int = 0) -> bytes:
         self.send(op, 0, b"NFAB\x05\x00")  # op 6: SYNC
@@ -324,18 +307,8 @@ class _Firmware:
             self.send(1, 0, bytes([0x10 + ch, 0, 4]))
         self.send(1, 1, bytes([0x10, 0, 3]))
 
-    def _exact(self, n: int) -> bytes:
-        buf = b""
-        while len(buf) < n:
-            chunk = self.sock.recv(n - len(buf))
-            if not chunk:
-                raise ConnectionError("the bridge closed the connection")
-            buf += chunk
-        return buf
-
     def dac(self, dev: int, ch: int, volts: float, lo: float, hi: float) -> None:
-        code = min(0xFFFF, round((volts - lo) / (hi - lo) * 65536))
-        self.send(1, dev, bytes([0x40 + ch, code >> 8, code & 0xFF]))
+        self.send(1, dev, dac_word(ch, volts, lo, hi))
 
     def convert(self) -> list[int]:
         self.send(3, 0, b"\x01")
