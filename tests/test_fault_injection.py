@@ -43,6 +43,14 @@ def _faulty_chip(em, rates: FaultRates, seed: int, retries: int, timeout_s: floa
     return chip, faulty
 
 
+def _settle(chip, faulty) -> None:
+    """Faults off and room to retry, then one clean exchange: the board's count is final and
+    the driver's has caught up with it."""
+    faulty.enabled = False
+    chip.client.retries = 20
+    chip.pulse_and_read(np.zeros(chip.shape), 1e-5)
+
+
 def _pulses(shape, n: int) -> np.ndarray:
     """Alternating small +/- frames: every frame moves the devices a little, none saturates."""
     sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
@@ -140,9 +148,7 @@ def test_pipelined_failures_are_clear_and_accounted(board):
                 assert "PULSE_READ_UNIFORM frame" in str(exc)
                 confirmed += exc.readouts.shape[0]
                 failed += 1
-        faulty.enabled = False
-        chip.client.retries = 20
-        chip.pulse_and_read(np.zeros(chip.shape), 1e-5)  # a clean exchange to settle the count
+        _settle(chip, faulty)
         applied = model.pulse_count - start_phys
         assert ok > 0 and failed > 0
         assert confirmed <= applied <= 30 * 10
@@ -188,9 +194,7 @@ def test_failures_the_caller_sees_are_clear_and_accounted(board):
                 assert isinstance(exc, (ChipConnectionError, BusyError)), repr(exc)
                 assert "PULSE_READ" in str(exc)
                 failed += 1
-        faulty.enabled = False
-        chip.client.retries = 20
-        chip.pulse_and_read(np.zeros(chip.shape), 1e-5)  # a clean exchange to settle the count
+        _settle(chip, faulty)
         applied = model.pulse_count - start_phys
         assert ok > 0 and failed > 0
         assert ok <= applied <= ok + failed
