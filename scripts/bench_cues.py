@@ -29,8 +29,7 @@ from time import perf_counter
 import cv2
 
 from neuroflow_hil.driver.registry import open_chip
-from neuroflow_hil.physics import fgt_native
-from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.bench import kernels
 from neuroflow_hil.vision.cues import CueDetector, CueParams
 from neuroflow_hil.vision.encoder import Encoder
 from neuroflow_hil.vision.flow import make_engine
@@ -162,7 +161,7 @@ def main() -> None:
         "source": args.source, "chip": args.chip, "frame": list(frames[0].shape),
         "threads": cv2.getNumThreads(),
         "array": list(chip.shape), "reps": args.reps,
-        "kernels": {"cue_stage": cue_kernel.status(), "simulator": fgt_native.status()},
+        "kernels": kernels(),
         "grid_encode_us": us(t_enc), "chip_step_us": us(t_chip), "cues_us": us(t_cue),
         "cue_detection_us": us(total),
         "cue_detection_us_best_block_of_100": min(us(b) for b in blocks) if blocks else None,

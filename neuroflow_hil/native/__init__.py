@@ -23,6 +23,7 @@ rounding of its transcendental functions, see physics/fgt.py). `status()` says w
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import importlib.util
 import os
@@ -62,12 +63,22 @@ def _compiler() -> str | None:
     return shutil.which(cc) or shutil.which("gcc") or shutil.which("clang")
 
 
+@functools.cache
 def _compiler_id(cc: str) -> str:
     try:
         out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
         return out.stdout.splitlines()[0] if out.stdout else cc
     except (OSError, subprocess.SubprocessError):
         return cc
+
+
+@functools.cache
+def _sources_digest() -> bytes:
+    """Every C file here (a source may include another), once per process."""
+    key = hashlib.sha256()
+    for part in sorted((*_HERE.glob("*.c"), *_HERE.glob("*.h"))):
+        key.update(part.name.encode() + part.read_bytes())
+    return key.digest()
 
 
 def build(name: str, python_extension: bool = False) -> Path:
@@ -83,10 +94,7 @@ def build(name: str, python_extension: bool = False) -> Path:
         if not (Path(include) / "Python.h").exists():
             raise OSError(f"Python's C headers are missing (no Python.h in {include})")
         flags += ["-I", include]
-    key = hashlib.sha256()
-    # every C file here: a source may include another
-    for part in sorted((*_HERE.glob("*.c"), *_HERE.glob("*.h"))):
-        key.update(part.name.encode() + part.read_bytes())
+    key = hashlib.sha256(_sources_digest())
     key.update(" ".join((_compiler_id(cc), *flags, sys.platform, sys.version)).encode())
     out = cache_dir() / f"lib{name}-{key.hexdigest()[:16]}.so"
     if out.exists():
@@ -126,8 +134,7 @@ def extension(name: str) -> ModuleType | None:
     (its init function `PyInit_<name>`), or None if it cannot be had here."""
     if not enabled():
         return None
-    key = f"ext:{name}"
-    if key not in _modules:
+    if name not in _modules:
         try:
             path = build(name, python_extension=True)
             full = f"{__name__}.{name}"
@@ -136,17 +143,18 @@ def extension(name: str) -> ModuleType | None:
                 raise OSError(f"cannot load {path}")
             module = importlib.util.module_from_spec(spec)
             spec.loader.exec_module(module)
-            _modules[key] = module
+            _modules[name] = module
         except (OSError, ImportError) as exc:
-            _modules[key] = None
+            _modules[name] = None
             _why_not[name] = str(exc)
-    return _modules[key]
+    return _modules[name]
 
 
 def status(name: str) -> str:
-    """"native" or "python (<why>)" for kernel `name` (a library or an extension)."""
-    if _loaded.get(name) is not None or _modules.get(f"ext:{name}") is not None:
+    """"native" or "python (<why>)" for kernel `name` (a library or an extension), as the
+    last `library(name)` or `extension(name)` found it; builds nothing."""
+    if _loaded.get(name) is not None or _modules.get(name) is not None:
         return "native"
-    if name not in _why_not and library(name) is not None:
-        return "native"
-    return f"python ({_why_not.get(name, 'NEUROFLOW_HIL_NATIVE=0')})"
+    if not enabled():
+        return "python (NEUROFLOW_HIL_NATIVE=0)"
+    return f"python ({_why_not.get(name, 'not asked for yet')})"

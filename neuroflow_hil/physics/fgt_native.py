@@ -71,4 +71,5 @@ def module() -> ModuleType | None:
 
 def status() -> str:
     """"native" or "python (<why>)"."""
+    kernel()
     return native.status("fgt_kernel")

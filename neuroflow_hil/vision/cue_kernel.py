@@ -27,16 +27,8 @@ if TYPE_CHECKING:
 MAX_CELLS = 4096
 NAME = "cue_module"
 
-_module: ModuleType | None = None
-_tried = False
-
-
 def _kernel() -> ModuleType | None:
-    global _module, _tried
-    if not _tried:
-        _tried = True
-        _module = native.extension(NAME)
-    return _module
+    return native.extension(NAME)  # built and imported once, then cached there
 
 
 def available() -> bool:
