@@ -206,10 +206,10 @@ class Encoder:
         self._diff = [np.empty((rows, frame_shape[1]), np.uint8) for _ in range(2)]
         self._flip = 0
         self._eq3_x, self._eq3_v = self._eq3_table()
-        self._kernel: EncodeKernel | None = None
+        self._native: EncodeKernel | None = None
         if native is not False and self.params.change == "mean-abs" \
                 and n_cells <= cue_kernel.MAX_CELLS and cue_kernel.available():
-            self._kernel = EncodeKernel(self._sampled if step > 1 else self.grid, step,
+            self._native = EncodeKernel(self._sampled if step > 1 else self.grid, step,
                                         self.params, self.vmax_abs, self._cm_rank)
         elif native:
             raise ConfigError("the compiled encoder is not available here "
@@ -219,7 +219,7 @@ class Encoder:
     @property
     def native(self) -> bool:
         """Whether frames go through the compiled kernel."""
-        return self._kernel is not None
+        return self._native is not None
 
     def _eq3(self, v_abs: F64) -> F64:
         p = self.params
@@ -269,7 +269,7 @@ class Encoder:
         st = self._step
         absdiff = None
         grid = self._sampled if st > 1 else self.grid
-        kernel = self._kernel
+        kernel = self._native
         if kernel is not None and prev.shape == cur.shape == self.grid.frame_shape:
             absdiff = self._diff[self._flip ^ 1]
             try:
