@@ -438,17 +438,21 @@ class FloatingGateArray:
         self._shift32 = self._shift32_native  # type: ignore[method-assign]
         self._refresh_wear = self._refresh_wear_native  # type: ignore[method-assign]
 
+    def _width_arg(self, widths: F64 | float) -> tuple[float, int]:
+        """(width, flag) for the kernel: one width as a float (also a broadcast scalar, as
+        `Chip` passes it); per-cell widths copied into the kernel's buffer and flagged."""
+        if isinstance(widths, float):
+            return widths, 0
+        if isinstance(widths, np.ndarray) and widths.shape == self.shape \
+                and not any(widths.strides):
+            return widths.item(0), 0
+        self._widths_in[...] = widths
+        return 0.0, fgt_native.CELLS
+
     def _pulse_native(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
         self._amps_in[...] = amps
-        flags = 1 if noisy else 0
-        if isinstance(widths, float):
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths, flags)
-        elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
-                and not any(widths.strides):  # a broadcast scalar, as `Chip` passes it
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, widths.item(0), flags)
-        else:
-            self._widths_in[...] = widths
-            self.clock_s = self._k_pulse(self._sp, self.clock_s, 0.0, flags | fgt_native.CELLS)
+        width, cells = self._width_arg(widths)
+        self.clock_s = self._k_pulse(self._sp, self.clock_s, width, (1 if noisy else 0) | cells)
 
     def _output(self) -> tuple[F64, int]:
         """A fresh result array and its address. Results are handed out from blocks of
@@ -481,15 +485,8 @@ class FloatingGateArray:
             except TypeError:  # amps of another type, layout or size: the general path
                 pass
         self._amps_in[...] = amps
-        flags = 1 if noisy else 0
-        if isinstance(widths, float):
-            width = widths
-        elif isinstance(widths, np.ndarray) and widths.shape == self.shape \
-                and not any(widths.strides):
-            width = widths.item(0)
-        else:
-            self._widths_in[...] = widths
-            width, flags = 0.0, flags | fgt_native.CELLS
+        width, cells = self._width_arg(widths)
+        flags = (1 if noisy else 0) | cells
         try:
             self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,
                                         addr)
