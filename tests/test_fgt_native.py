@@ -240,7 +240,7 @@ def test_driver_checks_refuse_bad_amplitudes_before_the_model() -> None:
     assert chip.model.clock_s == before
     np.testing.assert_array_equal(chip.pulse_and_read(np.full((4, 4), 2.0).T, 1e-4).shape,
                                   (4, 4))
-    big = SimChip("sim://?rows=16&cols=16", rows=16, cols=16)  # beyond the plain-float check
+    big = SimChip("sim://?rows=16&cols=16", rows=16, cols=16)  # NaN: the compiled pass, then numpy
     amps = np.zeros((16, 16))
     amps[3, 3] = np.nan
     with pytest.raises(LimitError, match="finite"):

@@ -20,15 +20,13 @@ from neuroflow_hil import native
 from neuroflow_hil.driver.boards import Board, Limits
 from neuroflow_hil.driver.errors import ChipClosedError, LimitError
 
-#: Up to this many cells the per-frame amplitude check runs on plain floats (see _check_pulses).
-_PLAIN_FLOAT_CELLS = 64
 _F64 = np.dtype(np.float64)
 
 
 def _compiled_peak_abs() -> Callable[[NDArray[np.float64]], float] | None:
     """`peak_abs` of the compiled amplitude check (native/limits_module.c: the largest |value|
     of a C-contiguous float64 array, NaN if any is not finite), or None where it cannot be
-    built; `Chip._check_pulses` then uses numpy or plain floats, with the same outcome."""
+    built; `Chip._check_pulses` then uses numpy, with the same outcome."""
     module = native.extension("limits_module")
     return None if module is None else module.peak_abs
 
@@ -245,25 +243,17 @@ class Chip(abc.ABC):
             raise LimitError(f"amplitude matrix has shape {amps.shape}, the array is {self.shape}")
         lim = self.limits
         # Right after a flow call has had the caches, two numpy reductions cost ~115 us, the
-        # plain-float pass below ~50 us and the compiled one a fraction of that.
+        # compiled pass a fraction of that.
         peak = math.nan
         if self._peak_abs is not None:
             try:  # noqa: SIM105 - contextlib.suppress costs a Python-level context manager
                 peak = self._peak_abs(amps)  # NaN if any value is NaN or infinite
-            except TypeError:  # not C-contiguous: the checks below
+            except TypeError:  # not C-contiguous: numpy below
                 pass
         if peak != peak:  # NaN: not checked yet, or a value that is not finite
-            if amps.size <= _PLAIN_FLOAT_CELLS:
-                # The sum is finite only if every value is (NaN and inf propagate; a sum of
-                # finite values that overflows fails the peak check below).
-                rows = amps.tolist()
-                if not math.isfinite(sum(map(sum, rows))) and not np.isfinite(amps).all():
-                    raise LimitError("pulse amplitudes must be finite numbers")
-                peak = max(max(map(max, rows)), -min(map(min, rows)))
-            else:
-                peak = max(-float(amps.min()), float(amps.max()))
-                if not math.isfinite(peak):
-                    raise LimitError("pulse amplitudes must be finite numbers")
+            peak = max(-float(amps.min()), float(amps.max()))
+            if not math.isfinite(peak):
+                raise LimitError("pulse amplitudes must be finite numbers")
         if not peak <= lim.vgs_max_abs_v:
             raise LimitError(
                 f"pulse amplitude |V_gs| = {peak:g} V exceeds the board limit "
