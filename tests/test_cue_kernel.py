@@ -37,6 +37,11 @@ def test_the_kernel_is_built_and_used_here():
     assert not CueDetector(enc.grid, CueParams(expand_cells=1)).native
     with pytest.raises(ConfigError):
         CueDetector(enc.grid, CueParams(expand_cells=1), native=True)
+    # More cells than the kernel's scratch holds (it says how many): the Python code.
+    assert cue_kernel.available(4096) and not cue_kernel.available(4097)
+    big = Encoder((650, 650), (65, 65))
+    assert not big.native and not CueDetector(big.grid).native
+    assert Encoder((640, 640), (64, 64)).native
 
 
 def _same_encoding(a, b) -> None:

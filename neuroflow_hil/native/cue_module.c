@@ -19,7 +19,7 @@
 
 #include "cue_kernel.c"
 
-/* The kernels keep per-cell scratch on the stack: vision/cue_kernel.py's MAX_CELLS. */
+/* The kernels keep per-cell scratch on the stack: larger arrays keep the Python code. */
 #define MAX_CELLS 4096
 
 typedef struct {
@@ -206,11 +206,10 @@ fail_cur:
 static PyObject *py_layout(PyObject *self, PyObject *unused) {
     (void)self;
     (void)unused;
-    /* sizes and offsets, so the Python side can check its packing */
-    return Py_BuildValue("{s:n,s:n,s:n,s:n,s:i}", "encode_ctx", (Py_ssize_t)sizeof(encode_ctx),
+    /* sizes and offsets, so the Python side can check its packing, and the largest array */
+    return Py_BuildValue("{s:n,s:n,s:n,s:i}", "encode_ctx", (Py_ssize_t)sizeof(encode_ctx),
                          "cue_ctx", (Py_ssize_t)sizeof(cue_ctx), "cue_dp",
-                         (Py_ssize_t)offsetof(cue_ctx, dp), "encode_eq",
-                         (Py_ssize_t)offsetof(encode_ctx, eq), "max_boxes", MAX_BOXES);
+                         (Py_ssize_t)offsetof(cue_ctx, dp), "max_cells", MAX_CELLS);
 }
 
 static PyMethodDef methods[] = {

@@ -23,16 +23,17 @@ if TYPE_CHECKING:
     from neuroflow_hil.vision.cues import CueParams, Roi
     from neuroflow_hil.vision.encoder import BlockGrid, EncoderParams
 
-#: Larger arrays keep the Python code (the kernel sizes its per-cell scratch on the stack).
-MAX_CELLS = 4096
 NAME = "cue_module"
 
 def _kernel() -> ModuleType | None:
     return native.extension(NAME)  # built and imported once, then cached there
 
 
-def available() -> bool:
-    return _kernel() is not None
+def available(cells: int = 16) -> bool:
+    """Whether the kernel is here and covers an array of `cells` cells (larger ones keep the
+    Python code: the kernel sizes its per-cell scratch on the stack)."""
+    mod = _kernel()
+    return mod is not None and cells <= mod.layout()["max_cells"]
 
 
 def status() -> str:
@@ -105,5 +106,5 @@ class CueKernel:
         return active, [make(*b) for b in out[0]], [make(*b) for b in out[1]]
 
     @staticmethod
-    def covers(params: CueParams, cells: int) -> bool:
-        return params.expand_cells == 0 and cells <= MAX_CELLS
+    def covers(params: CueParams) -> bool:
+        return params.expand_cells == 0

@@ -229,12 +229,12 @@ class CueDetector:
         self._kernel = np.ones((k, k), np.uint8)
         cells = grid.grid_shape[0] * grid.grid_shape[1]
         self._native: CueKernel | None = None
-        if native is not False and CueKernel.covers(pp, cells) and cue_kernel.available():
+        if native is not False and CueKernel.covers(pp) and cue_kernel.available(cells):
             self._native = CueKernel(grid, pp, Roi)
         elif native:
             raise ConfigError("the compiled cue detector is not available here "
                               f"({cue_kernel.status()}) or does not cover these "
-                              "settings (region expansion)")
+                              "settings (region expansion, or this many cells)")
 
     @property
     def native(self) -> bool:

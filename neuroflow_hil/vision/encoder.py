@@ -208,13 +208,13 @@ class Encoder:
         self._eq3_x, self._eq3_v = self._eq3_table()
         self._native: EncodeKernel | None = None
         if native is not False and self.params.change == "mean-abs" \
-                and n_cells <= cue_kernel.MAX_CELLS and cue_kernel.available():
+                and cue_kernel.available(n_cells):
             self._native = EncodeKernel(self._sampled if step > 1 else self.grid, step,
                                         self.params, self.vmax_abs, self._cm_rank)
         elif native:
             raise ConfigError("the compiled encoder is not available here "
                               f"({cue_kernel.status()}) or does not cover change="
-                              f"{self.params.change!r}")
+                              f"{self.params.change!r} or {n_cells} cells")
 
     @property
     def native(self) -> bool:
