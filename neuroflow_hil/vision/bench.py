@@ -9,7 +9,10 @@ loop (after the flow engine and the tasks of the previous frame have had the cac
 `cue_only_ms` the same stage run frame after frame on its own. Times are medians in ms over the
 frames after the warm-up; the ratios are medians of per-frame ratios (flow cost is linear in
 area, so the inference ratio should equal the median ROI area fraction; ratios of summed times
-are reported too); accuracies are means; a metric without ground truth is None.
+are reported too); accuracies are means; a metric without ground truth is None. Scores are
+taken after the timed frames, a batch at a time (`vision.parked`): scoring between two frames
+would evict the caches and charge the next frame's flow call for it, which a deployed loop
+does not pay.
 
 `overlap=True` also runs the neuromorphic mode through `vision.overlap.OverlappedPipeline`
 (the next frame's cue stage on one Python worker thread while the main thread computes this
@@ -43,6 +46,7 @@ from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
 from neuroflow_hil.vision.overlap import OverlappedPipeline
+from neuroflow_hil.vision.parked import ScoreQueue, batch_frames
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 
@@ -101,14 +105,6 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     return out
 
 
-def _light(res: FrameResult) -> FrameResult:
-    """The result without its images: the summary needs timings, scores and ROIs only, and a
-    flow field nobody holds goes back to the engine's pool (see `vision.buffers.ZeroPool`)."""
-    res.flow = res.prediction = res.mask = None
-    res.chip = None
-    return res
-
-
 def _open_second_chip(chip_url: str) -> Chip:
     """Another chip of `chip_url` while one is open, for the overlapped loop."""
     try:
@@ -159,47 +155,60 @@ def bench_engine(
     ovl_all: list[FrameResult | None] = []
     given_all: list[float] = []  # share of the frame the engine was given, per frame
 
-    def kept(res: FrameResult, frame: Frame) -> FrameResult | None:
-        return _light(res) if res.primed and frame.index >= warm else None
-
     ovl_engine = make_engine(engine_name, workers=roi_workers) if overlap else None
     with ExitStack() as stack:
         chip = stack.enter_context(open_chip(chip_url))
+        # Scored after the timed frames, a batch at a time (see `vision.parked`).
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
-                         encoder_params=encoder_params)
-        conv = Pipeline(conv_engine, mode="conventional")
+                         encoder_params=encoder_params, score=False)
+        conv = Pipeline(conv_engine, mode="conventional", score=False)
+        queues = [ScoreQueue(neuro), ScoreQueue(conv)]
         ovl_results: Generator[FrameResult, None, None] | None = None
         if ovl_engine is not None:
             # Its own chip of the same URL (a simulator of the same seed: the same chip).
             ovl_chip = stack.enter_context(_open_second_chip(chip_url))
-            ovl_results = OverlappedPipeline(Pipeline(
-                ovl_engine, chip=ovl_chip, encoder_params=encoder_params)).run(frames)
+            ovl = Pipeline(ovl_engine, chip=ovl_chip, encoder_params=encoder_params,
+                           score=False)
+            queues.append(ScoreQueue(ovl))
+            ovl_results = OverlappedPipeline(ovl).run(frames)
             stack.callback(ovl_results.close)  # stops the worker thread if a step fails
 
-        def neuro_step(frame: Frame) -> None:
-            neuro_all.append(kept(neuro.step(frame), frame))
-            given_all.append(neuro_engine.last_processed_px / float(frame.image.size))
+        def kept(res: FrameResult, i: int, queue: ScoreQueue) -> FrameResult | None:
+            if not res.primed or frames[i].index < warm:
+                return None
+            queue.park(frames[i - 1], frames[i], res)  # keeps copies of its images
+            res.chip = None  # the summary needs timings, scores and ROIs only
+            return res
 
-        def ovl_step(frame: Frame) -> None:
+        def neuro_step(i: int) -> None:
+            neuro_all.append(kept(neuro.step(frames[i]), i, queues[0]))
+            given_all.append(neuro_engine.last_processed_px / float(frames[i].image.size))
+
+        def ovl_step(i: int) -> None:
             if ovl_results is not None:
                 res = next(ovl_results)
-                assert res.index == frame.index
-                ovl_all.append(kept(res, frame))
+                assert res.index == frames[i].index
+                ovl_all.append(kept(res, i, queues[2]))
 
-        def conv_step(frame: Frame) -> None:
-            conv_all.append(kept(conv.step(frame), frame))
+        def conv_step(i: int) -> None:
+            conv_all.append(kept(conv.step(frames[i]), i, queues[1]))
             if on_frame:
                 on_frame()
 
-        if passes == "interleaved":
-            for frame in frames:
-                neuro_step(frame)
-                ovl_step(frame)
-                conv_step(frame)
-        else:
-            for step in (neuro_step, ovl_step, conv_step):
-                for frame in frames:
-                    step(frame)
+        batch = batch_frames(frames[0].image.shape[:2])
+        for start in range(0, len(frames), batch):
+            chunk = range(start, min(start + batch, len(frames)))
+            if passes == "interleaved":
+                for i in chunk:
+                    neuro_step(i)
+                    ovl_step(i)
+                    conv_step(i)
+            else:
+                for step in (neuro_step, ovl_step, conv_step):
+                    for i in chunk:
+                        step(i)
+            for queue in queues:
+                queue.flush()
     neuro_engine.close()
     if ovl_engine is not None:
         ovl_engine.close()
