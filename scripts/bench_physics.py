@@ -11,7 +11,7 @@ Cold steps are also split into the driver's limit checks (`Chip._check_pulses`, 
 its own Farneback call) and the model's step alone (`FloatingGateArray.pulse_and_read`).
 A 256x256 array (beyond the kernel's size; numpy) is measured hot for comparison with earlier
 runs. Medians and 90th percentiles in microseconds; "in_use" says how the frame step ran
-(extension module, ctypes library or numpy).
+(the compiled kernel's extension module or numpy).
 
     .venv/bin/python scripts/bench_physics.py [--cold-steps 60] [--hot-steps 2000]
 """
@@ -97,10 +97,7 @@ def main() -> None:
     result: dict[str, object] = {"kernel": fgt_native.status(), "array": "4x4",
                                  "pulse_width_s": WIDTH_S}
     for name, c in chips.items():
-        frame_step = "numpy"
-        if c.model.native:
-            frame_step = "extension" if c.model._x_step is not None else "ctypes"
-        result[name] = {"in_use": frame_step,
+        result[name] = {"in_use": "extension" if c.model.native else "numpy",
                         "compiled_limit_check": c._peak_abs is not None,
                         "hot": _us(hot[name]),
                         "cold": {part: _us(ts) for part, ts in cold[name].items()}}

@@ -48,8 +48,9 @@ def assert_same_state(a: FloatingGateArray, b: FloatingGateArray) -> None:
 
 
 def test_the_kernel_builds_here_and_is_the_path_in_use() -> None:
-    # CI has a C compiler (it builds the firmware): the compiled path must be there, not skipped.
-    assert native.library("fgt_kernel") is not None, native.status("fgt_kernel")
+    # CI has a C compiler (it builds the firmware) and installs Python's C headers: the
+    # compiled path must be there, not skipped.
+    assert native.extension("fgt_module") is not None, native.status("fgt_module")
     m = FloatingGateArray(load_calibration(None), 4, 4, seed=1)
     assert m.native
     assert SimChip("sim://", seed=1).model.native
@@ -62,26 +63,51 @@ def test_the_kernel_builds_here_and_is_the_path_in_use() -> None:
     assert m._st.noise_next == cursor + 10  # one window per pulse and one per read
 
 
-def test_frame_step_through_the_extension_and_its_general_path() -> None:
-    # CI installs Python's C headers: the extension must load there too.
-    assert native.extension("fgt_module") is not None, native.status("fgt_module")
+@pytest.mark.parametrize("split", [False, True], ids=["frame step", "pulse then read"])
+def test_amplitudes_read_in_place_or_through_the_state_buffer(split: bool) -> None:
     a, b = pair(seed=6)
-    assert a._x_step is not None
     rng = np.random.default_rng(8)
     for k in range(200):
         amps = rng.uniform(-10, 10, (4, 4))
         a._amps_in.fill(np.nan)
-        if k % 2:  # C-contiguous float64: read in place, the ctypes buffer stays untouched
-            ia = a.pulse_and_read(amps, 1e-4, 1.0, ceiling_a=1e-5)
-            assert np.isnan(a._amps_in).all()
-        else:  # another layout or type: copied into the buffer, stepped through ctypes
+        if k % 2:  # C-contiguous float64: read in place, the state's buffer stays untouched
+            arg = amps
+        else:  # another layout or type: copied into the state's buffer first
             arg = np.asfortranarray(amps) if k % 4 == 0 else amps.astype(np.float32)
-            ia = a.pulse_and_read(arg, 1e-4, 1.0, ceiling_a=1e-5)
-            np.testing.assert_array_equal(a._amps_in, np.asarray(arg, dtype=np.float64))
             amps = np.asarray(arg, dtype=np.float64)
+        if split:
+            a.pulse(arg, 1e-4)
+            ia = a.read(1.0, ceiling_a=1e-5)
+        else:
+            ia = a.pulse_and_read(arg, 1e-4, 1.0, ceiling_a=1e-5)
+        if k % 2:
+            assert np.isnan(a._amps_in).all()
+        else:
+            np.testing.assert_array_equal(a._amps_in, amps)
         ib = b.pulse_and_read(amps, 1e-4, 1.0, ceiling_a=1e-5)
         np.testing.assert_allclose(ia, ib, rtol=CURRENT_RTOL)
     assert_same_state(a, b)
+
+
+def test_the_extension_refuses_bad_arguments_before_changing_anything() -> None:
+    m = FloatingGateArray(load_calibration(None), 4, 4, seed=2)
+    ext = native.extension("fgt_module")
+    clock, shift = m.clock_s, m.shift().copy()
+    out = np.empty((4, 4))
+    bad_calls = [
+        lambda: ext.pulse(m._sp, clock, np.zeros(15), 1e-4, 1),  # one value short
+        lambda: ext.pulse(m._sp, clock, np.zeros((4, 4), np.float32), 1e-4, 1),
+        lambda: ext.step(m._sp, clock, None, 1e-4, 1.0, 0.0, 1.0, 1, np.empty(16, np.float32)),
+        lambda: ext.read(m._sp, clock, 1.0, 0.0, 1.0, 1, out[:, ::2]),  # not contiguous
+        lambda: ext.read(m._sp, clock, "1 V", 0.0, 1.0, 1, out),
+        lambda: ext.current(m._sp, clock, 1.0, 0.0, 1.0, 1),  # out missing
+        lambda: ext.shift(m._sp),
+    ]
+    for call in bad_calls:
+        with pytest.raises(TypeError):
+            call()
+    assert m.clock_s == clock and m._st.noise_next == m._noise._next
+    np.testing.assert_array_equal(m.shift(), shift)
 
 
 def test_numpy_path_on_request_and_for_large_arrays() -> None:
@@ -249,7 +275,7 @@ def test_driver_checks_refuse_bad_amplitudes_before_the_model() -> None:
 
 _FALLBACK = """
 import json, numpy as np
-from neuroflow_hil.native import library
+from neuroflow_hil.native import extension
 from neuroflow_hil.physics.calibration import load_calibration
 from neuroflow_hil.physics.fgt import FloatingGateArray
 from neuroflow_hil.driver.errors import ConfigError
@@ -270,7 +296,7 @@ for bad in (float("nan"), 15.5):
         chip.pulse_and_read(np.full((4, 4), bad), 1e-4)
     except LimitError as exc:
         limits.append(str(exc))
-print(json.dumps({"library": library("fgt_kernel") is not None, "native": m.native,
+print(json.dumps({"extension": extension("fgt_module") is not None, "native": m.native,
                   "refused": refused, "out": out, "compiled_check": chip._peak_abs is not None,
                   "limits": limits}))
 """
@@ -282,7 +308,7 @@ def test_native_off_in_a_subprocess_runs_the_numpy_code() -> None:
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout)
-    assert got["library"] is False and got["native"] is False
+    assert got["extension"] is False and got["native"] is False
     assert "NEUROFLOW_HIL_NATIVE=0" in got["refused"]
     assert got["compiled_check"] is False  # the driver checks in Python, refusing the same
     assert "finite" in got["limits"][0] and "exceeds" in got["limits"][1]

@@ -5,24 +5,22 @@ stage starts cold; a few compiled functions touch far less memory and code. Each
 C file here, compiled on first use with the system C compiler (`$CC`, else `cc`) into the user
 cache (`$XDG_CACHE_HOME/neuroflow-hil/native`, else `~/.cache/...`; `NEUROFLOW_HIL_CACHE`
 overrides), named by a hash of its source, the compiler and the flags, so an edit or another
-compiler builds afresh and a stale library is never loaded. Every kernel call keeps the GIL
-(`library()` loads with `ctypes.PyDLL`, the extensions do not release it): the calls take
-microseconds, and handing the GIL to another thread for that long (the live loop's capture and
-recording threads) costs far more in getting it back (see cue_module.c).
+compiler builds afresh and a stale library is never loaded. Each is a Python extension
+(`extension()`: the C plus a thin wrapper taking numpy arrays through the buffer protocol; it
+needs Python's C headers): right after other work, a ctypes call of the same kernel (argument
+conversion, `ndarray.ctypes`) cost ~0.1 ms before the kernel itself started. Every kernel
+call keeps the GIL: the calls take microseconds, and handing the GIL to another thread for
+that long (the live loop's capture and recording threads) costs far more in getting it back
+(see cue_module.c).
 
-A kernel called once per frame is better built as a Python extension (`extension()`, the
-same C plus a thin wrapper taking numpy arrays through the buffer protocol, needs Python's C
-headers): right after other work, the first ctypes call of a frame (argument conversion,
-`ndarray.ctypes`) costs ~0.1 ms before the kernel itself starts.
-
-Without a compiler, or with `NEUROFLOW_HIL_NATIVE=0`, `library()` returns None and the callers
-use their Python code: the same results (the cue stage bit for bit; the physics within float32
-rounding of its transcendental functions, see physics/fgt.py). `status()` says which is in use.
+Without a compiler or the headers, or with `NEUROFLOW_HIL_NATIVE=0`, `extension()` returns
+None and the callers use their Python code: the same results (the cue stage bit for bit; the
+physics within float32 rounding of its transcendental functions, see physics/fgt.py).
+`status()` says which is in use.
 """
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import hashlib
 import importlib.util
@@ -38,7 +36,6 @@ from types import ModuleType
 _HERE = Path(__file__).resolve().parent
 # No FMA contraction: the kernels must round like the Python code they replace.
 CFLAGS = ("-O3", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-strict-aliasing")
-_loaded: dict[str, ctypes.CDLL | None] = {}
 _modules: dict[str, ModuleType | None] = {}
 _why_not: dict[str, str] = {}
 
@@ -81,19 +78,17 @@ def _sources_digest() -> bytes:
     return key.digest()
 
 
-def build(name: str, python_extension: bool = False) -> Path:
-    """Compile `<name>.c` (if its library is not cached yet) and return the library's path;
-    raises OSError with the compiler's message when that fails."""
+def build(name: str) -> Path:
+    """Compile `<name>.c` as an extension module (if it is not cached yet) and return its
+    path; raises OSError with the compiler's message when that fails."""
     source = _HERE / f"{name}.c"
     cc = _compiler()
     if cc is None:
         raise OSError("no C compiler found (set CC)")
-    flags = list(CFLAGS)
-    if python_extension:
-        include = sysconfig.get_paths()["include"]
-        if not (Path(include) / "Python.h").exists():
-            raise OSError(f"Python's C headers are missing (no Python.h in {include})")
-        flags += ["-I", include]
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").exists():
+        raise OSError(f"Python's C headers are missing (no Python.h in {include})")
+    flags = [*CFLAGS, "-I", include]
     key = hashlib.sha256(_sources_digest())
     key.update(" ".join((_compiler_id(cc), *flags, sys.platform, sys.version)).encode())
     out = cache_dir() / f"lib{name}-{key.hexdigest()[:16]}.so"
@@ -115,20 +110,6 @@ def build(name: str, python_extension: bool = False) -> Path:
     return out
 
 
-def library(name: str) -> ctypes.CDLL | None:
-    """The loaded kernel `name` (built on first use), or None if it cannot be had here."""
-    if not enabled():
-        return None
-    if name not in _loaded:
-        try:
-            # PyDLL: the call keeps the GIL (see the module docstring)
-            _loaded[name] = ctypes.PyDLL(str(build(name)))
-        except OSError as exc:
-            _loaded[name] = None
-            _why_not[name] = str(exc)
-    return _loaded[name]
-
-
 def extension(name: str) -> ModuleType | None:
     """`<name>.c` built and imported as the extension module `neuroflow_hil.native.<name>`
     (its init function `PyInit_<name>`), or None if it cannot be had here."""
@@ -136,7 +117,7 @@ def extension(name: str) -> ModuleType | None:
         return None
     if name not in _modules:
         try:
-            path = build(name, python_extension=True)
+            path = build(name)
             full = f"{__name__}.{name}"
             spec = importlib.util.spec_from_file_location(full, path)
             if spec is None or spec.loader is None:
@@ -151,9 +132,9 @@ def extension(name: str) -> ModuleType | None:
 
 
 def status(name: str) -> str:
-    """"native" or "python (<why>)" for kernel `name` (a library or an extension), as the
-    last `library(name)` or `extension(name)` found it; builds nothing."""
-    if _loaded.get(name) is not None or _modules.get(name) is not None:
+    """"native" or "python (<why>)" for kernel `name`, as the last `extension(name)` found it;
+    builds nothing."""
+    if _modules.get(name) is not None:
         return "native"
     if not enabled():
         return "python (NEUROFLOW_HIL_NATIVE=0)"

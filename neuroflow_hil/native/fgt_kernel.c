@@ -5,7 +5,8 @@
  * the two agree to float32 rounding of exp/log/tanh/pow (numpy's vectorised versions differ
  * from libm in the last bit on some inputs). Noise comes from the same pre-scaled pools at the
  * same offsets. All state lives in numpy arrays owned by the Python object, written in place;
- * the few scalars that change per step live in the struct.
+ * the few scalars that change per step live in the struct. Included by fgt_module.c, the
+ * Python extension that is the only way in.
  */
 #include <math.h>
 #include <stdint.h>
@@ -71,7 +72,7 @@ static inline float shift_at(const fgt_state *s, int i, double clock, int unifor
     return keep * s->x_prog[i];
 }
 
-void fgt_refresh_wear(fgt_state *s) {
+static void fgt_refresh_wear(fgt_state *s) {
     for (int i = 0; i < s->n; i++) {
         float m = s->moved_v[i] / s->q0;
         m = 1.0f + m;
@@ -85,7 +86,7 @@ void fgt_refresh_wear(fgt_state *s) {
     s->pulses_since_wear = 0;
 }
 
-void fgt_shift(fgt_state *s, double clock) {
+static void fgt_shift(fgt_state *s, double clock) {
     int uniform = s->t_uniform_valid;
     float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
     for (int i = 0; i < s->n; i++) s->shift[i] = shift_at(s, i, clock, uniform, keep_u);
@@ -170,13 +171,9 @@ static double pulse(fgt_state *s, double clock, const double *amps, int stride, 
     return clock + (double)wmax;
 }
 
-double fgt_pulse(fgt_state *s, double clock, double width, int flags) {
-    return pulse(s, clock, s->amps, 1, width, flags);
-}
-
 /* Drain currents into out at gate bias vgs (or s->vgs with FGT_CELLS), at most ceiling. */
-void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags,
-                 double *out) {
+static void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceiling,
+                        int flags, double *out) {
     const int n = s->n;
     const int uniform = s->t_uniform_valid;
     const float keep_u = (uniform && s->ret_loss != 0.0f) ? uniform_keep(s, clock) : 1.0f;
@@ -215,8 +212,8 @@ void fgt_current(fgt_state *s, double clock, double vds, double vgs, double ceil
 
 /* A read: hold vgs for the read time (a disturbing pulse, without noise, if vgs != 0), then
  * the currents into out; returns the clock after the read. */
-double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling, int flags,
-                double *out) {
+static double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceiling,
+                       int flags, double *out) {
     if (vgs != 0.0) {
         clock = pulse(s, clock, &vgs, 0, s->read_time, 0);
     } else {
@@ -226,14 +223,9 @@ double fgt_read(fgt_state *s, double clock, double vds, double vgs, double ceili
     return clock;
 }
 
-/* One frame step: the pulses amps[0..n) (as fgt_pulse), then a read (as fgt_read) into out. */
+/* One frame step: the pulses amps[0..n) (as pulse), then a read (as fgt_read) into out. */
 static double step(fgt_state *s, const double *amps, double clock, double width, double vds,
                    double vgs, double ceiling, int flags, double *out) {
     clock = pulse(s, clock, amps, 1, width, flags);
     return fgt_read(s, clock, vds, vgs, ceiling, flags & FGT_NOISY, out);
-}
-
-double fgt_step(fgt_state *s, double clock, double width, double vds, double vgs,
-                double ceiling, int flags, double *out) {
-    return step(s, s->amps, clock, width, vds, vgs, ceiling, flags, out);
 }

@@ -18,23 +18,24 @@ Arrays are float32 internally (the model's own spread dwarfs float32 rounding) s
 
 Small arrays (up to 1024 cells, where it is faster than numpy) step through a compiled
 kernel, `neuroflow_hil/native/fgt_kernel.c`: the same float32 arithmetic in the same order,
-cell by cell, with the same noise windows from the same seed, one foreign call per pulse,
-read or frame step (`pulse_and_read`) instead of ~40 numpy calls. It agrees with the numpy
+cell by cell, with the same noise windows from the same seed, one call into its extension
+module (`fgt_module.c`) per pulse, read or frame step (`pulse_and_read`) instead of ~40 numpy
+calls. It agrees with the numpy
 code to float32 rounding, not bit for bit (numpy's vectorised exp/log/tanh/pow differ from
 libm in the last bit on some inputs, and between CPUs): after 2,000 random steps shifts
 differ by at most a few 1e-6 V and currents by ~5e-6 relative; the clock matches exactly.
 `FloatingGateArray(..., native=False)` keeps the numpy code for one array,
-`NEUROFLOW_HIL_NATIVE=0` for the whole process (also when no C compiler is found). On the
-compiled path the per-step scalars (retention mode, wear counter, noise cursor) live in the
-kernel's state and the arrays are updated in place; like the numpy path, one array serves one
-thread at a time. Where Python's C headers are installed the frame step goes through the same
-kernel built as an extension module (`fgt_module.c`), whose call costs less than ctypes'.
+`NEUROFLOW_HIL_NATIVE=0` for the whole process (also when no C compiler or no Python C
+headers are found). On the compiled path the per-step scalars (retention mode, wear counter,
+noise cursor) live in the kernel's state and the arrays are updated in place; like the numpy
+path, one array serves one thread at a time.
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
@@ -114,9 +115,9 @@ class FloatingGateArray:
         self.reset_state()
         if native is not False:
             small = self._pre is not None and self._cells <= _NATIVE_MAX_CELLS
-            lib = fgt_native.kernel() if small else None
-            if lib is not None:
-                self._bind_native(lib)
+            ext = fgt_native.module() if small else None
+            if ext is not None:
+                self._bind_native(ext)
             elif native:
                 why = (f"the array is too large for it (more than {_NATIVE_MAX_CELLS} cells)"
                        if not small else fgt_native.status())
@@ -377,7 +378,7 @@ class FloatingGateArray:
         return self.read(vds, vgs, noisy=noisy, ceiling_a=ceiling_a)
 
     # ----- the compiled step ----------------------------------------------------------------
-    def _bind_native(self, lib: ctypes.CDLL) -> None:
+    def _bind_native(self, ext: ModuleType) -> None:
         """Point the kernel at this array's state once; from then on pulses, reads, shifts and
         wear refreshes run in C on these arrays in place (the per-step scalars, the retention
         mode, the wear counter and the noise cursor, live in `self._st`)."""
@@ -425,11 +426,8 @@ class FloatingGateArray:
             setattr(st, name, arr.ctypes.data)
         self._st = st
         self._sp = ctypes.addressof(st)
-        self._k_pulse, self._k_read, self._k_step = lib.fgt_pulse, lib.fgt_read, lib.fgt_step
-        self._k_current, self._k_shift = lib.fgt_current, lib.fgt_shift
-        self._k_wear = lib.fgt_refresh_wear
-        ext = fgt_native.module()
-        self._x_step = None if ext is None else ext.step
+        self._x_pulse, self._x_read, self._x_step = ext.pulse, ext.read, ext.step
+        self._x_current, self._x_shift, self._x_wear = ext.current, ext.shift, ext.refresh_wear
         # Instance attributes shadow the numpy methods: one Python frame per call, no branch.
         self.pulse = self._pulse_native  # type: ignore[method-assign]
         self.read = self._read_native  # type: ignore[method-assign]
@@ -450,79 +448,72 @@ class FloatingGateArray:
         return 0.0, fgt_native.CELLS
 
     def _pulse_native(self, amps: F64, widths: F64 | float, noisy: bool = True) -> None:
-        self._amps_in[...] = amps
         width, cells = self._width_arg(widths)
-        self.clock_s = self._k_pulse(self._sp, self.clock_s, width, (1 if noisy else 0) | cells)
+        flags = (1 if noisy else 0) | cells
+        try:  # the extension reads amps where they are
+            self.clock_s = self._x_pulse(self._sp, self.clock_s, amps, width, flags)
+        except TypeError:  # amps of another type, layout or size: through the state's buffer
+            self._amps_in[...] = amps
+            self.clock_s = self._x_pulse(self._sp, self.clock_s, None, width, flags)
 
-    def _output(self) -> tuple[F64, int]:
-        """A fresh result array and its address. Results are handed out from blocks of
-        several, each slot once, so that a call allocates nothing and costs no numpy call;
-        a kept result is never written again."""
+    def _output(self) -> F64:
+        """A fresh result array. Results are handed out from blocks of several, each slot
+        once, so that a call allocates nothing and costs no numpy call; a kept result is never
+        written again."""
         k = self._out_next
         if k == len(self._out_views):
             block = np.empty((max(1, min(64, 16384 // self._cells)), *self.shape))
             self._out_views = list(block)
-            self._out_base, self._out_bytes = block.ctypes.data, block[0].nbytes
             k = 0
         self._out_next = k + 1
-        return self._out_views[k], self._out_base + k * self._out_bytes
+        return self._out_views[k]
 
     def _pulse_and_read_native(self, amps: F64, widths: F64 | float, vds: float,
                                vgs: float = 0.0, noisy: bool = True,
                                ceiling_a: float | None = None) -> F64:
         k = self._out_next  # self._output() inline: this is the frame step
         if k == len(self._out_views):
-            out, addr = self._output()
+            out = self._output()
         else:
             self._out_next = k + 1
-            out, addr = self._out_views[k], self._out_base + k * self._out_bytes
+            out = self._out_views[k]
         ceiling = _INF if ceiling_a is None else ceiling_a
-        if self._x_step is not None and isinstance(widths, float):
-            try:  # the extension reads amps where they are and writes out
-                self.clock_s = self._x_step(self._sp, self.clock_s, amps, widths, vds, vgs,
-                                            ceiling, noisy, out)
-                return out
-            except TypeError:  # amps of another type, layout or size: the general path
-                pass
-        self._amps_in[...] = amps
-        width, cells = self._width_arg(widths)
+        width, cells = (widths, 0) if isinstance(widths, float) else self._width_arg(widths)
         flags = (1 if noisy else 0) | cells
-        try:
-            self.clock_s = self._k_step(self._sp, self.clock_s, width, vds, vgs, ceiling, flags,
-                                        addr)
-        except ctypes.ArgumentError:  # numpy scalars other than float64
-            self.clock_s = self._k_step(self._sp, self.clock_s, width, float(vds), float(vgs),
-                                        float(ceiling), int(flags), addr)
+        try:  # the extension reads amps where they are and writes out
+            self.clock_s = self._x_step(self._sp, self.clock_s, amps, width, vds, vgs, ceiling,
+                                        flags, out)
+        except TypeError:  # amps of another type, layout or size: through the state's buffer
+            self._amps_in[...] = amps
+            self.clock_s = self._x_step(self._sp, self.clock_s, None, width, vds, vgs, ceiling,
+                                        flags, out)
         return out
 
     def _read_native(self, vds: float, vgs: float = 0.0, noisy: bool = True,
                      ceiling_a: float | None = None) -> F64:
-        out, addr = self._output()
+        out = self._output()
         ceiling = _INF if ceiling_a is None else ceiling_a
-        try:
-            self.clock_s = self._k_read(self._sp, self.clock_s, vds, vgs, ceiling, noisy, addr)
-        except ctypes.ArgumentError:  # numpy scalars other than float64
-            self.clock_s = self._k_read(self._sp, self.clock_s, float(vds), float(vgs),
-                                        float(ceiling), bool(noisy), addr)
+        self.clock_s = self._x_read(self._sp, self.clock_s, vds, vgs, ceiling,
+                                    1 if noisy else 0, out)
         return out
 
     def _current_native(self, vgs: float | F64, vds: float, noisy: bool = True,
                         ceiling_a: float | None = None) -> F64:
-        ceiling = float(_INF if ceiling_a is None else ceiling_a)
-        flags = bool(noisy)
+        ceiling = _INF if ceiling_a is None else ceiling_a
+        flags = 1 if noisy else 0
         if isinstance(vgs, float | int):
             v = float(vgs)
         else:  # one gate bias per device
             self._vgs_in[...] = vgs
             v, flags = 0.0, flags | fgt_native.CELLS
-        out, addr = self._output()
-        self._k_current(self._sp, self.clock_s, float(vds), v, ceiling, flags, addr)
+        out = self._output()
+        self._x_current(self._sp, self.clock_s, vds, v, ceiling, flags, out)
         return out
 
     def _shift32_native(self) -> F32:
         """The shift now, in a buffer the next call overwrites (callers convert it)."""
-        self._k_shift(self._sp, self.clock_s)
+        self._x_shift(self._sp, self.clock_s)
         return self._shift_out
 
     def _refresh_wear_native(self) -> None:
-        self._k_wear(self._sp)
+        self._x_wear(self._sp)

@@ -1,8 +1,9 @@
-"""ctypes binding of the compiled small-array step (`neuroflow_hil/native/fgt_kernel.c`).
+"""The compiled small-array step (`neuroflow_hil/native/fgt_kernel.c`, reached through the
+extension module `fgt_module.c`) and the layout of its state.
 
-`FloatingGateArray` uses it when the kernel loads and the array is small; the layout of
-`State` mirrors the C struct `fgt_state` field by field. The frame step also comes as an
-extension module (`fgt_module.c`, the same kernel) where Python's C headers are installed.
+`FloatingGateArray` uses it when the extension loads and the array is small; `State` mirrors
+the C struct `fgt_state` field by field, laid out once over the array's numpy buffers, and
+every call takes its address.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from types import ModuleType
 
 from neuroflow_hil import native
 
+NAME = "fgt_module"
 NOISY = 1
 CELLS = 2  # per-cell widths (pulse) or gate biases (current) from the state's buffers
 
@@ -36,40 +38,13 @@ class State(ctypes.Structure):
     ]
 
 
-_lib: ctypes.CDLL | None = None
-_bound = False
-
-
-def kernel() -> ctypes.CDLL | None:
-    """The loaded kernel with its signatures set, or None (no compiler, or disabled)."""
-    global _lib, _bound
-    if not _bound:
-        _bound = True
-        lib = native.library("fgt_kernel")
-        if lib is not None:
-            lib.fgt_pulse.restype = _D
-            lib.fgt_pulse.argtypes = [_P, _D, _D, ctypes.c_int]
-            lib.fgt_read.restype = _D
-            lib.fgt_read.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int, _P]
-            lib.fgt_current.restype = None
-            lib.fgt_current.argtypes = [_P, _D, _D, _D, _D, ctypes.c_int, _P]
-            lib.fgt_step.restype = _D
-            lib.fgt_step.argtypes = [_P, _D, _D, _D, _D, _D, ctypes.c_int, _P]
-            lib.fgt_shift.restype = None
-            lib.fgt_shift.argtypes = [_P, _D]
-            lib.fgt_refresh_wear.restype = None
-            lib.fgt_refresh_wear.argtypes = [_P]
-        _lib = lib
-    return _lib
-
-
 def module() -> ModuleType | None:
-    """The frame step as an extension module (cheaper per call than ctypes), or None (no
-    Python C headers, no compiler, or disabled)."""
-    return native.extension("fgt_module")
+    """The kernel's extension module (built on first use), or None (no compiler, no Python C
+    headers, or disabled)."""
+    return native.extension(NAME)
 
 
 def status() -> str:
     """"native" or "python (<why>)"."""
-    kernel()
-    return native.status("fgt_kernel")
+    module()
+    return native.status(NAME)
