@@ -83,12 +83,12 @@ test: vectors-check $(TEST_BINS) test-16x16 $(PORT_TEST_BINS)
 	done; \
 	if [ $$fail -ne 0 ]; then echo "$$fail test program(s) failed"; exit 1; fi
 
-# The board-independent tests again on a 16x16 array (core/tests/big/board.h).
+# The board-independent tests again on a 16x16 array (core/tests/board.h, NF_TEST_BOARD_16X16).
 BIG_TESTS := codec retry watchdog pipeline
 BIG_BINS  := $(patsubst %,$(BUILD)/tests-16x16/test_%,$(BIG_TESTS))
-$(BUILD)/tests-16x16/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h) $(TEST_DIR)/big/board.h
+$(BUILD)/tests-16x16/%: $(TEST_DIR)/%.c $(TEST_LIB) $(CORE_SRC) $(CORE_HDR) $(wildcard $(TEST_DIR)/*.h)
 	@mkdir -p $(dir $@)
-	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -I$(TEST_DIR)/big -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
+	$(CC) -std=c11 -O1 -g $(WARN) $(SAN) -DNF_TEST_BOARD_16X16 -I$(TEST_DIR) $(CORE_INC) $< $(TEST_LIB) $(CORE_SRC) -o $@
 
 test-16x16: $(BIG_BINS)
 	@fail=0; for t in $(BIG_BINS); do \
@@ -123,10 +123,10 @@ fuzz: $(FUZZ_BIN) $(FUZZ_SEEDS)/.stamp
 	    -artifact_prefix=$(BUILD)/fuzz/ $(FUZZ_CORPUS) $(FUZZ_SEEDS)
 
 FUZZ_BIG := $(BUILD)/fuzz/fuzz_frames_16x16
-$(FUZZ_BIG): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h $(TEST_DIR)/big/board.h
+$(FUZZ_BIG): $(FW)/core/fuzz/fuzz_frames.c $(TEST_DIR)/fake_hal.c $(CORE_SRC) $(CORE_HDR) $(TEST_DIR)/fake_hal.h $(TEST_DIR)/board.h
 	@mkdir -p $(dir $@)
 	$(CLANG) -std=c11 -O1 -g -Wall -Wextra -Werror -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
-	    -I$(TEST_DIR)/big -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
+	    -DNF_TEST_BOARD_16X16 -I$(TEST_DIR) $(CORE_INC) $< $(TEST_DIR)/fake_hal.c $(CORE_SRC) -o $@
 
 fuzz-16x16: $(FUZZ_BIG) $(FUZZ_SEEDS)/.stamp
 	@mkdir -p $(BUILD)/fuzz/corpus-16x16
