@@ -2,7 +2,7 @@
 
 Scoring (EPE, SSIM, pixel accuracy, IoU, recall) reads several whole frames and the ground
 truth. Run between two timed frames, it evicts the caches and the next frame's flow call pays
-for it: a ROI crop's DIS call takes ~1.4 ms after scoring against ~1.0 ms after the previous
+for it: a ROI crop's DIS call takes ~1.4 ms after scoring against ~1.1 ms after the previous
 frame's tasks alone (800x800 vehicle, dis-fast), while the full-frame call, whose working set
 never fitted the caches, hardly changes. A deployed loop scores nothing, so `ScoreQueue` parks
 each result and scores a batch at a time after the loop has run over it.
