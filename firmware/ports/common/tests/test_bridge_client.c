@@ -10,16 +10,11 @@
 #include "hal.h"
 #include "ltc2688.h"
 #include "spi_bus.h"
+#include "../../../core/tests/nf_test.h"
 
-static int failures, checks;
-#define CHECK(c)                                                                            \
-    do {                                                                                    \
-        checks++;                                                                           \
-        if (!(c)) {                                                                         \
-            failures++;                                                                     \
-            printf("%s:%d: check failed: %s\n", __FILE__, __LINE__, #c);                    \
-        }                                                                                   \
-    } while (0)
+/* The core tests' runner (no fake HAL here, so the counters live in this file). */
+int nf_test_failures;
+int nf_test_checks;
 
 /* ----- scripted port --------------------------------------------------------------------- */
 static uint8_t sent[8192];
@@ -119,7 +114,7 @@ static void parse_sent(size_t from)
         f->payload = sent + p;
         p += f->len;
     }
-    CHECK(p == sent_len); /* whole frames only */
+    NF_CHECK(p == sent_len); /* whole frames only */
 }
 
 static int count_op(uint8_t op)
@@ -136,10 +131,10 @@ static void connect(void)
     script_len = script_pos = 0;
     answer_hello(NF_BRIDGE_OP_HELLO);
     uint8_t channels = 0;
-    CHECK(nf_bridge_hello(&channels) == 0 && channels == 16);
+    NF_CHECK(nf_bridge_hello(&channels) == 0 && channels == 16);
     int32_t codes[NF_BOARD_CHANNELS];
     answer_conversion(0, -1); /* the first analog call sets the parts up; read once */
-    CHECK(hal_adc_convert(codes));
+    NF_CHECK(hal_adc_convert(codes));
 }
 
 /* ----- tests --------------------------------------------------------------------------- */
@@ -152,25 +147,25 @@ static void test_pulse_frame_is_one_dac_batch_and_two_edges(void)
         hal_gate_set_mv(ch, 1000 + (int32_t)ch * 100);
     }
     parse_sent(from);
-    CHECK(nframes == 0); /* staged behind the open switches */
+    NF_CHECK(nframes == 0); /* staged behind the open switches */
     memset(closed, 0xFF, sizeof closed);
     hal_switch_set(closed);
     clock_ns += 10000;
     memset(closed, 0, sizeof closed);
     hal_switch_set(closed);
     parse_sent(from);
-    CHECK(nframes == 3);
-    CHECK(port_writes == 2); /* one per HAL call: the codes and the closing edge go together */
-    CHECK(frames[0].op == NF_BRIDGE_OP_SPI_WRITES && frames[0].dev == NF_DEV_GATE_DAC);
-    CHECK(frames[0].len == 1 + 3 * NF_BOARD_CHANNELS && frames[0].payload[0] == 3);
+    NF_CHECK(nframes == 3);
+    NF_CHECK(port_writes == 2); /* one per HAL call: the codes and the closing edge go together */
+    NF_CHECK(frames[0].op == NF_BRIDGE_OP_SPI_WRITES && frames[0].dev == NF_DEV_GATE_DAC);
+    NF_CHECK(frames[0].len == 1 + 3 * NF_BOARD_CHANNELS && frames[0].payload[0] == 3);
     for (int ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
         const uint8_t *w = frames[0].payload + 1 + 3 * ch;
         uint16_t code = nf_ltc2688_code(1000 + ch * 100, NF_DAC_SPAN_MIN_MV, NF_DAC_SPAN_MAX_MV);
-        CHECK(w[0] == 0x40 + ch && w[1] == code >> 8 && w[2] == (code & 0xFF));
+        NF_CHECK(w[0] == 0x40 + ch && w[1] == code >> 8 && w[2] == (code & 0xFF));
     }
-    CHECK(frames[1].op == NF_BRIDGE_OP_SPI_WRITE && frames[1].dev == NF_DEV_SWITCH);
-    CHECK(frames[1].payload[0] == 0xFF && frames[1].payload[1] == 0xFF);
-    CHECK(frames[2].op == NF_BRIDGE_OP_SPI_WRITE && frames[2].payload[0] == 0);
+    NF_CHECK(frames[1].op == NF_BRIDGE_OP_SPI_WRITE && frames[1].dev == NF_DEV_SWITCH);
+    NF_CHECK(frames[1].payload[0] == 0xFF && frames[1].payload[1] == 0xFF);
+    NF_CHECK(frames[2].op == NF_BRIDGE_OP_SPI_WRITE && frames[2].payload[0] == 0);
 }
 
 static void test_conversion_is_one_request_and_its_answers(void)
@@ -180,20 +175,20 @@ static void test_conversion_is_one_request_and_its_answers(void)
     script_len = script_pos = 0;
     answer_conversion(100, -1);
     port_writes = 0;
-    CHECK(hal_adc_convert(codes));
-    CHECK(port_writes == 1);
+    NF_CHECK(hal_adc_convert(codes));
+    NF_CHECK(port_writes == 1);
     parse_sent(from);
-    CHECK(nframes == 3); /* CONVST low, high, one READS */
-    CHECK(frames[0].op == NF_BRIDGE_OP_GPIO_SET && frames[1].op == NF_BRIDGE_OP_GPIO_SET);
-    CHECK(frames[2].op == NF_BRIDGE_OP_READS && frames[2].len == 5);
+    NF_CHECK(nframes == 3); /* CONVST low, high, one READS */
+    NF_CHECK(frames[0].op == NF_BRIDGE_OP_GPIO_SET && frames[1].op == NF_BRIDGE_OP_GPIO_SET);
+    NF_CHECK(frames[2].op == NF_BRIDGE_OP_READS && frames[2].len == 5);
     const uint8_t items[5] = {NF_BRIDGE_OP_GPIO_GET << 4 | NF_GPIO_BUSY,
                               NF_BRIDGE_OP_SPI_READ << 4 | NF_DEV_ADC0, 16,
                               NF_BRIDGE_OP_SPI_READ << 4 | NF_DEV_ADC1, 16};
-    CHECK(memcmp(frames[2].payload, items, 5) == 0);
+    NF_CHECK(memcmp(frames[2].payload, items, 5) == 0);
     for (int ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
-        CHECK(codes[ch] == 100 + ch);
+        NF_CHECK(codes[ch] == 100 + ch);
     }
-    CHECK(script_pos == script_len && timeouts == 0);
+    NF_CHECK(script_pos == script_len && timeouts == 0);
 }
 
 static void test_lost_byte_is_found_at_once_and_the_read_repeated(void)
@@ -205,14 +200,14 @@ static void test_lost_byte_is_found_at_once_and_the_read_repeated(void)
     answer_conversion(7, 9); /* a byte of ADC0's data lost */
     answer_hello(NF_BRIDGE_OP_SYNC);
     answer_conversion(200, -1);
-    CHECK(hal_adc_convert(codes));
-    CHECK(timeouts == 0); /* seen at the second answer's header, not by waiting */
-    CHECK(nf_bridge_errors() == errors + 1 && nf_bridge_resyncs() == resyncs + 1);
+    NF_CHECK(hal_adc_convert(codes));
+    NF_CHECK(timeouts == 0); /* seen at the second answer's header, not by waiting */
+    NF_CHECK(nf_bridge_errors() == errors + 1 && nf_bridge_resyncs() == resyncs + 1);
     for (int ch = 0; ch < NF_BOARD_CHANNELS; ch++) {
-        CHECK(codes[ch] == 200 + ch); /* the repeated read, never the cut one */
+        NF_CHECK(codes[ch] == 200 + ch); /* the repeated read, never the cut one */
     }
     parse_sent(from);
-    CHECK(count_op(NF_BRIDGE_OP_SYNC) == 1 && count_op(NF_BRIDGE_OP_READS) == 2);
+    NF_CHECK(count_op(NF_BRIDGE_OP_SYNC) == 1 && count_op(NF_BRIDGE_OP_READS) == 2);
 }
 
 static void test_last_byte_lost_costs_one_timeout(void)
@@ -221,13 +216,13 @@ static void test_last_byte_lost_costs_one_timeout(void)
     script_len = script_pos = 0;
     answer_conversion(0, 2 + 17 + 2 + 15); /* the batch's very last byte */
     timeouts = 0;
-    CHECK(!hal_adc_convert(codes)); /* no SYNC answer either: the conversion fails ... */
-    CHECK(timeouts == 2);           /* ... after one wait for the byte, one for SYNC */
+    NF_CHECK(!hal_adc_convert(codes)); /* no SYNC answer either: the conversion fails ... */
+    NF_CHECK(timeouts == 2);           /* ... after one wait for the byte, one for SYNC */
     script_len = script_pos = 0;
     answer_hello(NF_BRIDGE_OP_SYNC);
     nf_bridge_poll(); /* the main loop finds its place again when idle */
     answer_conversion(300, -1);
-    CHECK(hal_adc_convert(codes) && codes[0] == 300);
+    NF_CHECK(hal_adc_convert(codes) && codes[0] == 300);
     timeouts = 0;
 }
 
@@ -237,13 +232,13 @@ static void test_zero_codes_and_gates_that_are_on_go_at_once(void)
     size_t from = sent_len;
     hal_gate_set_mv(3, 0); /* idle DAC zeroed, nothing staged: written now */
     parse_sent(from);
-    CHECK(nframes == 1 && frames[0].op == NF_BRIDGE_OP_SPI_WRITE && frames[0].payload[0] == 0x43);
+    NF_CHECK(nframes == 1 && frames[0].op == NF_BRIDGE_OP_SPI_WRITE && frames[0].payload[0] == 0x43);
     closed[0] = 1u << 2;
     hal_switch_set(closed);
     from = sent_len;
     hal_gate_set_mv(2, -2500); /* a sweep step on a gate that is on */
     parse_sent(from);
-    CHECK(nframes == 1 && frames[0].payload[0] == 0x42);
+    NF_CHECK(nframes == 1 && frames[0].payload[0] == 0x42);
     closed[0] = 0;
     hal_switch_set(closed);
 }
@@ -253,26 +248,25 @@ static void test_safe_zeroes_every_dac_in_one_frame(void)
     hal_gate_set_mv(5, 3000); /* staged, then superseded: never reaches the DAC */
     size_t from = sent_len;
     nf_board_safe();
-    CHECK(sent_len == from); /* collected until the bus is flushed (a HAL call ends) */
+    NF_CHECK(sent_len == from); /* collected until the bus is flushed (a HAL call ends) */
     nf_bus_flush();
     parse_sent(from);
-    CHECK(nframes == 3); /* switches open, every gate code, the drain bias */
-    CHECK(frames[0].dev == NF_DEV_SWITCH);
-    CHECK(frames[1].op == NF_BRIDGE_OP_SPI_WRITES && frames[1].len == 1 + 3 * NF_BOARD_CHANNELS);
+    NF_CHECK(nframes == 3); /* switches open, every gate code, the drain bias */
+    NF_CHECK(frames[0].dev == NF_DEV_SWITCH);
+    NF_CHECK(frames[1].op == NF_BRIDGE_OP_SPI_WRITES && frames[1].len == 1 + 3 * NF_BOARD_CHANNELS);
     uint16_t zero = nf_ltc2688_code(0, NF_DAC_SPAN_MIN_MV, NF_DAC_SPAN_MAX_MV);
-    CHECK(frames[1].payload[1 + 3 * 5 + 1] == zero >> 8);
-    CHECK(frames[2].dev == NF_DEV_BIAS_DAC);
+    NF_CHECK(frames[1].payload[1 + 3 * 5 + 1] == zero >> 8);
+    NF_CHECK(frames[2].dev == NF_DEV_BIAS_DAC);
 }
 
 int main(void)
 {
     connect();
-    test_pulse_frame_is_one_dac_batch_and_two_edges();
-    test_conversion_is_one_request_and_its_answers();
-    test_lost_byte_is_found_at_once_and_the_read_repeated();
-    test_last_byte_lost_costs_one_timeout();
-    test_zero_codes_and_gates_that_are_on_go_at_once();
-    test_safe_zeroes_every_dac_in_one_frame();
-    printf("%d checks, %d failed\n", checks, failures);
-    return failures;
+    NF_RUN(test_pulse_frame_is_one_dac_batch_and_two_edges);
+    NF_RUN(test_conversion_is_one_request_and_its_answers);
+    NF_RUN(test_lost_byte_is_found_at_once_and_the_read_repeated);
+    NF_RUN(test_last_byte_lost_costs_one_timeout);
+    NF_RUN(test_zero_codes_and_gates_that_are_on_go_at_once);
+    NF_RUN(test_safe_zeroes_every_dac_in_one_frame);
+    NF_TEST_MAIN_END();
 }

@@ -9,16 +9,11 @@
 #include "analog_board.h"
 #include "ltc2688.h"
 #include "spi_bus.h"
+#include "../../../core/tests/nf_test.h"
 
-static int failures, checks;
-#define CHECK(c)                                                                            \
-    do {                                                                                    \
-        checks++;                                                                           \
-        if (!(c)) {                                                                         \
-            failures++;                                                                     \
-            printf("%s:%d: check failed: %s\n", __FILE__, __LINE__, #c);                    \
-        }                                                                                   \
-    } while (0)
+/* The core tests' runner (no fake HAL here, so the counters live in this file). */
+int nf_test_failures;
+int nf_test_checks;
 
 /* ----- recording bus ------------------------------------------------------------------- */
 #define MAX_FRAMES 256
@@ -102,29 +97,29 @@ static int count_dev(uint8_t dev)
 /* ----- tests --------------------------------------------------------------------------- */
 static void test_ltc2688_codes(void)
 {
-    CHECK(nf_ltc2688_code(-15000, -15000, 15000) == 0);
-    CHECK(nf_ltc2688_code(0, -15000, 15000) == 0x8000);
-    CHECK(nf_ltc2688_code(15000, -15000, 15000) == 0xFFFF);
-    CHECK(nf_ltc2688_code(-99999, -15000, 15000) == 0); /* saturates, never wraps */
-    CHECK(nf_ltc2688_code(99999, -15000, 15000) == 0xFFFF);
+    NF_CHECK(nf_ltc2688_code(-15000, -15000, 15000) == 0);
+    NF_CHECK(nf_ltc2688_code(0, -15000, 15000) == 0x8000);
+    NF_CHECK(nf_ltc2688_code(15000, -15000, 15000) == 0xFFFF);
+    NF_CHECK(nf_ltc2688_code(-99999, -15000, 15000) == 0); /* saturates, never wraps */
+    NF_CHECK(nf_ltc2688_code(99999, -15000, 15000) == 0xFFFF);
     for (int32_t mv = -15000; mv <= 15000; mv += 1250) {
         int32_t back = nf_ltc2688_mv(nf_ltc2688_code(mv, -15000, 15000), -15000, 15000);
-        CHECK(back - mv <= 1 && mv - back <= 1);
+        NF_CHECK(back - mv <= 1 && mv - back <= 1);
     }
     nframes = 0;
     nf_ltc2688_write(NF_DEV_GATE_DAC, 5, 0x1234, 1);
     nf_ltc2688_set_span(NF_DEV_GATE_DAC, 7, NF_LTC2688_SPAN_PM15);
-    CHECK(nframes == 2);
-    CHECK(frames[0].n == 3 && frames[0].b[0] == 0x45 && frames[0].b[1] == 0x12 && frames[0].b[2] == 0x34);
-    CHECK(frames[1].b[0] == 0x17 && frames[1].b[1] == 0 && frames[1].b[2] == 4);
+    NF_CHECK(nframes == 2);
+    NF_CHECK(frames[0].n == 3 && frames[0].b[0] == 0x45 && frames[0].b[1] == 0x12 && frames[0].b[2] == 0x34);
+    NF_CHECK(frames[1].b[0] == 0x17 && frames[1].b[1] == 0 && frames[1].b[2] == 4);
 }
 
 static void test_adg1414_chain_order(void)
 {
     nframes = 0;
     nf_adg1414_set(NF_DEV_SWITCH, 0x8001u, 2);
-    CHECK(nframes == 1 && frames[0].n == 2);
-    CHECK(frames[0].b[0] == 0x80 && frames[0].b[1] == 0x01); /* far device (ch 8..15) first */
+    NF_CHECK(nframes == 1 && frames[0].n == 2);
+    NF_CHECK(frames[0].b[0] == 0x80 && frames[0].b[1] == 0x01); /* far device (ch 8..15) first */
 }
 
 static void test_ad7606_sample_waits_for_busy(void)
@@ -137,11 +132,11 @@ static void test_ad7606_sample_waits_for_busy(void)
     adc_data[1][15] = 0xFF;
     busy_reads_high = 2;
     convst_edges = 0;
-    CHECK(nf_ad7606_sample(devs, 2, out, 10) == 0);
-    CHECK(convst_edges == 1);
-    CHECK(out[0][0] == -32768 && out[1][7] == 32767 && out[0][1] == 0);
+    NF_CHECK(nf_ad7606_sample(devs, 2, out, 10) == 0);
+    NF_CHECK(convst_edges == 1);
+    NF_CHECK(out[0][0] == -32768 && out[1][7] == 32767 && out[0][1] == 0);
     busy_reads_high = 100; /* stuck BUSY: a fault, not garbage data */
-    CHECK(nf_ad7606_sample(devs, 2, out, 5) == -1);
+    NF_CHECK(nf_ad7606_sample(devs, 2, out, 5) == -1);
     busy_reads_high = 0;
 }
 
@@ -149,27 +144,26 @@ static void test_board_refuses_beyond_limits_and_caches(void)
 {
     nf_board_init();
     nframes = 0;
-    CHECK(nf_board_set_gate_mv(0, NF_LIMIT_VGS_MAX_ABS_MV + 1) == -1);
-    CHECK(nf_board_set_gate_mv(0, -NF_LIMIT_VGS_MAX_ABS_MV - 1) == -1);
-    CHECK(nf_board_set_gate_mv(NF_BOARD_CHANNELS, 0) == -1);
-    CHECK(nf_board_set_vds_mv(NF_LIMIT_VDS_MAX_MV + 1) == -1);
-    CHECK(nframes == 0); /* a refused value never reaches a part */
-    CHECK(nf_board_set_gate_mv(3, -7500) == 0);
-    CHECK(nf_board_set_gate_mv(3, -7500) == 0); /* unchanged code: not written again */
-    CHECK(count_dev(NF_DEV_GATE_DAC) == 1);
+    NF_CHECK(nf_board_set_gate_mv(0, NF_LIMIT_VGS_MAX_ABS_MV + 1) == -1);
+    NF_CHECK(nf_board_set_gate_mv(0, -NF_LIMIT_VGS_MAX_ABS_MV - 1) == -1);
+    NF_CHECK(nf_board_set_gate_mv(NF_BOARD_CHANNELS, 0) == -1);
+    NF_CHECK(nf_board_set_vds_mv(NF_LIMIT_VDS_MAX_MV + 1) == -1);
+    NF_CHECK(nframes == 0); /* a refused value never reaches a part */
+    NF_CHECK(nf_board_set_gate_mv(3, -7500) == 0);
+    NF_CHECK(nf_board_set_gate_mv(3, -7500) == 0); /* unchanged code: not written again */
+    NF_CHECK(count_dev(NF_DEV_GATE_DAC) == 1);
     nframes = 0;
     nf_board_safe(); /* the path of last resort trusts no cache */
-    CHECK(count_dev(NF_DEV_GATE_DAC) == NF_BOARD_CHANNELS);
-    CHECK(frames[0].dev == NF_DEV_SWITCH && frames[0].b[0] == 0 && frames[0].b[1] == 0);
-    CHECK(nf_board_switches() == 0);
+    NF_CHECK(count_dev(NF_DEV_GATE_DAC) == NF_BOARD_CHANNELS);
+    NF_CHECK(frames[0].dev == NF_DEV_SWITCH && frames[0].b[0] == 0 && frames[0].b[1] == 0);
+    NF_CHECK(nf_board_switches() == 0);
 }
 
 int main(void)
 {
-    test_ltc2688_codes();
-    test_adg1414_chain_order();
-    test_ad7606_sample_waits_for_busy();
-    test_board_refuses_beyond_limits_and_caches();
-    printf("%d checks, %d failed\n", checks, failures);
-    return failures;
+    NF_RUN(test_ltc2688_codes);
+    NF_RUN(test_adg1414_chain_order);
+    NF_RUN(test_ad7606_sample_waits_for_busy);
+    NF_RUN(test_board_refuses_beyond_limits_and_caches);
+    NF_TEST_MAIN_END();
 }
