@@ -204,8 +204,10 @@ def test_bench_json_contract_on_synthetic():
             assert set(e[mode]) >= MODE_KEYS
             assert all(e[mode][k] is not None for k in MODE_KEYS)
         assert 0 < e["roi_fraction"] < 0.5 and e["recall_min"] >= 0.99
-        # The engine is given exactly the ROI crops; the cue boxes lie inside them.
-        assert e["processed_fraction"] == pytest.approx(e["roi_fraction_median"])
+        # The engine is given the ROI crops (DIS's grown by < 4 px to sides it scales
+        # exactly); the cue boxes lie inside them.
+        assert e["roi_fraction_median"] <= e["processed_fraction"]
+        assert e["processed_fraction"] <= e["roi_fraction_median"] * 1.05
         assert 0 < e["cue_fraction"] <= e["processed_fraction"]
         # Times are reported, not asserted (scripts/bench_*.py measure them).
         assert all(e[k] > 0 for k in ("cue_ms", "cue_only_ms", "inference_ratio",

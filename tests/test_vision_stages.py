@@ -258,15 +258,42 @@ def test_dis_crops_on_a_shared_instance_equal_fresh_instances(vehicle_pair, pres
             Roi(400, 20, 440, 50), Roi(300, 300, 620, 560)]
     for r in rois:
         got = eng.calc_rois(f0.image, f1.image, [r])[r.slices()]
-        ys, xs = r.slices()
+        c = eng.crop_of(r, f0.shape)
+        ys, xs = c.slices()
         fresh = cv2.DISOpticalFlow_create(DIS_PRESETS[preset]).calc(
             np.ascontiguousarray(f0.image[ys, xs]), np.ascontiguousarray(f1.image[ys, xs]), None)
-        np.testing.assert_array_equal(got, fresh)
-    assert eng.last_processed_px == rois[-1].area
+        np.testing.assert_array_equal(got, fresh[r.y0 - c.y0 : r.y1 - c.y0,
+                                                 r.x0 - c.x0 : r.x1 - c.x0])
+    assert eng.last_processed_px == eng.crop_of(rois[-1], f0.shape).area
     full = eng.calc(f0.image, f1.image)
     np.testing.assert_array_equal(full, cv2.DISOpticalFlow_create(DIS_PRESETS[preset]).calc(
         f0.image, f1.image, None))
     assert eng.last_processed_px == f0.image.size
+
+
+@pytest.mark.parametrize(("preset", "multiple"), [("ultrafast", 4), ("fast", 4), ("medium", 2)])
+def test_dis_crops_have_sides_dis_scales_exactly(vehicle_pair, preset, multiple):
+    """DIS computes at 1 / 2**finest scale and scales its flow back up: each crop is grown to
+    sides that are multiples of that (kept in the frame); only the ROI gets its flow."""
+    f0, f1 = vehicle_pair
+    eng = make_engine(f"dis-{preset}")
+    assert eng.side_multiple == multiple
+    rois = [Roi(301, 302, 574, 445), Roi(0, 0, 97, 203), Roi(703, 597, 800, 800)]
+    field = eng.calc_rois(f0.image, f1.image, rois)
+    inside = np.zeros(f0.shape, bool)
+    for r in rois:
+        c = eng.crop_of(r, f0.shape)
+        assert c.width % multiple == 0 and c.height % multiple == 0
+        assert c.x0 <= r.x0 and c.y0 <= r.y0 and c.x1 >= r.x1 and c.y1 >= r.y1
+        assert min(c.x0, c.y0) >= 0 and max(c.x1, c.y1) <= 800
+        assert c.width - r.width < multiple and c.height - r.height < multiple
+        inside[r.slices()] = True
+    assert eng.last_processed_px == sum(eng.crop_of(r, f0.shape).area for r in rois)
+    assert not field[~inside].any()
+    # A frame side that is no multiple: a crop as wide as the frame stays the frame.
+    odd = np.ascontiguousarray(f0.image[:, :799])
+    assert eng.crop_of(Roi(0, 10, 799, 90), odd.shape) == Roi(0, 10, 799, 90 + (-80) % multiple)
+    assert make_engine("farneback").crop_of(rois[0], f0.shape) == rois[0]
 
 
 def test_roi_fields_are_reused_only_when_released_and_stay_zero_outside(vehicle_pair):
@@ -465,6 +492,18 @@ def test_grown_rois_stay_in_the_frame(r, side, width, height):
     lg = r.long_side_at_least(side, width, height)
     assert lg.x0 >= 0 and lg.x1 <= width and lg.y0 >= 0 and lg.y1 <= height
     assert max(lg.width, lg.height) >= min(side, max(width, height))
+
+
+@settings(max_examples=150, deadline=None)
+@given(rects, st.integers(1, 16), st.integers(1, 600), st.integers(1, 600))
+def test_rois_grown_to_side_multiples_stay_in_the_frame(r, m, width, height):
+    r = Roi(min(r.x0, width - 1), min(r.y0, height - 1), min(r.x1, width), min(r.y1, height))
+    g = r.sides_multiple_of(m, width, height)
+    assert 0 <= g.x0 <= r.x0 and r.x1 <= g.x1 <= width
+    assert 0 <= g.y0 <= r.y0 and r.y1 <= g.y1 <= height
+    for side, grown, limit in ((r.width, g.width, width), (r.height, g.height, height)):
+        assert grown % m == 0 or grown == limit
+        assert grown - side < m
 
 
 @settings(max_examples=60, deadline=None)

@@ -65,6 +65,15 @@ class Roi:
         y0, y1 = _grow_span(self.y0, self.y1, side, height)
         return Roi(x0, y0, x1, y1)
 
+    def sides_multiple_of(self, m: int, width: int, height: int) -> Roi:
+        """Grow (centred, kept inside the frame) so that both sides are multiples of `m` px;
+        a side that would outgrow the frame becomes the frame's extent."""
+        if m <= 1:
+            return self
+        x0, x1 = _grow_span(self.x0, self.x1, -(-self.width // m) * m, width)
+        y0, y1 = _grow_span(self.y0, self.y1, -(-self.height // m) * m, height)
+        return Roi(x0, y0, x1, y1)
+
     def long_side_at_least(self, side: int, width: int, height: int) -> Roi:
         """Grow the longer side (centred, inside the frame) to at least `side` px."""
         if max(self.width, self.height) >= side:

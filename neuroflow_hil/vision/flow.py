@@ -37,6 +37,9 @@ class FlowEngine(abc.ABC):
     #: Whether `_flow_into` reads the crops in place and writes their flow straight into the
     #: assembled field (no crop copies); else crops are copied to contiguous arrays.
     writes_in_place: bool = False
+    #: Crop sides the engine runs fastest on are multiples of this; each ROI's crop is grown
+    #: to it where the frame allows (its flow is kept only inside the ROI).
+    side_multiple: int = 1
 
     def __init__(self, workers: int = 1) -> None:
         # `workers` > 1 computes several ROIs concurrently (OpenCV releases the GIL).
@@ -67,6 +70,10 @@ class FlowEngine(abc.ABC):
         self.last_processed_px = prev.shape[0] * prev.shape[1]
         return self._flow(prev, cur, True)
 
+    def crop_of(self, r: Roi, frame_shape: tuple[int, int]) -> Roi:
+        """The rectangle the engine computes on for ROI `r`."""
+        return r.sides_multiple_of(self.side_multiple, frame_shape[1], frame_shape[0])
+
     def _crop_into(self, prev: Grey, cur: Grey, r: Roi, out: Flow) -> None:
         ys, xs = r.slices()
         view = out[ys, xs]
@@ -75,14 +82,17 @@ class FlowEngine(abc.ABC):
             if got is not view:  # OpenCV allocated after all
                 view[...] = got
             return
-        view[...] = self._flow(np.ascontiguousarray(prev[ys, xs]),
-                               np.ascontiguousarray(cur[ys, xs]), False)
+        c = self.crop_of(r, prev.shape[:2])
+        cys, cxs = c.slices()
+        flow = self._flow(np.ascontiguousarray(prev[cys, cxs]),
+                          np.ascontiguousarray(cur[cys, cxs]), False)
+        view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
 
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
         """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
         returned before that nothing references any more (see `ZeroPool`)."""
         out = self._fields.take(prev.shape[:2], rois)
-        self.last_processed_px = sum(r.area for r in rois)
+        self.last_processed_px = sum(self.crop_of(r, prev.shape[:2]).area for r in rois)
         if self.workers > 1 and len(rois) > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.workers)
@@ -169,6 +179,10 @@ class DisEngine(FlowEngine):
         self.two_scale_long_px = 144 if preset == "medium" else 192
         self._full = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
         self._preset_scales = (self._full.getFinestScale(), self._full.getPatchSize())
+        # DIS works at 1 / 2**finest scale and scales its flow back up at the end: crops whose
+        # sides are multiples of that run 15-20 % faster per pixel (ultrafast; medium 5 %),
+        # as the frames of the conventional mode already are (800, 640, 480, 160 px).
+        self.side_multiple = 2 ** self._preset_scales[0]
         self._crop_dis = threading.local()  # one instance per worker thread
 
     def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
