@@ -93,6 +93,28 @@ def test_encoder_settings_from_the_command_line():
     assert r.exit_code == 2 and "width" in r.output
 
 
+def test_cue_settings_from_the_command_line():
+    """`--cues` changes the cue parameters over the engine's defaults: a longer minimum crop
+    side gives DIS a larger crop (more scales) and the engine a larger share of the frame."""
+    args = ["bench", "--source", "synthetic:vehicle", "--frames", "5", "--flow", "dis-fast",
+            "--json"]
+    runs = {}
+    for cues in ("", "min_long_side_px=384,tighten=true"):
+        res = CliRunner().invoke(cli, [*args, "--cues", cues])
+        assert res.exit_code == 0, res.output
+        runs[cues] = json.loads(res.output)
+    wide = runs["min_long_side_px=384,tighten=true"]
+    assert wide["cues"] == "min_long_side_px=384,tighten=true" and "cues" not in runs[""]
+    a, b = runs[""]["engines"]["dis-fast"], wide["engines"]["dis-fast"]
+    assert b["processed_fraction"] > 1.3 * a["processed_fraction"]
+    assert b["recall_min"] == a["recall_min"] == 1.0
+    for bad, says in (("bogus=1", "KEY=VALUE"), ("pad_px=x", "integer"),
+                      ("tighten=maybe", "true or false"), ("connectivity=5", "4 or 8"),
+                      ("pad_px=-5", "non-negative")):
+        r = CliRunner().invoke(cli, [*args, "--cues", bad])
+        assert r.exit_code == 2 and r.output.startswith("error:") and says in r.output, r.output
+
+
 def test_synthetic_is_deterministic():
     a = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]
     b = [f.image for f in open_source("synthetic:uav?frames=3&seed=9")]

@@ -12,7 +12,7 @@ from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision import metrics
 from neuroflow_hil.vision.colorwheel import flow_to_color, make_colorwheel
-from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, merge_rois
+from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, merge_rois, parse_cue_settings
 from neuroflow_hil.vision.decoder import current_for_level, decode, decode_float
 from neuroflow_hil.vision.encoder import BlockGrid, Encoder, EncoderParams
 from neuroflow_hil.vision.flow import DIS_PRESETS, FarnebackEngine, make_engine
@@ -548,3 +548,15 @@ def test_grid_components_equal_opencv(rows, cols, seed, connectivity):
     want = [(int(s[1]), int(s[0]), int(s[1] + s[3] - 1), int(s[0] + s[2] - 1))
             for s in stats[1:n]]
     assert sorted(_grid_components(cells.tolist(), connectivity)) == sorted(want)
+
+
+def test_settings_parse_to_each_fields_type():
+    p = EncoderParams.parse("vth=2,row_step=8,change=block-mean,common_mode_quantile=none")
+    assert (p.vth, p.row_step, p.change, p.common_mode_quantile) == (2.0, 8, "block-mean", None)
+    assert isinstance(p.vth, float) and isinstance(p.row_step, int)
+    assert parse_cue_settings(" tighten = off , pad_px=24,min_share=0.2 ") == {
+        "tighten": False, "pad_px": 24, "min_share": 0.2}
+    assert parse_cue_settings("") == {}
+    for bad in ("row_step=1.5", "pad_px=none", "tighten=2", "=3"):
+        with pytest.raises(ConfigError):
+            EncoderParams.parse(bad) if bad.startswith("row") else parse_cue_settings(bad)

@@ -8,6 +8,7 @@ import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
 from neuroflow_hil.vision.bench import PASSES, format_table, run_bench
+from neuroflow_hil.vision.cues import parse_cue_settings
 from neuroflow_hil.vision.encoder import EncoderParams
 
 
@@ -28,6 +29,10 @@ from neuroflow_hil.vision.encoder import EncoderParams
 @click.option("--encoder", "encoder", default="", metavar="KEY=VALUE,...",
               help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, "
                    "row_step, common_mode_quantile.")
+@click.option("--cues", "cues", default="", metavar="KEY=VALUE,...",
+              help="Cue settings over the flow engine's defaults, e.g. min_long_side_px "
+                   "(DIS takes its scales from a crop's longer side), pad_px, min_side_px, "
+                   "connectivity, task_pad_px, tighten.")
 @click.option("--passes", type=click.Choice(PASSES), default="interleaved", show_default=True,
               help="interleaved: both modes frame by frame; separate: all frames through the "
                    "neuromorphic loop, then all through the conventional one.")
@@ -37,15 +42,18 @@ from neuroflow_hil.vision.encoder import EncoderParams
                    "beside this frame's flow; adds cue_ms_overlapped, cue_wait_ms, wall_ms.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
-          roi_workers: int, encoder: str, passes: str, overlap: bool, as_json: bool) -> None:
+          roi_workers: int, encoder: str, cues: str, passes: str, overlap: bool,
+          as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
     engines = [e.strip() for e in flow.split(",") if e.strip()]
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
                        threads=threads, roi_workers=roi_workers, progress=not as_json,
                        encoder_params=EncoderParams.parse(encoder), passes=passes,
-                       overlap=overlap)
+                       overlap=overlap, cue_settings=parse_cue_settings(cues))
     if encoder:
         result["encoder"] = encoder
+    if cues:
+        result["cues"] = cues
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

@@ -29,7 +29,7 @@ worker: GIL contention, which `cue_wait_ms` cannot see).
 from __future__ import annotations
 
 import statistics
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from contextlib import ExitStack
 from typing import Any
 
@@ -116,12 +116,14 @@ def _open_second_chip(chip_url: str) -> Chip:
 
 
 def _cue_only_ms(frames: list[Frame], engine_name: str, chip_url: str,
-                 encoder_params: EncoderParams | None = None, reps: int = 3) -> float:
+                 encoder_params: EncoderParams | None = None, reps: int = 3,
+                 cue_settings: Mapping[str, Any] | None = None) -> float:
     """Median cue-stage time with nothing else running between frames (no flow engine
     evicting the caches): the cost of the front end itself."""
     times = []
     with open_chip(chip_url) as chip:
-        pipe = Pipeline(make_engine(engine_name), chip=chip, encoder_params=encoder_params)
+        pipe = Pipeline(make_engine(engine_name), chip=chip, encoder_params=encoder_params,
+                        cue_settings=cue_settings)
         for _ in range(reps):
             for prev, cur in zip(frames[:-1], frames[1:], strict=True):
                 times.append(pipe.cues(prev.image, cur.image).cue_ms)
@@ -137,6 +139,7 @@ def bench_engine(
     encoder_params: EncoderParams | None = None,
     passes: str = "interleaved",
     overlap: bool = False,
+    cue_settings: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run both modes of one engine over `frames`; the summary for the JSON `engines` table.
 
@@ -160,7 +163,7 @@ def bench_engine(
         chip = stack.enter_context(open_chip(chip_url))
         # Scored after the timed frames, a batch at a time (see `vision.parked`).
         neuro = Pipeline(neuro_engine, chip=chip, mode="neuromorphic",
-                         encoder_params=encoder_params, score=False)
+                         encoder_params=encoder_params, cue_settings=cue_settings, score=False)
         conv = Pipeline(conv_engine, mode="conventional", score=False)
         queues = [ScoreQueue(neuro), ScoreQueue(conv)]
         ovl_results: Generator[FrameResult, None, None] | None = None
@@ -168,7 +171,7 @@ def bench_engine(
             # Its own chip of the same URL (a simulator of the same seed: the same chip).
             ovl_chip = stack.enter_context(_open_second_chip(chip_url))
             ovl = Pipeline(ovl_engine, chip=ovl_chip, encoder_params=encoder_params,
-                           score=False)
+                           cue_settings=cue_settings, score=False)
             queues.append(ScoreQueue(ovl))
             ovl_results = OverlappedPipeline(ovl).run(frames)
             stack.callback(ovl_results.close)  # stops the worker thread if a step fails
@@ -219,7 +222,8 @@ def bench_engine(
     processed = [given_all[i] for i in keep]
     cue_fractions = [roi_fraction(n.task_rois, frames[i].image.shape[:2])
                      for i, n in zip(keep, neuro_res, strict=True)]
-    hot = _cue_only_ms(frames, engine_name, chip_url, encoder_params)
+    hot = _cue_only_ms(frames, engine_name, chip_url, encoder_params,
+                       cue_settings=cue_settings)
     if not neuro_res:
         raise ConfigError("no frames left to measure after the warm-up")
     sn, sc = _mode_summary(neuro_res), _mode_summary(conv_res)
@@ -327,6 +331,7 @@ def run_bench(
     encoder_params: EncoderParams | None = None,
     passes: str = "interleaved",
     overlap: bool = False,
+    cue_settings: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
     if not engines:
@@ -349,7 +354,8 @@ def run_bench(
         for name in engines:
             bar.set_postfix_str(name)
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
-                                                encoder_params, passes, overlap)
+                                                encoder_params, passes, overlap,
+                                                cue_settings)
     return out
 
 

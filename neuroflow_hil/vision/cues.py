@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -27,6 +28,7 @@ from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import CueKernel
 from neuroflow_hil.vision.encoder import BlockGrid
+from neuroflow_hil.vision.settings import parse_settings
 
 
 @dataclass(frozen=True, order=True)
@@ -220,6 +222,12 @@ class CueParams:
     split_gap_px: int = 48  # a gap this wide without change splits a component's box in two
     min_band_px: int = 4  # narrower column bands of change are edges swaying
     band_share: float = 0.05  # ... as are bands this much fainter than the component's best
+
+
+def parse_cue_settings(text: str) -> dict[str, Any]:
+    """`"min_long_side_px=384,pad_px=24"` -> the `CueParams` fields to change (over the flow
+    engine's defaults); errors are one line."""
+    return parse_settings(CueParams(), text, "cue")
 
 
 class CueDetector:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
+from neuroflow_hil.vision.settings import parse_settings
 
 F64 = NDArray[np.float64]
 #: `row_step=0`: every DEFAULT_ROW_STEP-th row, or every SPARSE_ROW_STEP-th where a cell then
@@ -65,26 +66,7 @@ class EncoderParams:
     def parse(cls, text: str) -> EncoderParams:
         """`"vth=1.5,width_s=2e-4"` -> params (the defaults elsewhere); errors are one line."""
         base = cls()
-        changes: dict[str, float | str | int] = {}
-        for item in filter(None, (t.strip() for t in text.split(","))):
-            key, sep, value = item.partition("=")
-            key = key.strip()
-            if not sep or key not in base.__dataclass_fields__:
-                raise ConfigError(f"encoder setting {item!r} is not KEY=VALUE with KEY one of "
-                                  + ", ".join(base.__dataclass_fields__))
-            current = getattr(base, key)
-            try:
-                if key == "change":
-                    changes[key] = value.strip()
-                elif key == "row_step":
-                    changes[key] = int(value)
-                elif key == "common_mode_quantile" and value.strip().lower() == "none":
-                    changes[key] = None  # type: ignore[assignment]
-                else:
-                    changes[key] = type(current or 0.0)(float(value))
-            except ValueError:
-                raise ConfigError(f"encoder setting {key} must be a number, got {value!r}") from None
-        return replace(base, **changes)  # type: ignore[arg-type]
+        return replace(base, **parse_settings(base, text, "encoder"))
 
 
 class BlockGrid:

@@ -34,9 +34,10 @@ current frame for the prediction's SSIM; a score without ground truth is None.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from time import perf_counter
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,6 +130,7 @@ class Pipeline:
         tasks: Sequence[str] = TASKS,
         encoder_params: EncoderParams | None = None,
         cue_params: CueParams | None = None,
+        cue_settings: Mapping[str, Any] | None = None,
         task_params: TaskParams | None = None,
         score: bool = True,
     ) -> None:
@@ -146,6 +148,9 @@ class Pipeline:
         self.tasks = tuple(t for t in TASKS if t in tasks)
         self.encoder_params = encoder_params or EncoderParams()
         self.cue_params = cue_params
+        # Changes over the cue parameters (the engine's defaults, or `cue_params`), e.g. from
+        # `--cues min_long_side_px=384`.
+        self.cue_settings = dict(cue_settings or {})
         self.runner = Tasks(task_params)
         self.score = score
         self._prev: Frame | None = None
@@ -166,6 +171,7 @@ class Pipeline:
             min_side_px=self.engine.min_side_for(shape),
             min_long_side_px=self.engine.min_long_side_for(shape),
         )
+        cp = replace(cp, **self.cue_settings)
         self._cues = CueDetector(self._encoder.grid, cp)
 
     def prepare(self, shape: tuple[int, int]) -> None:
