@@ -326,6 +326,17 @@ def test_demo_default_scene(tmp_path):
     assert summary["recall"] >= 0.99
 
 
+def test_demo_takes_the_encoder_and_cue_settings(tmp_path):
+    fractions = {}
+    for cues in ("", "min_long_side_px=384"):
+        out = tmp_path / (cues or "default")
+        res = CliRunner().invoke(cli, ["demo", "--out", str(out), "--frames", "6", "--flow",
+                                       "dis-fast", "--encoder", "vth=1.0", "--cues", cues])
+        assert res.exit_code == 0, res.output
+        fractions[cues] = json.loads((out / "summary.json").read_text())["roi_fraction_median"]
+    assert fractions["min_long_side_px=384"] > 1.3 * fractions[""]
+
+
 @pytest.mark.parametrize(
     "args",
     [
@@ -336,6 +347,8 @@ def test_demo_default_scene(tmp_path):
         ["bench", "--source", "synthetic:uav", "--flow", "farneback,warp9"],
         ["bench", "--source", "synthetic:uav", "--chip", "nope://"],
         ["demo", "--source", "synthetic:uav", "--flow", "tvl1x"],
+        ["demo", "--source", "synthetic:uav", "--cues", "pad_px=wide"],
+        ["demo", "--source", "synthetic:uav", "--encoder", "vth"],
     ],
 )
 def test_user_mistakes_are_one_line_errors(args):

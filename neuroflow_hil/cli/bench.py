@@ -7,6 +7,7 @@ import json
 import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
+from neuroflow_hil.cli.vision_options import cues_option, encoder_option
 from neuroflow_hil.vision.bench import PASSES, format_table, run_bench
 from neuroflow_hil.vision.cues import parse_cue_settings
 from neuroflow_hil.vision.encoder import EncoderParams
@@ -26,13 +27,8 @@ from neuroflow_hil.vision.encoder import EncoderParams
               help="OpenCV threads (both modes).")
 @click.option("--roi-workers", default=1, show_default=True, type=click.IntRange(1, None),
               help="ROIs computed concurrently in the neuromorphic mode.")
-@click.option("--encoder", "encoder", default="", metavar="KEY=VALUE,...",
-              help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, "
-                   "row_step, common_mode_quantile.")
-@click.option("--cues", "cues", default="", metavar="KEY=VALUE,...",
-              help="Cue settings over the flow engine's defaults, e.g. min_long_side_px "
-                   "(DIS takes its scales from a crop's longer side), pad_px, min_side_px, "
-                   "connectivity, task_pad_px, tighten.")
+@encoder_option
+@cues_option
 @click.option("--passes", type=click.Choice(PASSES), default="interleaved", show_default=True,
               help="interleaved: both modes frame by frame; separate: all frames through the "
                    "neuromorphic loop, then all through the conventional one.")

@@ -7,6 +7,7 @@ import signal
 import click
 
 from neuroflow_hil.cli.info import CHIP_OPTION_HELP
+from neuroflow_hil.cli.vision_options import cues_option, encoder_option
 from neuroflow_hil.live.runner import TASK_CHOICES, RunConfig, run_configured
 from neuroflow_hil.vision.flow import make_engine
 
@@ -39,10 +40,12 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
 @click.option("--show", is_flag=True, help="Open a live window when a display exists.")
 @click.option("--score/--no-score", default=True, show_default=True,
               help="Score each frame against ground truth where the source has it.")
+@encoder_option
+@cues_option
 @click.option("--snapshot", type=click.IntRange(0, None), default=None,
               help="Also save annotated frame N as frame_NNNNN.png in --out.")
 def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
-         realtime: bool, fps: float | None, show: bool, score: bool,
+         realtime: bool, fps: float | None, show: bool, score: bool, encoder: str, cues: str,
          snapshot: int | None) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
     log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly."""
@@ -52,7 +55,7 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
     report = run_configured(
         RunConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
-                      score=score, snapshot=snapshot),
+                      score=score, snapshot=snapshot, encoder=encoder, cues=cues),
         say=lambda msg: click.echo(msg, err=True),
     )
     summary = report.summary

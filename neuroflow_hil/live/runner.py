@@ -22,6 +22,8 @@ from neuroflow_hil.live.loop import LiveOptions, LiveReport, run_live
 from neuroflow_hil.live.step import Step, StepView
 from neuroflow_hil.live.timed_chip import TimedChip
 from neuroflow_hil.vision.colorwheel import flow_to_color
+from neuroflow_hil.vision.cues import parse_cue_settings
+from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
@@ -62,6 +64,8 @@ class RunConfig:
     score: bool = False  # accuracy against ground truth per frame (costs latency)
     snapshot: int | None = None  # also save this processed frame as a PNG
     progress: bool = True
+    encoder: str = ""  # Eq. 1-3 settings, KEY=VALUE,... (EncoderParams.parse)
+    cues: str = ""  # cue settings over the engine's defaults (parse_cue_settings)
 
 
 def _tasks(task: str) -> tuple[str, ...]:
@@ -168,13 +172,16 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
     """Run the live loop as `cfg` says; user mistakes raise `ChipError`s (one-line errors),
     everything that happens once frames flow is in the returned report."""
     tasks = _tasks(cfg.task)
+    encoder_params = EncoderParams.parse(cfg.encoder)
+    cue_settings = parse_cue_settings(cfg.cues)
     engine = make_engine(cfg.engine)
     live = cfg.source.startswith("camera:")
     with open_source(cfg.source, max_frames=cfg.frames) as src:
         chip = open_chip(cfg.chip_url)
         try:
             timed = TimedChip(chip)
-            pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score)
+            pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score,
+                            encoder_params=encoder_params, cue_settings=cue_settings)
             stats = PipelineStats()
             frames = _frames(src, pipe, cfg.preload)
             fps = cfg.fps or src.fps or 25.0

@@ -1,0 +1,17 @@
+"""Command-line options shared by `bench` and `demo`: the encoder's and the cue stage's
+settings as `KEY=VALUE,...`."""
+
+from __future__ import annotations
+
+import click
+
+encoder_option = click.option(
+    "--encoder", "encoder", default="", metavar="KEY=VALUE,...",
+    help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, row_step, "
+         "common_mode_quantile.")
+
+cues_option = click.option(
+    "--cues", "cues", default="", metavar="KEY=VALUE,...",
+    help="Cue settings over the flow engine's defaults, e.g. min_long_side_px (DIS takes its "
+         "scales from a crop's longer side), pad_px, min_side_px, connectivity, task_pad_px, "
+         "tighten.")
