@@ -324,32 +324,27 @@ static void tighten_grow(ctx_t *k, int r0, int c0, int r1, int c1, boxes_t *out)
     for (int it = 0; it < 2; it++) {
         box_t tight = out->b[start];
         for (int i = start + 1; i < out->n; i++) tight = box_union(tight, out->b[i]);
-        int strips[4][4], ns = 0;
+        box_t strips[4]; /* the cells each side grows by, as pixel rectangles */
+        int ns = 0;
         if (tight.y0 - region.y0 < g && r0 > 0) {
             r0 -= 1;
-            int s[4] = {r0, c0, r0, c1};
-            memcpy(strips[ns++], s, sizeof s);
+            strips[ns++] = cell_rect(k, r0, c0, r0, c1);
         }
         if (region.y1 - tight.y1 < g && r1 < R - 1) {
             r1 += 1;
-            int s[4] = {r1, c0, r1, c1};
-            memcpy(strips[ns++], s, sizeof s);
+            strips[ns++] = cell_rect(k, r1, c0, r1, c1);
         }
         if (tight.x0 - region.x0 < g && c0 > 0) {
             c0 -= 1;
-            int s[4] = {r0, c0, r1, c0};
-            memcpy(strips[ns++], s, sizeof s);
+            strips[ns++] = cell_rect(k, r0, c0, r1, c0);
         }
         if (region.x1 - tight.x1 < g && c1 < C - 1) {
             c1 += 1;
-            int s[4] = {r0, c1, r1, c1};
-            memcpy(strips[ns++], s, sizeof s);
+            strips[ns++] = cell_rect(k, r0, c1, r1, c1);
         }
         if (ns == 0) break;
         region = cell_rect(k, r0, c0, r1, c1);
-        for (int i = 0; i < ns; i++)
-            tighten(k, cell_rect(k, strips[i][0], strips[i][1], strips[i][2], strips[i][3]),
-                    floor_, out);
+        for (int i = 0; i < ns; i++) tighten(k, strips[i], floor_, out);
     }
     if (out->n - start == 1) return;
     boxes_t mine = {out->b + start, out->n - start, out->cap - start};
