@@ -177,17 +177,22 @@ class FloatingGateArray:
         self._pre = (nz.scaled(self._rate_sigma), nz.scaled(self._target_sigma),
                      nz.scaled(self._read_sigma, one), nz.scaled(self._read_floor))
 
-    def _uniform_width(self, widths: F64 | float) -> tuple[float, F32] | None:
-        """(largest width, log width term) for a width matrix holding one value everywhere
-        (a float, or a broadcast scalar as `Chip` passes it), cached per value; None
-        otherwise."""
+    def _scalar_width(self, widths: F64 | float) -> float | None:
+        """The one pulse width of `widths` when it is a float or a broadcast scalar (as
+        `Chip` passes it); None for per-cell widths."""
         if isinstance(widths, float):
-            value = widths
-        elif not isinstance(widths, np.ndarray) or widths.shape != self.shape \
-                or any(widths.strides):
+            return widths
+        if isinstance(widths, np.ndarray) and widths.shape == self.shape \
+                and not any(widths.strides):
+            return widths.item(0)
+        return None
+
+    def _uniform_width(self, widths: F64 | float) -> tuple[float, F32] | None:
+        """(largest width, log width term) for a width matrix holding one value everywhere,
+        cached per value; None otherwise."""
+        value = self._scalar_width(widths)
+        if value is None:
             return None
-        else:
-            value = widths.item(0)
         if value != self._width_key:
             w = np.full(self.shape, value, np.float32)
             self._width_terms = (float(w.max()), np.log(np.maximum(w, np.float32(1e-12))))
@@ -437,13 +442,11 @@ class FloatingGateArray:
         self._refresh_wear = self._refresh_wear_native  # type: ignore[method-assign]
 
     def _width_arg(self, widths: F64 | float) -> tuple[float, int]:
-        """(width, flag) for the kernel: one width as a float (also a broadcast scalar, as
-        `Chip` passes it); per-cell widths copied into the kernel's buffer and flagged."""
-        if isinstance(widths, float):
-            return widths, 0
-        if isinstance(widths, np.ndarray) and widths.shape == self.shape \
-                and not any(widths.strides):
-            return widths.item(0), 0
+        """(width, flag) for the kernel: one width as a float; per-cell widths copied into
+        the kernel's buffer and flagged."""
+        value = self._scalar_width(widths)
+        if value is not None:
+            return value, 0
         self._widths_in[...] = widths
         return 0.0, fgt_native.CELLS
 
@@ -478,7 +481,7 @@ class FloatingGateArray:
             self._out_next = k + 1
             out = self._out_views[k]
         ceiling = _INF if ceiling_a is None else ceiling_a
-        width, cells = (widths, 0) if isinstance(widths, float) else self._width_arg(widths)
+        width, cells = self._width_arg(widths)
         flags = (1 if noisy else 0) | cells
         try:  # the extension reads amps where they are and writes out
             self.clock_s = self._x_step(self._sp, self.clock_s, amps, width, vds, vgs, ceiling,

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 
 NAME = "cue_module"
 
+
 def _kernel() -> ModuleType | None:
     return native.extension(NAME)  # built and imported once, then cached there
 
