@@ -74,7 +74,8 @@ class FlowEngine(abc.ABC):
         """The rectangle the engine computes on for ROI `r`."""
         return r.sides_multiple_of(self.side_multiple, frame_shape[1], frame_shape[0])
 
-    def _crop_into(self, prev: Grey, cur: Grey, r: Roi, out: Flow) -> None:
+    def _crop_into(self, prev: Grey, cur: Grey, r: Roi, c: Roi, out: Flow) -> None:
+        """The flow of ROI `r`, computed on its crop `c` (`crop_of`), into the field `out`."""
         ys, xs = r.slices()
         view = out[ys, xs]
         if self.writes_in_place:
@@ -82,24 +83,29 @@ class FlowEngine(abc.ABC):
             if got is not view:  # OpenCV allocated after all
                 view[...] = got
             return
-        c = self.crop_of(r, prev.shape[:2])
         cys, cxs = c.slices()
         flow = self._flow(np.ascontiguousarray(prev[cys, cxs]),
                           np.ascontiguousarray(cur[cys, cxs]), False)
-        view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
+        if c is r:
+            view[...] = flow
+        else:
+            view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
 
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
         """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
         returned before that nothing references any more (see `ZeroPool`)."""
         out = self._fields.take(prev.shape[:2], rois)
-        self.last_processed_px = sum(self.crop_of(r, prev.shape[:2]).area for r in rois)
+        shape = prev.shape[:2]
+        crops = [self.crop_of(r, shape) for r in rois]
+        self.last_processed_px = sum(c.area for c in crops)
         if self.workers > 1 and len(rois) > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.workers)
-            list(self._pool.map(lambda r: self._crop_into(prev, cur, r, out), rois))
+            list(self._pool.map(lambda rc: self._crop_into(prev, cur, *rc, out),
+                                zip(rois, crops, strict=True)))
         else:
-            for r in rois:
-                self._crop_into(prev, cur, r, out)
+            for r, c in zip(rois, crops, strict=True):
+                self._crop_into(prev, cur, r, c, out)
         return out
 
     def close(self) -> None:
