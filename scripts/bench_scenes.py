@@ -7,7 +7,7 @@ of the numbers the targets are about; each scene's text table (as `neuroflow-hil
 it) goes to stderr.
 
     .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
-        [--passes interleaved|separate] [--overlap]
+        [--passes interleaved|blocks|separate] [--overlap]
 
 `--overlap` adds the overlapped neuromorphic loop (as `neuroflow-hil bench --overlap`: the
 next frame's cue stage on one Python worker thread beside this frame's flow) and a summary of

@@ -239,23 +239,25 @@ def test_bench_json_contract_on_synthetic():
     assert text.exit_code == 0 and "ratio neuromorphic/conventional" in text.output
 
 
-def test_bench_separate_passes_change_timing_only():
-    """Each mode in its own loop computes exactly what the interleaved run computes: the same
-    ROIs and scores, only the times differ."""
+def test_bench_pass_kinds_change_timing_only():
+    """Each mode in its own loop (or in blocks of frames) computes exactly what the
+    interleaved run computes: the same ROIs and scores, only the times differ."""
     args = ["bench", "--source", "synthetic:uav?seed=2", "--frames", "6", "--flow",
             "farneback", "--json"]
     runs = {}
-    for passes in ("interleaved", "separate"):
+    for passes in ("interleaved", "blocks", "separate"):
         res = CliRunner().invoke(cli, [*args, "--passes", passes])
         assert res.exit_code == 0, res.output
         runs[passes] = json.loads(res.output)
         assert runs[passes]["passes"] == passes
-    a, b = (runs[p]["engines"]["farneback"] for p in ("interleaved", "separate"))
-    for key in ("roi_fraction", "recall", "processed_fraction", "cue_fraction"):
-        assert a[key] == b[key]
-    for mode in ("conventional", "neuromorphic"):
-        for key in ("epe_moving", "ssim", "pa", "iou"):
-            assert a[mode][key] == b[mode][key]
+    a = runs["interleaved"]["engines"]["farneback"]
+    for other in ("blocks", "separate"):
+        b = runs[other]["engines"]["farneback"]
+        for key in ("roi_fraction", "recall", "processed_fraction", "cue_fraction"):
+            assert a[key] == b[key]
+        for mode in ("conventional", "neuromorphic"):
+            for key in ("epe_moving", "ssim", "pa", "iou"):
+                assert a[mode][key] == b[mode][key]
 
 
 def test_bench_overlap_keeps_every_key_and_adds_the_overlapped_loop():

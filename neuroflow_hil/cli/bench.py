@@ -30,8 +30,9 @@ from neuroflow_hil.vision.encoder import EncoderParams
 @encoder_option
 @cues_option
 @click.option("--passes", type=click.Choice(PASSES), default="interleaved", show_default=True,
-              help="interleaved: both modes frame by frame; separate: all frames through the "
-                   "neuromorphic loop, then all through the conventional one.")
+              help="interleaved: both modes frame by frame; blocks: each mode five frames "
+                   "in a row, in turn; separate: all frames through the neuromorphic loop, "
+                   "then all through the conventional one.")
 @click.option("--overlap", is_flag=True,
               help="Also run the neuromorphic mode as a two-stage pipeline: the next frame's "
                    "cue stage on a Python worker thread (on a second chip of the same URL) "

@@ -51,7 +51,9 @@ from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 
 SCORE_KEYS = ("epe_moving", "ssim", "pa", "iou")
-PASSES = ("interleaved", "separate")
+PASSES = ("interleaved", "blocks", "separate")
+#: Frames per block with `passes="blocks"`: each mode runs this many frames in a row.
+BLOCK_FRAMES = 5
 #: Frames that only prime the loop (the array starts from rest, the first flow needs two).
 WARMUP = 2
 
@@ -146,8 +148,11 @@ def bench_engine(
     `passes="interleaved"`: per frame the neuromorphic step, then the conventional one.
     `"separate"`: every frame through the neuromorphic loop, then every frame through the
     conventional one, so each mode runs after its own previous frame as when deployed (and
-    not right after the other mode's full-frame work). `overlap`: the overlapped neuromorphic
-    loop as a third, between the two (its worker runs only beside its own flow and tasks)."""
+    not right after the other mode's full-frame work). `"blocks"`: `BLOCK_FRAMES` frames of
+    one mode, then the same frames of the other, in turn (each mode mostly follows its own
+    previous frame, and the two see the machine's load within a second). `overlap`: the
+    overlapped neuromorphic loop as a third, between the two (its worker runs only beside its
+    own flow and tasks)."""
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     neuro_engine = make_engine(engine_name, workers=roi_workers)
@@ -201,14 +206,11 @@ def bench_engine(
         batch = batch_frames(frames[0].image.shape[:2])
         for start in range(0, len(frames), batch):
             chunk = range(start, min(start + batch, len(frames)))
-            if passes == "interleaved":
-                for i in chunk:
-                    neuro_step(i)
-                    ovl_step(i)
-                    conv_step(i)
-            else:
+            run = {"interleaved": 1, "blocks": BLOCK_FRAMES}.get(passes, len(chunk))
+            for first in range(chunk.start, chunk.stop, run):
+                block = range(first, min(first + run, chunk.stop))
                 for step in (neuro_step, ovl_step, conv_step):
-                    for i in chunk:
+                    for i in block:
                         step(i)
             for queue in queues:
                 queue.flush()
