@@ -7,7 +7,12 @@ of the numbers the targets are about; each scene's text table (as `neuroflow-hil
 it) goes to stderr.
 
     .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
-        [--passes interleaved|blocks|separate] [--overlap]
+        [--passes interleaved|blocks|separate] [--overlap] [--repeat N]
+
+The summary ends with `targets`: each of the benchmark targets with the measured value, its
+limit and whether it is met. `--repeat N` runs the whole set N times in a row; the summary then
+holds the median over the runs of every number (and the lowest and highest of each case's
+ratios), `runs` each run's own summary, and `scenes` the last run's per-scene results.
 
 `--overlap` adds the overlapped neuromorphic loop (as `neuroflow-hil bench --overlap`: the
 next frame's cue stage on one Python worker thread beside this frame's flow) and a summary of
@@ -74,17 +79,82 @@ def overlap_summary(rows: list[tuple[str, str, dict]]) -> dict:
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--flow", default="farneback,dis-ultrafast,dis-fast,dis-medium")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--chip", default="sim://")
-    ap.add_argument("--passes", choices=PASSES, default="interleaved",
-                    help="as neuroflow-hil bench --passes")
-    ap.add_argument("--overlap", action="store_true", help="as neuroflow-hil bench --overlap")
-    args = ap.parse_args()
-    engines = args.flow.split(",")
+#: The issue's limits: cue stage (ms, 800x800 on a 4x4 array), vehicle Farneback inference
+#: ratio and EPE ratio, mean whole-processing ratio, recall, and how far an inference ratio
+#: may lie above the ROI area fraction.
+CUE_MS_MAX, VEHICLE_RATIO_MAX, EPE_RATIO_MAX = 0.2, 0.13, 1.05
+PROCESSING_RATIO_MAX, RECALL_MIN, ABOVE_AREA_MAX = 0.20, 0.99, 0.02
+
+
+def _target(value: float | None, limit: float, at_most: bool = True) -> dict:
+    met = None if value is None else (value <= limit if at_most else value >= limit)
+    return {"value": value, "limit": limit, "met": met}
+
+
+def targets(summary: dict, threads: int) -> dict:
+    """Each target with its measured value, its limit and whether it is met (None: the run
+    did not measure it, e.g. without farneback)."""
+    above = summary["inference_ratio_minus_roi_fraction"]
+    # DIS on more than one thread has no fixed limit (it is to get as close as it can).
+    bound = {case: v for case, v in above.items()
+             if threads == 1 or case.split("/")[1] == "farneback"}
+    return {
+        "cue_ms_vehicle": _target(summary["cue_ms_median_vehicle"], CUE_MS_MAX),
+        "vehicle_farneback_inference_ratio": _target(
+            summary["vehicle_farneback_inference_ratio"], VEHICLE_RATIO_MAX),
+        "vehicle_farneback_epe_ratio": _target(summary["vehicle_farneback_epe_ratio"],
+                                               EPE_RATIO_MAX),
+        "mean_processing_ratio": _target(summary["mean_processing_ratio"],
+                                         PROCESSING_RATIO_MAX),
+        "pa_at_least_conventional": _target(summary["mean_pa_neuromorphic"],
+                                            summary["mean_pa_conventional"], at_most=False),
+        "iou_at_least_conventional": _target(summary["mean_iou_neuromorphic"],
+                                             summary["mean_iou_conventional"], at_most=False),
+        "recall_after_two_frames": _target(summary["min_recall_after_two_frames"], RECALL_MIN,
+                                           at_most=False),
+        "no_false_rois": {"value": summary["false_roi_frames_without_object"], "limit": 0,
+                          "met": not any(summary["false_roi_frames_without_object"].values())},
+        "inference_ratio_above_roi_fraction": {
+            "limit": ABOVE_AREA_MAX,
+            "met": {case: v <= ABOVE_AREA_MAX for case, v in bound.items()},
+            "all_met": all(v <= ABOVE_AREA_MAX for v in bound.values()),
+            "not_bound": sorted(set(above) - set(bound)),
+        },
+    }
+
+
+def _spread(values: list) -> object:
+    """The median over runs of one summary entry (per key for a table of cases)."""
+    first = values[0]
+    if isinstance(first, bool):
+        return all(values)
+    if isinstance(first, (int, float)):
+        return statistics.median(values)
+    if isinstance(first, dict) and all(isinstance(v, (int, float)) for v in first.values()):
+        return {k: statistics.median(v[k] for v in values) for k in first}
+    return first
+
+
+def combine(runs: list[dict]) -> dict:
+    """Medians over repeated runs (recall and false ROIs: the worst run); each case's ratios
+    also with their lowest and highest."""
+    out = {k: _spread([r[k] for r in runs]) for k in runs[0]
+           if not k.startswith("load_average")}
+    # Recall and false ROIs: the worst run, not a median.
+    out["min_recall_after_two_frames"] = min(r["min_recall_after_two_frames"] for r in runs)
+    out["false_roi_frames_without_object"] = {
+        k: max(r["false_roi_frames_without_object"][k] for r in runs)
+        for k in runs[0]["false_roi_frames_without_object"]}
+    out["load_average_at_start"] = [r["load_average_at_start"] for r in runs]
+    out["repeats"] = len(runs)
+    for key in ("inference_ratio_minus_roi_fraction", "inference_ratio_minus_processed_fraction"):
+        out[f"{key}_range"] = {case: [min(r[key][case] for r in runs),
+                                      max(r[key][case] for r in runs)] for case in runs[0][key]}
+    return out
+
+
+def run_once(args: argparse.Namespace, engines: list[str]) -> tuple[dict, dict]:
+    """One pass over the four scenes: the summary and the per-scene results."""
     load_at_start = os.getloadavg()
     scenes = {}
     for kind in KINDS:
@@ -130,7 +200,33 @@ def main() -> None:
             summary[f"mean_{key}_{mode}"] = mean([e[mode][key] for _, _, e in rows])
     if args.overlap:
         summary.update(overlap_summary(rows))
-    print(json.dumps({"summary": summary, "scenes": scenes}, indent=2))
+    return summary, scenes
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--flow", default="farneback,dis-ultrafast,dis-fast,dis-medium")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--chip", default="sim://")
+    ap.add_argument("--passes", choices=PASSES, default="interleaved",
+                    help="as neuroflow-hil bench --passes")
+    ap.add_argument("--overlap", action="store_true", help="as neuroflow-hil bench --overlap")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run the whole set this many times; the summary gives the medians")
+    args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
+    engines = args.flow.split(",")
+    runs = [run_once(args, engines) for _ in range(args.repeat)]
+    summaries = [s for s, _ in runs]
+    summary = summaries[0] if len(runs) == 1 else combine(summaries)
+    summary["targets"] = targets(summary, args.threads)
+    doc: dict = {"summary": summary}
+    if len(runs) > 1:
+        doc["runs"] = summaries
+    doc["scenes"] = runs[-1][1]
+    print(json.dumps(doc, indent=2))
 
 
 if __name__ == "__main__":

@@ -63,3 +63,33 @@ def test_bench_scenes_overlap_summary():
         assert row["cue_ms"] > 0 and row["cue_ms_overlapped"] > 0
         assert 0 <= row["cue_wait_ms"] <= row["cue_wait_ms_max"]
     assert 0 < summary["mean_processing_ratio_overlapped"] < 1
+
+
+def test_bench_scenes_repeats_give_medians_ranges_and_a_verdict_per_target():
+    data = _run("bench_scenes.py", "--frames", "5", "--flow", "farneback", "--repeat", "2")
+    summary, runs = data["summary"], data["runs"]
+    assert summary["repeats"] == len(runs) == 2 and len(summary["load_average_at_start"]) == 2
+    for case, (low, high) in summary["inference_ratio_minus_roi_fraction_range"].items():
+        each = [r["inference_ratio_minus_roi_fraction"][case] for r in runs]
+        assert (low, high) == (min(each), max(each))
+        assert summary["inference_ratio_minus_roi_fraction"][case] == sum(each) / 2
+    assert summary["mean_processing_ratio"] == (
+        runs[0]["mean_processing_ratio"] + runs[1]["mean_processing_ratio"]) / 2
+    targets = summary["targets"]
+    # Accuracy and recall do not depend on timing: the same in both runs, and met.
+    assert targets["recall_after_two_frames"] == {"value": 1.0, "limit": 0.99, "met": True}
+    assert targets["no_false_rois"]["met"] is True
+    assert targets["vehicle_farneback_epe_ratio"]["value"] == runs[0]["vehicle_farneback_epe_ratio"]
+    above = targets["inference_ratio_above_roi_fraction"]
+    assert set(above["met"]) == set(summary["inference_ratio_minus_roi_fraction"])
+    assert above["all_met"] == all(above["met"].values())
+    for case, met in above["met"].items():
+        assert met == (summary["inference_ratio_minus_roi_fraction"][case] <= 0.02)
+
+
+def test_bench_scenes_multithreaded_dis_is_reported_but_not_bound():
+    data = _run("bench_scenes.py", "--frames", "4", "--flow", "farneback,dis-ultrafast",
+                "--threads", "2")
+    above = data["summary"]["targets"]["inference_ratio_above_roi_fraction"]
+    assert sorted(above["not_bound"]) == sorted(f"{k}/dis-ultrafast" for k in data["scenes"])
+    assert set(above["met"]) == {f"{k}/farneback" for k in data["scenes"]}
