@@ -11,8 +11,10 @@ it) goes to stderr.
 
 The summary ends with `targets`: each of the benchmark targets with the measured value, its
 limit and whether it is met. `--repeat N` runs the whole set N times in a row; the summary then
-holds the median over the runs of every number (and the lowest and highest of each case's
-ratios), `runs` each run's own summary, and `scenes` the last run's per-scene results.
+holds the median over the runs of every number and of every table of numbers per case (and
+the lowest and highest of each case's ratios), the worst run's recall and false ROIs, the first
+run's deeper tables (the overlap summary), `runs` each run's own summary, and `scenes` the last
+run's per-scene results.
 
 `--overlap` adds the overlapped neuromorphic loop (as `neuroflow-hil bench --overlap`: the
 next frame's cue stage on one Python worker thread beside this frame's flow) and a summary of
