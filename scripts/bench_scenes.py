@@ -35,6 +35,7 @@ from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
 from neuroflow_hil.vision.synthetic import KINDS
+from neuroflow_hil.vision.targets import suite_targets
 
 
 def false_roi_frames(kind: str, frames: int, chip_url: str) -> int:
@@ -78,50 +79,6 @@ def overlap_summary(rows: list[tuple[str, str, dict]]) -> dict:
             e["processing_ratio_overlapped"] for _, _, e in rows)),
         "overlapped_same_results": all(e["overlapped_same_results"] for _, _, e in rows),
         "overlap": per,
-    }
-
-
-#: The issue's limits: cue stage (ms, 800x800 on a 4x4 array), vehicle Farneback inference
-#: ratio and EPE ratio, mean whole-processing ratio, recall, and how far an inference ratio
-#: may lie above the ROI area fraction.
-CUE_MS_MAX, VEHICLE_RATIO_MAX, EPE_RATIO_MAX = 0.2, 0.13, 1.05
-PROCESSING_RATIO_MAX, RECALL_MIN, ABOVE_AREA_MAX = 0.20, 0.99, 0.02
-
-
-def _target(value: float | None, limit: float, at_most: bool = True) -> dict:
-    met = None if value is None else (value <= limit if at_most else value >= limit)
-    return {"value": value, "limit": limit, "met": met}
-
-
-def targets(summary: dict, threads: int) -> dict:
-    """Each target with its measured value, its limit and whether it is met (None: the run
-    did not measure it, e.g. without farneback)."""
-    above = summary["inference_ratio_minus_roi_fraction"]
-    # DIS on more than one thread has no fixed limit (it is to get as close as it can).
-    bound = {case: v for case, v in above.items()
-             if threads == 1 or case.split("/")[1] == "farneback"}
-    return {
-        "cue_ms_vehicle": _target(summary["cue_ms_median_vehicle"], CUE_MS_MAX),
-        "vehicle_farneback_inference_ratio": _target(
-            summary["vehicle_farneback_inference_ratio"], VEHICLE_RATIO_MAX),
-        "vehicle_farneback_epe_ratio": _target(summary["vehicle_farneback_epe_ratio"],
-                                               EPE_RATIO_MAX),
-        "mean_processing_ratio": _target(summary["mean_processing_ratio"],
-                                         PROCESSING_RATIO_MAX),
-        "pa_at_least_conventional": _target(summary["mean_pa_neuromorphic"],
-                                            summary["mean_pa_conventional"], at_most=False),
-        "iou_at_least_conventional": _target(summary["mean_iou_neuromorphic"],
-                                             summary["mean_iou_conventional"], at_most=False),
-        "recall_after_two_frames": _target(summary["min_recall_after_two_frames"], RECALL_MIN,
-                                           at_most=False),
-        "no_false_rois": {"value": summary["false_roi_frames_without_object"], "limit": 0,
-                          "met": not any(summary["false_roi_frames_without_object"].values())},
-        "inference_ratio_above_roi_fraction": {
-            "limit": ABOVE_AREA_MAX,
-            "met": {case: v <= ABOVE_AREA_MAX for case, v in bound.items()},
-            "all_met": all(v <= ABOVE_AREA_MAX for v in bound.values()),
-            "not_bound": sorted(set(above) - set(bound)),
-        },
     }
 
 
@@ -178,6 +135,7 @@ def run_once(args: argparse.Namespace, engines: list[str]) -> tuple[dict, dict]:
         "load_average_at_start": [round(x, 2) for x in load_at_start],
         "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
         "passes": args.passes,
+        "threads": args.threads,
         "kernels": kernels(),
         "cue_ms_median_vehicle": veh_fb["cue_ms"] if veh_fb else None,
         "cue_only_ms_median_vehicle": veh_fb["cue_only_ms"] if veh_fb else None,
@@ -223,7 +181,7 @@ def main() -> None:
     runs = [run_once(args, engines) for _ in range(args.repeat)]
     summaries = [s for s, _ in runs]
     summary = summaries[0] if len(runs) == 1 else combine(summaries)
-    summary["targets"] = targets(summary, args.threads)
+    summary["targets"] = suite_targets(summary)
     doc: dict = {"summary": summary}
     if len(runs) > 1:
         doc["runs"] = summaries

@@ -239,6 +239,54 @@ def test_bench_json_contract_on_synthetic():
     assert text.exit_code == 0 and "ratio neuromorphic/conventional" in text.output
 
 
+@pytest.fixture
+def opencv_threads_restored():
+    """`bench --threads` sets OpenCV's thread count for the process: put it back after."""
+    before = cv2.getNumThreads()
+    yield
+    cv2.setNumThreads(before)
+
+
+def test_bench_judges_each_engine_against_the_targets_that_apply_to_its_source(
+        opencv_threads_restored: None) -> None:
+    """The verdicts follow the values and the issue's limits; which targets apply depends on
+    the frame, the array, the scene and the thread count."""
+    def bench(*args: str) -> dict:
+        res = CliRunner().invoke(cli, ["bench", "--frames", "5", "--json", *args])
+        assert res.exit_code == 0, res.output
+        return json.loads(res.output)
+
+    vehicle = bench("--source", "synthetic:vehicle", "--flow", "farneback,dis-ultrafast")
+    assert vehicle["frame"] == [800, 800] and vehicle["array"] == [4, 4]
+    for name, t in vehicle["targets"].items():
+        e = vehicle["engines"][name]
+        assert t["cue_ms"] == {"value": e["cue_ms"], "limit": 0.2, "met": e["cue_ms"] <= 0.2}
+        above = t["inference_ratio_above_roi_fraction"]
+        assert above["value"] == pytest.approx(e["inference_ratio"] - e["roi_fraction_median"])
+        assert above["met"] == (above["value"] <= 0.02)
+        assert t["recall_min"]["met"] is True  # recall does not depend on timing
+    fb = vehicle["targets"]["farneback"]
+    assert fb["vehicle_epe_ratio"]["limit"] == 1.05 and fb["vehicle_epe_ratio"]["met"] is True
+    assert fb["vehicle_inference_ratio"]["value"] == vehicle["engines"]["farneback"][
+        "inference_ratio"]
+    assert "vehicle_epe_ratio" not in vehicle["targets"]["dis-ultrafast"]
+
+    # 160 x 160: no cue-stage target; two threads: DIS reported against the area, not bound.
+    uav = bench("--source", "synthetic:uav", "--flow", "farneback,dis-ultrafast",
+                "--threads", "2")
+    assert uav["frame"] == [160, 160]
+    assert all("cue_ms" not in t and "vehicle_epe_ratio" not in t
+               for t in uav["targets"].values())
+    assert uav["targets"]["dis-ultrafast"]["inference_ratio_above_roi_fraction"]["met"] is None
+    assert uav["targets"]["farneback"]["inference_ratio_above_roi_fraction"]["met"] in (
+        True, False)
+
+    text = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "4",
+                                    "--flow", "dis-ultrafast", "--threads", "2"]).output
+    assert "targets: inference ratio - ROI share: " in text and "(no bound)" in text
+    assert "recall >= 0.99: 1.000 met" in text
+
+
 def test_bench_pass_kinds_change_timing_only():
     """Each mode in its own loop (or in blocks of frames) computes exactly what the
     interleaved run computes: the same ROIs and scores, only the times differ."""

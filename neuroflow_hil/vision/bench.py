@@ -49,6 +49,7 @@ from neuroflow_hil.vision.overlap import OverlappedPipeline
 from neuroflow_hil.vision.parked import ScoreQueue, batch_frames
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
+from neuroflow_hil.vision.targets import describe, engine_targets
 
 SCORE_KEYS = ("epe_moving", "ssim", "pa", "iou")
 PASSES = ("interleaved", "blocks", "separate")
@@ -342,14 +343,16 @@ def run_bench(
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     for name in engines:  # fail on a bad name or chip before any long work
         make_engine(name).close()
-    with open_chip(chip_url):
+    with open_chip(chip_url) as chip:
+        array = list(chip.shape)
         if overlap:
             _open_second_chip(chip_url).close()
     data = load_frames(source, gt, frames)
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
-                           "threads": cv2.getNumThreads(), "passes": passes,
+                           "frame": list(data[0].image.shape[:2]),
+                           "array": array, "threads": cv2.getNumThreads(), "passes": passes,
                            "overlap": overlap, "kernels": kernels(), "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
               leave=False, delay=1.0) as bar:
@@ -358,6 +361,7 @@ def run_bench(
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
                                                 encoder_params, passes, overlap,
                                                 cue_settings)
+    out["targets"] = engine_targets(out)
     return out
 
 
@@ -399,6 +403,9 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{'':<14}frame share given to the engine "
                      f"{_fmt(_pct(e.get('processed_fraction')), '.1f')}%, cue boxes "
                      f"{_fmt(_pct(e.get('cue_fraction')), '.1f')}%")
+        verdicts = result.get("targets", {}).get(name)
+        if verdicts:
+            lines.append(f"{'':<14}targets: {describe(verdicts)}")
         if e.get("overlap"):
             w = e["wall_ms"]
             lines.append(f"{'':<14}overlapped (cue stage on a Python worker thread): cue "

@@ -1,0 +1,117 @@
+"""The benchmark's targets: their limits, and a verdict (value, limit, met) for each.
+
+`engine_targets` judges one `neuroflow-hil bench` result engine by engine: the cue stage on an
+800 x 800 frame and a 4 x 4 array, the inference ratio against the ROI area fraction, recall
+where there is ground truth, and on `synthetic:vehicle` Farneback's inference and EPE ratios.
+`suite_targets` judges a run over the four synthetic scenes (`scripts/bench_scenes.py`): the
+targets that are means over scenes and engines, and the scenes without their moving object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+#: Cue detection, median ms per frame, on an 800 x 800 frame and a 4 x 4 array.
+CUE_MS_MAX = 0.2
+CUE_FRAME, CUE_ARRAY = (800, 800), (4, 4)
+#: Farneback on `synthetic:vehicle` (4 x 4): inference ratio, and EPE on moving pixels
+#: against the full-frame EPE.
+VEHICLE_RATIO_MAX, EPE_RATIO_MAX = 0.13, 1.05
+#: Whole-processing ratio, averaged over the four scenes and the engines.
+PROCESSING_RATIO_MAX = 0.20
+#: Share of the ground truth's moving pixels inside the ROIs, in every frame after the first two.
+RECALL_MIN = 0.99
+#: How far the inference ratio may lie above the ROI area fraction (Farneback at any thread
+#: count, DIS on one thread; DIS on more threads is to get as close as it can).
+ABOVE_AREA_MAX = 0.02
+
+
+def verdict(value: Any, limit: float, at_most: bool = True) -> dict[str, Any]:
+    """`met` is None when the value was not measured."""
+    met = None if value is None else bool(value <= limit if at_most else value >= limit)
+    return {"value": value, "limit": limit, "met": met}
+
+
+def bound_to_area(engine: str, threads: int) -> bool:
+    """Whether the 0.02 bound on the inference ratio applies to this engine."""
+    return threads == 1 or engine == "farneback"
+
+
+def engine_targets(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per engine of a `run_bench` result, the targets that one source can show."""
+    out: dict[str, dict[str, Any]] = {}
+    frame, array = tuple(result.get("frame", ())), tuple(result.get("array", ()))
+    vehicle = str(result["source"]).split("?")[0] == "synthetic:vehicle" and array == CUE_ARRAY
+    for name, e in result["engines"].items():
+        t: dict[str, Any] = {}
+        if frame == CUE_FRAME and array == CUE_ARRAY:
+            t["cue_ms"] = verdict(e["cue_ms"], CUE_MS_MAX)
+        ratio = e["inference_ratio"]
+        above = None if ratio is None else ratio - e["roi_fraction_median"]
+        if bound_to_area(name, int(result["threads"])):
+            t["inference_ratio_above_roi_fraction"] = verdict(above, ABOVE_AREA_MAX)
+        else:
+            t["inference_ratio_above_roi_fraction"] = {"value": above, "limit": None,
+                                                       "met": None}
+        if e.get("recall_min") is not None:
+            t["recall_min"] = verdict(e["recall_min"], RECALL_MIN, at_most=False)
+        if vehicle and name == "farneback":
+            t["vehicle_inference_ratio"] = verdict(e["inference_ratio"], VEHICLE_RATIO_MAX)
+            t["vehicle_epe_ratio"] = verdict(e["epe_ratio"], EPE_RATIO_MAX)
+        out[name] = t
+    return out
+
+
+def suite_targets(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The targets over the four synthetic scenes, from `scripts/bench_scenes.py`'s summary."""
+    above = summary["inference_ratio_minus_roi_fraction"]
+    bound = {case: v for case, v in above.items()
+             if bound_to_area(case.split("/")[1], int(summary["threads"]))}
+    false_rois = summary["false_roi_frames_without_object"]
+    return {
+        "cue_ms_vehicle": verdict(summary["cue_ms_median_vehicle"], CUE_MS_MAX),
+        "vehicle_farneback_inference_ratio": verdict(
+            summary["vehicle_farneback_inference_ratio"], VEHICLE_RATIO_MAX),
+        "vehicle_farneback_epe_ratio": verdict(summary["vehicle_farneback_epe_ratio"],
+                                               EPE_RATIO_MAX),
+        "mean_processing_ratio": verdict(summary["mean_processing_ratio"],
+                                         PROCESSING_RATIO_MAX),
+        "pa_at_least_conventional": verdict(summary["mean_pa_neuromorphic"],
+                                            summary["mean_pa_conventional"], at_most=False),
+        "iou_at_least_conventional": verdict(summary["mean_iou_neuromorphic"],
+                                             summary["mean_iou_conventional"], at_most=False),
+        "recall_after_two_frames": verdict(summary["min_recall_after_two_frames"], RECALL_MIN,
+                                           at_most=False),
+        "no_false_rois": {"value": false_rois, "limit": 0, "met": not any(false_rois.values())},
+        "inference_ratio_above_roi_fraction": {
+            "limit": ABOVE_AREA_MAX,
+            "met": {case: v <= ABOVE_AREA_MAX for case, v in bound.items()},
+            "all_met": all(v <= ABOVE_AREA_MAX for v in bound.values()),
+            "not_bound": sorted(set(above) - set(bound)),
+        },
+    }
+
+
+_LABELS = {
+    "cue_ms": "cue <= 0.2 ms",
+    "inference_ratio_above_roi_fraction": "inference ratio - ROI share <= 0.02",
+    "recall_min": "recall >= 0.99",
+    "vehicle_inference_ratio": "inference ratio <= 0.13",
+    "vehicle_epe_ratio": "EPE ratio <= 1.05",
+}
+
+
+def describe(targets: Mapping[str, Any]) -> str:
+    """One engine's verdicts as one line of text."""
+    parts = []
+    for key, t in targets.items():
+        value, label = t["value"], _LABELS[key]
+        if t["limit"] is None:  # reported, with no limit to meet
+            label, state = label.split(" <=")[0], "(no bound)"
+        else:
+            state = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
+        signed = key == "inference_ratio_above_roi_fraction"
+        shown = "-" if value is None else f"{value:+.3f}" if signed else f"{value:.3f}"
+        parts.append(f"{label}: {shown} {state}")
+    return "; ".join(parts)
