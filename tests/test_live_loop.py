@@ -201,7 +201,13 @@ def test_second_ctrl_c_breaks_out_of_a_stuck_step(tmp_path: Path) -> None:
         def __call__(self, frame: np.ndarray) -> StepView:
             if self.calls == 3:
                 stuck.set()
-                time.sleep(60)  # a chip call that does not return (in time)
+                # A chip call that does not return (in time). In short sleeps, as a link's
+                # read with a timeout waits: a signal that lands just before one long sleep
+                # would only reach Python once it ended (a sleep is not interrupted by a
+                # signal that came before it), and both Ctrl-Cs would then arrive as one.
+                end = time.monotonic() + 60
+                while time.monotonic() < end:
+                    time.sleep(0.05)
             self.calls += 1
             return super().__call__(frame)
 
