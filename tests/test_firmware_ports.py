@@ -28,7 +28,7 @@ from neuroflow_hil.driver.boards import load_board, parse_board
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.firmware import boardgen
 from neuroflow_hil.firmware.bridge import BridgeServer
-from neuroflow_hil.firmware.emulate import emulated_board, emulation
+from neuroflow_hil.firmware.emulate import emulation
 from neuroflow_hil.physics.calibration import load_calibration
 from neuroflow_hil.physics.fgt import FloatingGateArray
 
@@ -578,11 +578,19 @@ def test_emulated_board_answers_like_sim_with_the_same_seed(kind: str) -> None:
 
     amps = np.zeros((4, 4))
     amps[0, 0], amps[1, 1], amps[2, 2], amps[3, 3] = -7.5, 7.5, -15.0, -10.0
-    with emulated_board(kind, seed=11) as url, \
-            open_chip(url if "://" in url else f"serial://{url}") as mcu, \
+    with emulation(kind, seed=11) as em, \
+            open_chip(em.url if "://" in em.url else f"serial://{em.url}") as mcu, \
             open_chip("sim://?seed=11") as sim:
+        assert em.bridge is not None
         for _ in range(4):
             got = mcu.pulse_and_read(amps, 1e-3, vds_v=1.0)
+            # Between requests the emulated chip ages in real time (the host's gaps: boot,
+            # this test, a busy machine), `sim://` only when told to: give it the same idle
+            # time before its pulse, or retention alone moves a weak cell by > 1 % after a
+            # stall of a few seconds.
+            idle = em.bridge.board_model.pulses[-1].t_s - sim.model.clock_s
+            if idle > 0:
+                sim.wait(idle)
             want = sim.pulse_and_read(amps, 1e-3, vds_v=1.0)
             # 16-bit ADC on the autoranged TIA gain: a reading is >= 1 % of its range
             np.testing.assert_allclose(got, want, rtol=0.01)
