@@ -36,8 +36,13 @@ lint: install
 test: install system-deps lint
 	$(PY) -m pytest -q
 
+# The simulator step's cost, then the conventional-vs-neuromorphic benchmark on the four
+# synthetic scenes with a verdict per target (summary on stdout, tables on stderr; the whole
+# JSON documents in out/bench/).
 bench: install
-	$(PY) scripts/bench_sim.py
+	mkdir -p out/bench
+	$(PY) scripts/bench_sim.py > out/bench/sim.json
+	$(PY) scripts/bench_scenes.py --frames 30 --out out/bench/scenes.json
 
 # libFuzzer on the firmware's frame decoder and dispatcher for FUZZ_SECONDS (default 60).
 FUZZ_SECONDS ?= 60

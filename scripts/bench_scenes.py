@@ -7,14 +7,15 @@ of the numbers the targets are about; each scene's text table (as `neuroflow-hil
 it) goes to stderr.
 
     .venv/bin/python scripts/bench_scenes.py [--frames 30] [--flow farneback,dis-fast,...]
-        [--passes interleaved|blocks|separate] [--overlap] [--repeat N]
+        [--passes interleaved|blocks|separate] [--overlap] [--repeat N] [--out FILE]
 
 The summary ends with `targets`: each of the benchmark targets with the measured value, its
 limit and whether it is met. `--repeat N` runs the whole set N times in a row; the summary then
 holds the median over the runs of every number and of every table of numbers per case (and
 the lowest and highest of each case's ratios), the worst run's recall and false ROIs, the first
 run's deeper tables (the overlap summary), `runs` each run's own summary, and `scenes` the last
-run's per-scene results.
+run's per-scene results. `--out FILE` writes that whole document to FILE and prints only the
+summary (`make bench` does this).
 
 `--overlap` adds the overlapped neuromorphic loop (as `neuroflow-hil bench --overlap`: the
 next frame's cue stage on one Python worker thread beside this frame's flow) and a summary of
@@ -28,6 +29,7 @@ import json
 import os
 import statistics
 import sys
+from pathlib import Path
 
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision.bench import PASSES, format_table, kernels, run_bench
@@ -174,6 +176,8 @@ def main() -> None:
     ap.add_argument("--overlap", action="store_true", help="as neuroflow-hil bench --overlap")
     ap.add_argument("--repeat", type=int, default=1,
                     help="run the whole set this many times; the summary gives the medians")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="write the whole JSON document here and print only the summary")
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
@@ -186,7 +190,13 @@ def main() -> None:
     if len(runs) > 1:
         doc["runs"] = summaries
     doc["scenes"] = runs[-1][1]
-    print(json.dumps(doc, indent=2))
+    if args.out is None:
+        print(json.dumps(doc, indent=2))
+        return
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+    print(f"whole document in {args.out}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -93,3 +93,13 @@ def test_bench_scenes_multithreaded_dis_is_reported_but_not_bound():
     above = data["summary"]["targets"]["inference_ratio_above_roi_fraction"]
     assert sorted(above["not_bound"]) == sorted(f"{k}/dis-ultrafast" for k in data["scenes"])
     assert set(above["met"]) == {f"{k}/farneback" for k in data["scenes"]}
+
+
+def test_bench_scenes_out_writes_the_whole_document_and_prints_the_summary(tmp_path: Path):
+    target = tmp_path / "deep" / "scenes.json"
+    summary = _run("bench_scenes.py", "--frames", "4", "--flow", "dis-ultrafast",
+                   "--out", str(target))
+    whole = json.loads(target.read_text())
+    assert whole["summary"] == summary and set(whole["scenes"]) == {
+        "vehicle", "uav", "pingpong", "grasp"}
+    assert "targets" in summary
