@@ -147,7 +147,7 @@ def run_once(args: argparse.Namespace, engines: list[str]) -> tuple[dict, dict]:
         "mean_processing_ratio": mean([e["processing_ratio"] for _, _, e in rows]),
         "mean_inference_ratio": mean([e["inference_ratio"] for _, _, e in rows]),
         "inference_ratio_minus_roi_fraction": {
-            f"{k}/{n}": round(e["inference_ratio"] - e["roi_fraction_median"], 3)
+            f"{k}/{n}": round(e["inference_ratio_minus_roi_fraction"], 3)
             for k, n, e in rows},
         "inference_ratio_minus_processed_fraction": {
             f"{k}/{n}": round(e["inference_ratio_minus_processed"], 3) for k, n, e in rows},

@@ -297,6 +297,7 @@ def bench_engine(
         # inference ratio minus each says how much is crop growth and how much per-call cost.
         "processed_fraction": _median(processed),
         "cue_fraction": _median(cue_fractions),
+        "inference_ratio_minus_roi_fraction": _diff(_median(inf_ratios), _median(fractions)),
         "inference_ratio_minus_processed": _diff(_median(inf_ratios), _median(processed)),
         "inference_ratio_minus_cue": _diff(_median(inf_ratios), _median(cue_fractions)),
         "recall": _mean(recalls),
