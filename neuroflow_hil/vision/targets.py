@@ -47,8 +47,7 @@ def engine_targets(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         t: dict[str, Any] = {}
         if frame == CUE_FRAME and array == CUE_ARRAY:
             t["cue_ms"] = verdict(e["cue_ms"], CUE_MS_MAX)
-        ratio = e["inference_ratio"]
-        above = None if ratio is None else ratio - e["roi_fraction_median"]
+        above = e["inference_ratio_minus_roi_fraction"]
         if bound_to_area(name, int(result["threads"])):
             t["inference_ratio_above_roi_fraction"] = verdict(above, ABOVE_AREA_MAX)
         else:
@@ -93,12 +92,13 @@ def suite_targets(summary: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
+#: What each verdict measures, its comparison and unit (the limit comes from the verdict).
 _LABELS = {
-    "cue_ms": "cue <= 0.2 ms",
-    "inference_ratio_above_roi_fraction": "inference ratio - ROI share <= 0.02",
-    "recall_min": "recall >= 0.99",
-    "vehicle_inference_ratio": "inference ratio <= 0.13",
-    "vehicle_epe_ratio": "EPE ratio <= 1.05",
+    "cue_ms": ("cue", "<=", " ms"),
+    "inference_ratio_above_roi_fraction": ("inference ratio - ROI share", "<=", ""),
+    "recall_min": ("recall", ">=", ""),
+    "vehicle_inference_ratio": ("inference ratio", "<=", ""),
+    "vehicle_epe_ratio": ("EPE ratio", "<=", ""),
 }
 
 
@@ -106,10 +106,12 @@ def describe(targets: Mapping[str, Any]) -> str:
     """One engine's verdicts as one line of text."""
     parts = []
     for key, t in targets.items():
-        value, label = t["value"], _LABELS[key]
-        if t["limit"] is None:  # reported, with no limit to meet
-            label, state = label.split(" <=")[0], "(no bound)"
+        name, op, unit = _LABELS[key]
+        value, limit = t["value"], t["limit"]
+        if limit is None:  # reported, with no limit to meet
+            label, state = name, "(no bound)"
         else:
+            label = f"{name} {op} {limit:g}{unit}"
             state = {True: "met", False: "NOT met", None: "not measured"}[t["met"]]
         signed = key == "inference_ratio_above_roi_fraction"
         shown = "-" if value is None else f"{value:+.3f}" if signed else f"{value:.3f}"
