@@ -74,8 +74,6 @@ class Roi:
             return self
         x0, x1 = _grow_span(self.x0, self.x1, -(-self.width // m) * m, width)
         y0, y1 = _grow_span(self.y0, self.y1, -(-self.height // m) * m, height)
-        if (x0, y0, x1, y1) == (self.x0, self.y0, self.x1, self.y1):
-            return self
         return Roi(x0, y0, x1, y1)
 
     def long_side_at_least(self, side: int, width: int, height: int) -> Roi:

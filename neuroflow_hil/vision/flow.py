@@ -86,10 +86,7 @@ class FlowEngine(abc.ABC):
         cys, cxs = c.slices()
         flow = self._flow(np.ascontiguousarray(prev[cys, cxs]),
                           np.ascontiguousarray(cur[cys, cxs]), False)
-        if c is r:
-            view[...] = flow
-        else:
-            view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
+        view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
 
     def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
         """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
