@@ -88,9 +88,11 @@ def test_encoder_settings_from_the_command_line():
         r = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--encoder", bad])
         assert r.exit_code == 2 and r.output.startswith("error:"), r.output
     # Pulses beyond the board limit are clipped by the encoder and refused by the driver.
+    # Checked against the chip before the first frame runs: no progress bar, one line.
     r = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "3",
                                  "--encoder", "width_s=5"])
-    assert r.exit_code == 2 and "width" in r.output
+    assert r.exit_code == 2 and r.output.startswith("error: pulse width") and "width" in r.output
+    assert r.output.count("\n") == 1, r.output
 
 
 def test_cue_settings_from_the_command_line():

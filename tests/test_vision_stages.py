@@ -560,3 +560,32 @@ def test_settings_parse_to_each_fields_type():
     for bad in ("row_step=1.5", "pad_px=none", "tighten=2", "=3"):
         with pytest.raises(ConfigError):
             EncoderParams.parse(bad) if bad.startswith("row") else parse_cue_settings(bad)
+
+
+@pytest.mark.parametrize("bad, says", [
+    ("a=0", "a must be positive"), ("width_s=-1e-4", "width_s must be positive"),
+    ("row_step=-1", "row_step must be non-negative"), ("vth=nan", "vth must be a finite"),
+    ("bia2=inf", "bia2 must be a finite"), ("change=blocks", "change must be mean-abs or"),
+    ("common_mode_quantile=1.5", "common_mode_quantile must be between 0 and 1"),
+])
+def test_encoder_settings_out_of_range_are_refused_naming_the_setting(bad, says):
+    with pytest.raises(ConfigError, match=says):
+        EncoderParams.parse(bad)
+    with pytest.raises(ConfigError, match=says):  # made in code, not parsed: the same check
+        key, value = bad.split("=")
+        EncoderParams(**{key: value if key == "change" else float(value)})
+
+
+@pytest.mark.parametrize("bad, says", [
+    ("connectivity=6", "connectivity must be 4 or 8"), ("pad_px=-5", "pad_px must be non-neg"),
+    ("split_gap_px=-1", "split_gap_px must be non-negative"),
+    ("min_share=1.5", "min_share must be between 0 and 1"),
+    ("band_share=-0.1", "band_share must be between 0 and 1"),
+    ("noise_factor=nan", "noise_factor must be a finite"),
+])
+def test_cue_settings_out_of_range_are_refused_naming_the_setting(bad, says):
+    with pytest.raises(ConfigError, match=says):
+        parse_cue_settings(bad)
+    key = bad.split("=")[0]
+    good = "4" if key == "connectivity" else "1"
+    assert parse_cue_settings(f"{key}={good}") == {key: int(good)}  # in range: taken

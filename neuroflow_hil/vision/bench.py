@@ -348,7 +348,11 @@ def run_bench(
         array = list(chip.shape)
         if overlap:
             _open_second_chip(chip_url).close()
-    data = load_frames(source, gt, frames)
+        data = load_frames(source, gt, frames)
+        # The settings against this chip and frame size (its pulse limits, the calibration's
+        # pulse signs, the array against the frame), before the long work.
+        Pipeline(make_engine(engines[0]), chip=chip, encoder_params=encoder_params,
+                 cue_settings=cue_settings, score=False).prepare(data[0].image.shape[:2])
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,

@@ -28,7 +28,7 @@ from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import CueKernel
 from neuroflow_hil.vision.encoder import BlockGrid
-from neuroflow_hil.vision.settings import parse_settings
+from neuroflow_hil.vision.settings import check_range, parse_settings
 
 
 @dataclass(frozen=True, order=True)
@@ -223,6 +223,16 @@ class CueParams:
     min_band_px: int = 4  # narrower column bands of change are edges swaying
     band_share: float = 0.05  # ... as are bands this much fainter than the component's best
 
+    def __post_init__(self) -> None:
+        if self.connectivity not in (4, 8):
+            raise ConfigError(f"cue setting connectivity must be 4 or 8, got {self.connectivity}")
+        for name in ("expand_cells", "pad_px", "min_side_px", "min_long_side_px", "task_pad_px",
+                     "min_level", "noise_factor", "min_count", "grow_margin_px",
+                     "split_gap_px", "min_band_px"):
+            check_range("cue", name, getattr(self, name), lo=0)
+        for name in ("min_share", "band_share"):
+            check_range("cue", name, getattr(self, name), lo=0, hi=1)
+
 
 def parse_cue_settings(text: str) -> dict[str, Any]:
     """`"min_long_side_px=384,pad_px=24"` -> the `CueParams` fields to change (over the flow
@@ -235,12 +245,7 @@ class CueDetector:
                  native: bool | None = None) -> None:
         """`native`: `detect_currents` through the compiled kernel (None: where available and
         the settings are covered, i.e. no region expansion; False: the Python code)."""
-        self.params = params or CueParams()
-        if self.params.connectivity not in (4, 8):
-            raise ConfigError(f"connectivity must be 4 or 8, got {self.params.connectivity}")
-        pp = self.params
-        if min(pp.pad_px, pp.expand_cells, pp.min_side_px, pp.min_long_side_px) < 0:
-            raise ConfigError("ROI padding and region expansion must be non-negative")
+        self.params = pp = params or CueParams()  # its ranges checked when it was made
         self.grid = grid
         k = 2 * self.params.expand_cells + 1
         self._kernel = np.ones((k, k), np.uint8)

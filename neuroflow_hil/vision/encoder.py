@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
-from neuroflow_hil.vision.settings import parse_settings
+from neuroflow_hil.vision.settings import check_range, parse_settings
 
 F64 = NDArray[np.float64]
 #: `row_step=0`: every DEFAULT_ROW_STEP-th row, or every SPARSE_ROW_STEP-th where a cell then
@@ -40,6 +40,9 @@ F64 = NDArray[np.float64]
 DEFAULT_ROW_STEP = 4
 SPARSE_ROW_STEP = 8
 MIN_SAMPLED_ROWS = 25
+#: Eq. 1's change per cell: the mean absolute pixel change, or the paper's literal difference
+#: of block means.
+CHANGE_KINDS = ("mean-abs", "block-mean")
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,18 @@ class EncoderParams:
     # px, ~30 us less per frame right after the flow engine).
     row_step: int = 0
     common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
+
+    def __post_init__(self) -> None:
+        if self.change not in CHANGE_KINDS:
+            raise ConfigError(f"encoder setting change must be {' or '.join(CHANGE_KINDS)}, "
+                              f"got {self.change!r}")
+        check_range("encoder", "a", self.a, lo=0, lo_open=True)
+        check_range("encoder", "width_s", self.width_s, lo=0, lo_open=True)
+        check_range("encoder", "row_step", self.row_step, lo=0)
+        for name in ("vth", "plus1", "bia1", "plus2", "bia2"):
+            check_range("encoder", name, getattr(self, name))
+        if self.common_mode_quantile is not None:
+            check_range("encoder", "common_mode_quantile", self.common_mode_quantile, lo=0, hi=1)
 
     @classmethod
     def parse(cls, text: str) -> EncoderParams:
@@ -162,13 +177,8 @@ class Encoder:
     ) -> None:
         """`native`: use the compiled kernel (None: where it is available and covers the
         settings; False: the Python code, e.g. to compare the two)."""
-        self.params = params or EncoderParams()
-        if self.params.change not in ("mean-abs", "block-mean"):
-            raise ConfigError(f"encoder change must be 'mean-abs' or 'block-mean', "
-                              f"got {self.params.change!r}")
+        self.params = params or EncoderParams()  # its ranges checked when it was made
         self.grid = BlockGrid(frame_shape, grid_shape)
-        if self.params.row_step < 0:
-            raise ConfigError("encoder row_step must be at least 1 (or 0: chosen by frame size)")
         step = self.params.row_step
         if step == 0:
             sparse = frame_shape[0] // grid_shape[0] >= SPARSE_ROW_STEP * MIN_SAMPLED_ROWS

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from neuroflow_hil.driver.errors import ConfigError
@@ -42,4 +43,23 @@ def parse_settings(defaults: Any, text: str, what: str) -> dict[str, Any]:
             raise ConfigError(f"{what} setting {item!r} is not KEY=VALUE with KEY one of "
                               + ", ".join(fields))
         changes[key] = _convert(fields[key], getattr(defaults, key), value, what)
+    dataclasses.replace(defaults, **changes)  # the dataclass checks its ranges
     return changes
+
+
+def check_range(what: str, name: str, value: float, lo: float | None = None,
+                hi: float | None = None, lo_open: bool = False) -> None:
+    """A one-line ConfigError unless `value` is finite and within [lo, hi] (lo excluded with
+    `lo_open`); for the settings dataclasses' `__post_init__`."""
+    if not math.isfinite(value):
+        raise ConfigError(f"{what} setting {name} must be a finite number, got {value!r}")
+    low = lo is not None and (value <= lo if lo_open else value < lo)
+    if not (low or (hi is not None and value > hi)):
+        return
+    if hi is not None:
+        span = f"between {lo:g} and {hi:g}" if lo is not None else f"at most {hi:g}"
+    elif lo == 0:
+        span = "positive" if lo_open else "non-negative"
+    else:
+        span = f"{'above' if lo_open else 'at least'} {lo:g}"
+    raise ConfigError(f"{what} setting {name} must be {span}, got {value!r}")
