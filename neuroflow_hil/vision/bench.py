@@ -342,17 +342,21 @@ def run_bench(
         raise ConfigError("name at least one flow engine")
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
-    for name in engines:  # fail on a bad name or chip before any long work
-        make_engine(name).close()
-    with open_chip(chip_url) as chip:
-        array = list(chip.shape)
-        if overlap:
-            _open_second_chip(chip_url).close()
-        data = load_frames(source, gt, frames)
-        # The settings against this chip and frame size (its pulse limits, the calibration's
-        # pulse signs, the array against the frame), before the long work.
-        Pipeline(make_engine(engines[0]), chip=chip, encoder_params=encoder_params,
-                 cue_settings=cue_settings, score=False).prepare(data[0].image.shape[:2])
+    # Fail on a bad engine name, chip or setting before any long work.
+    probes = [make_engine(name) for name in engines]
+    try:
+        with open_chip(chip_url) as chip:
+            array = list(chip.shape)
+            if overlap:
+                _open_second_chip(chip_url).close()
+            data = load_frames(source, gt, frames)
+            # The settings against this chip and frame size (its pulse limits, the
+            # calibration's pulse signs, the array against the frame).
+            Pipeline(probes[0], chip=chip, encoder_params=encoder_params,
+                     cue_settings=cue_settings, score=False).prepare(data[0].image.shape[:2])
+    finally:
+        for engine in probes:
+            engine.close()
     if threads is not None:
         cv2.setNumThreads(int(threads))
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
