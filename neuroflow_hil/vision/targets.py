@@ -68,6 +68,7 @@ def suite_targets(summary: Mapping[str, Any]) -> dict[str, Any]:
     bound = {case: v for case, v in above.items()
              if bound_to_area(case.split("/")[1], int(summary["threads"]))}
     false_rois = summary["false_roi_frames_without_object"]
+    bound_met = {case: verdict(v, ABOVE_AREA_MAX)["met"] for case, v in bound.items()}
     return {
         "cue_ms_vehicle": verdict(summary["cue_ms_median_vehicle"], CUE_MS_MAX),
         "vehicle_farneback_inference_ratio": verdict(
@@ -85,8 +86,8 @@ def suite_targets(summary: Mapping[str, Any]) -> dict[str, Any]:
         "no_false_rois": {"value": false_rois, "limit": 0, "met": not any(false_rois.values())},
         "inference_ratio_above_roi_fraction": {
             "limit": ABOVE_AREA_MAX,
-            "met": {case: v <= ABOVE_AREA_MAX for case, v in bound.items()},
-            "all_met": all(v <= ABOVE_AREA_MAX for v in bound.values()),
+            "met": bound_met,
+            "all_met": all(bound_met.values()),
             "not_bound": sorted(set(above) - set(bound)),
         },
     }
