@@ -99,8 +99,9 @@ def _spread(values: list) -> object:
 def combine(runs: list[dict]) -> dict:
     """Medians over repeated runs (recall and false ROIs: the worst run); each case's ratios
     also with their lowest and highest."""
+    worst = ("min_recall_after_two_frames", "false_roi_frames_without_object")
     out = {k: _spread([r[k] for r in runs]) for k in runs[0]
-           if not k.startswith("load_average")}
+           if not k.startswith("load_average") and k not in worst}
     # Recall and false ROIs: the worst run, not a median.
     out["min_recall_after_two_frames"] = min(r["min_recall_after_two_frames"] for r in runs)
     out["false_roi_frames_without_object"] = {
