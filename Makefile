@@ -5,9 +5,10 @@ PY     := $(VENV)/bin/python
 CLI    := $(VENV)/bin/neuroflow-hil
 STAMP  := $(VENV)/.installed
 
-.PHONY: install system-deps firmware demo test lint fuzz bench clean
+.PHONY: install system-deps firmware demo test lint fuzz bench dist clean
 
-$(STAMP): pyproject.toml
+# The package build compiles the C kernels (hatch_build.py): an edit to them reinstalls.
+$(STAMP): pyproject.toml hatch_build.py $(wildcard neuroflow_hil/native/*.c neuroflow_hil/native/*.h)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
@@ -33,8 +34,22 @@ demo: install
 lint: install
 	$(PY) -m ruff check .
 
+# Two passes: the whole suite as on a bare clone (NEUROFLOW_DATA names an empty folder, so the
+# tests of the optional real data sets skip, each with its reason), then just those tests with
+# the optional data (NEUROFLOW_DATA, by default the data folder beside the checkout; they skip again
+# where it is absent).
 test: install system-deps lint
-	$(PY) -m pytest -q
+	@empty=$$(mktemp -d) && echo "== the suite as on a bare clone (NEUROFLOW_DATA=$$empty)" && \
+	    NEUROFLOW_DATA=$$empty $(PY) -m pytest -q; rc=$$?; rmdir $$empty; exit $$rc
+	@echo "== the tests of the optional real data"
+	$(PY) -m pytest -q -m optional_data
+
+# The sdist and the wheel built from it (with the compiled kernels), checked by twine.
+DIST ?= dist
+dist: install
+	rm -rf $(DIST)
+	$(PY) -m build --outdir $(DIST) .
+	$(PY) -m twine check --strict $(DIST)/*
 
 # The simulator step's cost, then the conventional-vs-neuromorphic benchmark on the four
 # synthetic scenes with a verdict per target (summary on stdout, tables on stderr; the whole
@@ -50,4 +65,4 @@ fuzz: install system-deps
 	$(MAKE) -C firmware fuzz FUZZ_SECONDS=$(FUZZ_SECONDS)
 
 clean:
-	rm -rf $(VENV) out build firmware/build .pytest_cache .ruff_cache
+	rm -rf $(VENV) out build dist firmware/build .pytest_cache .ruff_cache neuroflow_hil/native/*.so

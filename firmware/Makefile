@@ -8,10 +8,14 @@
 #   make -C firmware bench         the core's own cost per frame (JSON, fake hardware layer)
 #   make -C firmware vectors       rewrite vectors/*.json and core/tests/nf_vectors.h
 #   make -C firmware qemu-test     the same core tests on the emulated Cortex-M (ports/qemu-mps2)
-ROOT    := $(abspath ..)
-FW      := $(ROOT)/firmware
+# This folder, wherever it is: a checkout's firmware/, or the installed package's _firmware/
+# (then neuroflow-hil passes BUILD, BOARD_FILE, BOARDGEN and PYTHON).
+FW      := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ROOT    := $(abspath $(FW)/..)
 BUILD   ?= $(FW)/build
 BOARD   ?= qemu-mps2
+BOARD_FILE ?= $(ROOT)/boards/$(BOARD).toml
+BOARDGEN   ?= $(ROOT)/neuroflow_hil/firmware/boardgen.py
 PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
 CC      ?= cc
 CLANG   ?= clang
@@ -45,7 +49,7 @@ FUZZ_SEEDS  := $(BUILD)/fuzz/seeds
 all: host test
 
 # ----- board header -------------------------------------------------------------------------
-$(BUILD)/host/board.h: $(ROOT)/boards/$(BOARD).toml $(ROOT)/neuroflow_hil/firmware/boardgen.py
+$(BUILD)/host/board.h: $(BOARD_FILE) $(BOARDGEN)
 	@mkdir -p $(dir $@)
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 

@@ -11,7 +11,7 @@ from neuroflow_hil.driver.errors import (
 )
 from neuroflow_hil.driver.registry import open_chip
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "BackendNotFoundError",

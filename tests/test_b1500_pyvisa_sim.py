@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from importlib.resources import files
 
 import numpy as np
 import pytest
@@ -13,7 +13,8 @@ from neuroflow_hil import LimitError, open_chip
 from neuroflow_hil.instruments.b1500.driver import B1500, SIM_YAML, InstrumentError
 
 URL = "visa://GPIB0::17::INSTR@sim"
-PEER_YAML = Path(__file__).resolve().parents[2] / "shared" / "peers" / "qcodes_keysight_b1500.yaml"
+# QCoDeS ships its own pyvisa-sim description of a B1500 inside the package.
+PEER_YAML = files("qcodes.instrument.sims") / "keysight_b1500.yaml"
 
 
 def test_open_read_pulse_sweep_wait_close():

@@ -85,8 +85,8 @@ def test_native_equals_python_on_the_synthetic_scenes(scene):
     assert _compare_loop(frames, "sim://?seed=3") >= 8  # the comparison saw real cues
 
 
-def test_native_equals_python_on_the_traffic_video(shared_data):
-    video = next((shared_data / "videos").iterdir())
+def test_native_equals_python_on_the_traffic_video(fixture_data):
+    video = fixture_data / "videos" / "traffic_highway_cut.avi"
     with open_source(str(video), max_frames=12) as src:
         frames = [f.image for f in src]
     assert _compare_loop(frames, "sim://?seed=1") >= 1

@@ -588,10 +588,18 @@ def test_emulated_board_answers_like_sim_with_the_same_seed(kind: str) -> None:
             # this test, a busy machine), `sim://` only when told to: give it the same idle
             # time before its pulse, or retention alone moves a weak cell by > 1 % after a
             # stall of a few seconds.
-            idle = em.bridge.board_model.pulses[-1].t_s - sim.model.clock_s
+            # The same for the time between the pulse and the read: the firmware reads some
+            # milliseconds after the pulse (more when the machine is busy), while a weak cell
+            # just programmed still relaxes.
+            board = em.bridge.board_model
+            idle = board.pulses[-1].t_s - sim.model.clock_s
             if idle > 0:
                 sim.wait(idle)
-            want = sim.pulse_and_read(amps, 1e-3, vds_v=1.0)
+            sim.apply_pulses(amps, 1e-3)
+            gap = board.last_conversion_s - sim.model.clock_s
+            if gap > 0:
+                sim.wait(gap)
+            want = sim.read_currents(vds_v=1.0)
             # 16-bit ADC on the autoranged TIA gain: a reading is >= 1 % of its range
             np.testing.assert_allclose(got, want, rtol=0.01)
         assert not np.allclose(got[0, 0], mcu.read_currents(1.0)[1, 1])  # cells differ

@@ -55,8 +55,8 @@ def test_synthetic_vehicle_through_the_demo(tmp_path: Path) -> None:
     assert ok and img.shape == (800, 800, 3)
 
 
-def test_real_traffic_video_in_real_time(shared_data: Path, tmp_path: Path) -> None:
-    video = shared_data / "videos" / "traffic_highway.avi"
+def test_real_traffic_video_in_real_time(fixture_data: Path, tmp_path: Path) -> None:
+    video = fixture_data / "videos" / "traffic_highway_cut.avi"
     out = tmp_path / "traffic"
     res = CliRunner().invoke(cli, ["demo", "--source", str(video), "--flow", "farneback",
                                    "--task", "segmentation", "--out", str(out), "--frames", "36",
@@ -135,14 +135,14 @@ def test_image_folder_with_a_broken_file_mid_run(tmp_path: Path) -> None:
     assert summary["stop_reason"] == "source-failed" and summary["chip_state"] == "safe"
 
 
-def test_video_capture_that_stops_mid_stream_is_a_lost_camera(shared_data: Path,
+def test_video_capture_that_stops_mid_stream_is_a_lost_camera(fixture_data: Path,
                                                                tmp_path: Path) -> None:
     # A camera that disappears looks, through OpenCV's VideoCapture, like a stream whose reads
     # start failing. The same happens to a capture of a cut-off recording, which stands in for
     # the camera here (CI machines have none).
-    data = (shared_data / "videos" / "traffic_highway.avi").read_bytes()
+    data = (fixture_data / "videos" / "traffic_highway_cut.avi").read_bytes()
     cut = tmp_path / "cut.avi"
-    cut.write_bytes(data[: len(data) // 20])
+    cut.write_bytes(data[: len(data) // 2])
     out = tmp_path / "out"
     src = open_source(str(cut))
     with SimChip(seed=1) as chip:

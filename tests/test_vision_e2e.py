@@ -125,8 +125,8 @@ def test_synthetic_is_deterministic():
     assert not np.array_equal(a[2], c[2])
 
 
-def test_traffic_video_end_to_end(shared_data, tmp_path):
-    video = str(shared_data / "videos" / "traffic_highway.avi")
+def test_traffic_video_end_to_end(fixture_data, tmp_path):
+    video = str(fixture_data / "videos" / "traffic_highway_cut.avi")
     results = _run(video, engine="farneback", frames=10)
     assert len(results) == 10 and results[0][0].shape == (240, 320)
     with_roi = [res for _, res in results[2:] if res.rois]
@@ -145,10 +145,18 @@ def test_traffic_video_end_to_end(shared_data, tmp_path):
     assert json.loads((out / "summary.json").read_text())["frames"] == 6
 
 
-@pytest.mark.parametrize("seq", ["RubberWhale", "Urban2"])
-def test_middlebury_folder_bench_with_flo_truth(shared_data, seq):
-    folder = shared_data / "middlebury" / seq
-    gt = ["--gt", str(folder / "flow10.flo")] if seq == "Urban2" else []  # explicit or found
+def test_middlebury_folder_bench_with_flo_truth(fixture_data):
+    _bench_middlebury(fixture_data / "middlebury" / "RubberWhale", explicit_gt=False)
+
+
+@pytest.mark.parametrize("seq", ["Dimetrodon", "Grove2", "Grove3", "Hydrangea", "RubberWhale",
+                                 "Urban2", "Urban3", "Venus"])
+def test_middlebury_optional_sequences(optional_data, seq):
+    _bench_middlebury(optional_data(f"middlebury/{seq}"), explicit_gt=True)
+
+
+def _bench_middlebury(folder, explicit_gt):
+    gt = ["--gt", str(folder / "flow10.flo")] if explicit_gt else []  # explicit or found
     res = CliRunner().invoke(cli, ["bench", "--source", str(folder), "--flow", "dis-fast",
                                    "--json", *gt])
     assert res.exit_code == 0, res.output
@@ -160,6 +168,30 @@ def test_middlebury_folder_bench_with_flo_truth(shared_data, seq):
     assert conv is not None and conv < 2.0  # DIS on real Middlebury motion
     assert neuro is not None and neuro >= 0
     assert e["conventional"]["pa"] is None  # no masks in a Middlebury folder
+
+
+def test_real_cdnet_frames_with_their_motion_masks(fixture_data, tmp_path):
+    """Twelve real motorway frames (CDnet 2012 highway) against their hand-labelled masks: cars
+    that move must raise ROIs that hold them. CDnet's labels are 0 static, 50 shadow, 85
+    outside the region of interest, 170 unknown (motion boundary), 255 moving; only 255 is
+    taken for moving here."""
+    cdnet = fixture_data / "cdnet_highway"
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for label in sorted((cdnet / "groundtruth").glob("gt*.png")):
+        moving = (cv2.imread(str(label), cv2.IMREAD_GRAYSCALE) == 255).astype(np.uint8) * 255
+        cv2.imwrite(str(masks / label.name), moving)
+    res = CliRunner().invoke(cli, ["bench", "--source", str(cdnet / "input"), "--gt", str(masks),
+                                   "--flow", "farneback", "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    assert data["frames"] == 12 and data["frame"] == [240, 320]
+    e = data["engines"]["farneback"]
+    # 4x4 cells of 80x60 pixels over lanes full of cars: the ROIs hold well under the frame
+    assert 0 < e["roi_fraction"] < 0.8, "ROIs on the moving cars, not the whole road"
+    assert e["recall"] >= 0.99
+    for mode in ("conventional", "neuromorphic"):
+        assert 0.5 < e[mode]["pa"] <= 1 and e[mode]["iou"] is not None
 
 
 def test_image_folder_with_mask_truth(tmp_path):

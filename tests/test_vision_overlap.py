@@ -72,8 +72,8 @@ def test_overlapped_equals_sequential_on_synthetic_scenes(source, engine, n):
     assert not _workers()
 
 
-def test_overlapped_equals_sequential_on_the_traffic_video(shared_data):
-    frames = _frames(str(shared_data / "videos" / "traffic_highway.avi"), 8)
+def test_overlapped_equals_sequential_on_the_traffic_video(fixture_data):
+    frames = _frames(str(fixture_data / "videos" / "traffic_highway_cut.avi"), 8)
     seq, ovl = _sequential(frames, "farneback"), _overlapped(frames, "farneback")
     _assert_same(seq, ovl)
     assert any(r.rois for r in ovl[2:]), "moving cars must raise ROIs"

@@ -1,4 +1,5 @@
-"""`neuroflow-hil firmware build|test|emulate|header` — the board firmware from the source tree."""
+"""`neuroflow-hil firmware build|test|emulate|header` — the board firmware, from a source checkout
+or from the sources the installed package carries."""
 
 from __future__ import annotations
 
@@ -9,9 +10,19 @@ from pathlib import Path
 
 import click
 
+from neuroflow_hil.driver.boards import find_board_file
 from neuroflow_hil.driver.errors import ChipError
 from neuroflow_hil.firmware import boardgen
-from neuroflow_hil.firmware.emulate import CPUS, KINDS, LINKS, build, emulation, firmware_dir
+from neuroflow_hil.firmware.emulate import (
+    CPUS,
+    KINDS,
+    LINKS,
+    build,
+    build_root,
+    emulation,
+    firmware_dir,
+    make_variables,
+)
 
 PORTS = ("qemu-mps2", "stm32g4", "host")
 
@@ -51,11 +62,14 @@ def _make(args: list[str]) -> None:
 def test_cmd(targets: tuple[str, ...], cpu: str) -> None:
     """Run the firmware core's C unit tests on the host and on the emulated Cortex-M."""
     fw = firmware_dir()
+    root = build_root(fw)
     for target in targets or ("host", "qemu"):
         if target == "host":
-            _make(["make", "-C", str(fw), "test"])
+            _make(["make", "-C", str(fw), "test",
+                   *make_variables(find_board_file("qemu-mps2"), root)])
         else:
-            _make(["make", "-C", str(fw / "ports" / "qemu-mps2"), f"CPU={cpu}", "test"])
+            _make(["make", "-C", str(fw / "ports" / "qemu-mps2"), f"CPU={cpu}", "test",
+                   *make_variables(find_board_file("qemu-mps2"), root / f"qemu-mps2-{cpu}")])
     click.echo("firmware tests passed")
 
 

@@ -193,6 +193,8 @@ class AnalogBoard:
         self.pulses: deque[AppliedPulse] = deque(maxlen=history)
         self.pulse_count = 0
         self.conversions = 0
+        #: chip clock (s) at the latest conversion: when the board last read the array
+        self.last_conversion_s = 0.0
         self.max_abs_gate_v = 0.0
         #: (chip clock s, volts) at every change of the drain bias, for tests and safety checks
         self.bias_log: deque[tuple[float, float]] = deque(maxlen=history)
@@ -496,6 +498,7 @@ class AnalogBoard:
         np.minimum(np.maximum(v, -self._adc_full, out=v), self._adc_full - 1, out=v)
         self._adc_bytes = v.astype(">i2").tobytes()
         self.conversions += 1
+        self.last_conversion_s = self.model.clock_s
 
     def _adc_read(self, index: int, nbytes: int) -> bytes:
         per2 = 2 * self._adc_per

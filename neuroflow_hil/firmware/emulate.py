@@ -36,11 +36,14 @@ from typing import Any
 
 from neuroflow_hil.driver.boards import find_board_file, load_board
 from neuroflow_hil.driver.errors import ChipConnectionError, ConfigError
+from neuroflow_hil.firmware import boardgen
 from neuroflow_hil.firmware.bridge import BridgeServer
 from neuroflow_hil.firmware.bridge_pipe import PipeConnection, serve_pipes
 
-REPO = Path(__file__).resolve().parent.parent.parent
+PACKAGE = Path(__file__).resolve().parent.parent
+REPO = PACKAGE.parent
 FIRMWARE = REPO / "firmware"
+INSTALLED_FIRMWARE = PACKAGE / "_firmware"
 KINDS = ("qemu", "host")
 LINKS = ("uart", "eth", "eth-tcp")
 CPUS = {"cortex-m3": "mps2-an385", "cortex-m4": "mps2-an386"}
@@ -62,9 +65,39 @@ _GUARD = (
 
 
 def firmware_dir() -> Path:
-    if not (FIRMWARE / "core").is_dir():
-        raise ConfigError(f"firmware sources not found at {FIRMWARE} (run from a source checkout)")
-    return FIRMWARE
+    """The firmware sources: the installed package's copy (a wheel's `_firmware/`), else the
+    source checkout's `firmware/`."""
+    for candidate in (INSTALLED_FIRMWARE, FIRMWARE):
+        if (candidate / "core").is_dir():
+            return candidate
+    raise ConfigError(f"firmware sources not found (looked in {INSTALLED_FIRMWARE} and "
+                      f"{FIRMWARE}); reinstall the package")
+
+
+def build_root(fw: Path | None = None) -> Path:
+    """Where firmware builds go: `NEUROFLOW_HIL_FIRMWARE_BUILD` if set, a checkout's
+    `firmware/build/`, or for an installed package (whose folder may be read-only) the user
+    cache, one folder per content of the installed sources (their files keep the wheel's fixed
+    timestamps, so make alone could not tell an upgrade)."""
+    fw = firmware_dir() if fw is None else fw
+    chosen = os.environ.get("NEUROFLOW_HIL_FIRMWARE_BUILD")
+    if chosen:
+        return Path(chosen).expanduser().resolve()
+    if fw == FIRMWARE:
+        return fw / "build"
+    digest = hashlib.sha256()
+    for path in sorted(p for p in fw.rglob("*") if p.is_file()):
+        digest.update(path.relative_to(fw).as_posix().encode() + b"\0" + path.read_bytes())
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    cache = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return cache / "neuroflow-hil" / f"firmware-{digest.hexdigest()[:12]}"
+
+
+def make_variables(board_file: Path, build_dir: Path) -> list[str]:
+    """The make variables every firmware build is given, so the Makefiles need not know where
+    the package, its board files and its Python are."""
+    return [f"BUILD={build_dir}", f"BOARD_FILE={board_file.resolve()}",
+            f"BOARDGEN={Path(boardgen.__file__).resolve()}", f"PYTHON={sys.executable}"]
 
 
 def build(
@@ -80,6 +113,7 @@ def build(
     (emulated) time instead of virtual time; `bridge_semihosting` the qemu-mps2 image that
     reaches the analog bridge through semihosting pipes instead of UART1."""
     fw = firmware_dir()
+    root = build_root(fw)
     default_board = {"qemu-mps2": "qemu-mps2", "stm32g4": "neuroflow-r1", "host": "qemu-mps2"}
     board_file = find_board_file(board if board is not None else default_board.get(port, ""))
     if load_board(board_file).hardware is None:
@@ -93,20 +127,15 @@ def build(
         digest = hashlib.sha1(board_file.read_bytes()).hexdigest()[:8]
         tag = f"-{board_file.stem}-{digest}"
     if port == "host":
-        build_dir = fw / "build" / (f"host{tag}" if custom else "")
-        args = ["make", "-C", str(fw), "host", f"BOARD={board_file.stem}"]
-        if custom:
-            if board_file.resolve() != find_board_file(board_file.stem).resolve():
-                raise ConfigError(f"the host port builds only boards in boards/, not {board_file}")
-            args.append(f"BUILD={build_dir}")
-        out = (build_dir if custom else fw / "build") / "host" / "nf_host"
+        build_dir = root / f"host{tag}" if custom else root
+        out = build_dir / "host" / "nf_host"
+        args = ["make", "-C", str(fw), "host", *make_variables(board_file, build_dir)]
     else:
         name = (f"qemu-mps2-{cpu}" if port == "qemu-mps2" else port) + tag
         name += "-rt" if realtime_timer else ""
         name += "-sh" if bridge_semihosting else ""
-        out = fw / "build" / name / "firmware.elf"
-        args = ["make", "-C", str(fw / "ports" / port), f"BUILD={out.parent}",
-                f"BOARD_FILE={board_file.resolve()}"]
+        out = root / name / "firmware.elf"
+        args = ["make", "-C", str(fw / "ports" / port), *make_variables(board_file, out.parent)]
         if port == "qemu-mps2":
             args.append(f"CPU={cpu}")
             defines = ["-DNF_QEMU_REALTIME_TIMER"] * realtime_timer

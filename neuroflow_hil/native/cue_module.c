@@ -17,6 +17,8 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include "module_init.h"
+
 #include "cue_kernel.c"
 
 /* The kernels keep per-cell scratch on the stack: larger arrays keep the Python code. */
@@ -225,4 +227,4 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "cue_module",
                                     "The compiled cue stage (see cue_kernel.c).", -1, methods,
                                     NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit_cue_module(void) { return PyModule_Create(&module); }
+NF_MODULE_INIT(cue_module)

@@ -20,6 +20,8 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include "module_init.h"
+
 #include "fgt_kernel.c"
 
 static int get_f64(PyObject *obj, Py_buffer *view, int flags, Py_ssize_t n, const char *what) {
@@ -176,4 +178,4 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "fgt_module",
                                     "The floating-gate kernel.", -1, methods,
                                     NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit_fgt_module(void) { return PyModule_Create(&module); }
+NF_MODULE_INIT(fgt_module)

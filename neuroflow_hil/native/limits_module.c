@@ -10,6 +10,8 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+
+#include "module_init.h"
 #include <math.h>
 
 static PyObject *py_peak_abs(PyObject *self, PyObject *arg) {
@@ -48,4 +50,4 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "limits_module",
                                     "The driver's amplitude check.", -1, methods,
                                     NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit_limits_module(void) { return PyModule_Create(&module); }
+NF_MODULE_INIT(limits_module)

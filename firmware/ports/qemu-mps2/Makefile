@@ -2,12 +2,15 @@
 # or `-M mps2-an386` (Cortex-M4, CPU=cortex-m4), and the core unit tests as semihosting images.
 #   make -C firmware/ports/qemu-mps2            firmware.elf
 #   make -C firmware/ports/qemu-mps2 test       run every core test on the emulated Cortex-M
-ROOT    := $(abspath ../../..)
-FW      := $(ROOT)/firmware
+# The firmware folder, wherever it is: a checkout's firmware/, or the installed package's
+# _firmware/ (then neuroflow-hil passes BUILD, BOARD_FILE, BOARDGEN and PYTHON).
+FW      := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../..)
+ROOT    := $(abspath $(FW)/..)
 CPU     ?= cortex-m3
 MACHINE ?= $(if $(filter cortex-m4,$(CPU)),mps2-an386,mps2-an385)
 BOARD   ?= qemu-mps2
 BOARD_FILE ?= $(ROOT)/boards/$(BOARD).toml
+BOARDGEN   ?= $(ROOT)/neuroflow_hil/firmware/boardgen.py
 BUILD   ?= $(FW)/build/qemu-mps2-$(CPU)
 PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
 CC      := arm-none-eabi-gcc
@@ -32,7 +35,7 @@ DRIVER_ELF := $(BUILD)/tests/test_drivers.elf
 .PHONY: all test clean
 all: $(BUILD)/firmware.elf
 
-$(BUILD)/board.h: $(BOARD_FILE) $(ROOT)/neuroflow_hil/firmware/boardgen.py
+$(BUILD)/board.h: $(BOARD_FILE) $(BOARDGEN)
 	@mkdir -p $(BUILD)
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 

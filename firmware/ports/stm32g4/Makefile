@@ -1,10 +1,13 @@
 # neuroflow-r1 board firmware (STM32G474RE). `make -C firmware/ports/stm32g4` builds
 # firmware.elf/.bin and prints its size; flash with any SWD probe (e.g. `openocd -f
 # interface/stlink.cfg -f target/stm32g4x.cfg -c "program firmware.elf verify reset exit"`).
-ROOT    := $(abspath ../../..)
-FW      := $(ROOT)/firmware
+# The firmware folder, wherever it is: a checkout's firmware/, or the installed package's
+# _firmware/ (then neuroflow-hil passes BUILD, BOARD_FILE, BOARDGEN and PYTHON).
+FW      := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../..)
+ROOT    := $(abspath $(FW)/..)
 BOARD   ?= neuroflow-r1
 BOARD_FILE ?= $(ROOT)/boards/$(BOARD).toml
+BOARDGEN   ?= $(ROOT)/neuroflow_hil/firmware/boardgen.py
 BUILD   ?= $(FW)/build/stm32g4
 PYTHON  ?= $(if $(wildcard $(ROOT)/.venv/bin/python),$(ROOT)/.venv/bin/python,python3)
 CC      := arm-none-eabi-gcc
@@ -23,7 +26,7 @@ PORT_SRC   := startup.c port.c
 .PHONY: all clean
 all: $(BUILD)/firmware.bin
 
-$(BUILD)/board.h: $(BOARD_FILE) $(ROOT)/neuroflow_hil/firmware/boardgen.py
+$(BUILD)/board.h: $(BOARD_FILE) $(BOARDGEN)
 	@mkdir -p $(BUILD)
 	$(PYTHON) -m neuroflow_hil.firmware.boardgen $< $@
 
