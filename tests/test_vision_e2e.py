@@ -21,9 +21,10 @@ from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
 from neuroflow_hil.vision.synthetic import KINDS
 
-MODE_KEYS = {"inference_ms", "processing_ms", "epe_moving", "ssim", "pa", "iou"}
-ENGINE_KEYS = {"cue_ms", "roi_fraction", "recall", "inference_ratio", "processing_ratio",
-               "conventional", "neuromorphic"}
+MODE_KEYS = {"inference_ms", "processing_ms", "epe_moving", "epe_all", "fl_all", "ssim", "pa",
+             "pa_background", "seg_precision", "seg_recall", "f_measure", "iou"}
+ENGINE_KEYS = {"cue_ms", "roi_fraction", "recall", "recall_min", "roi_precision",
+               "inference_ratio", "processing_ratio", "conventional", "neuromorphic"}
 
 
 def _run(spec: str, engine: str = "dis-ultrafast", frames: int | None = None):
@@ -170,18 +171,14 @@ def _bench_middlebury(folder, explicit_gt):
     assert e["conventional"]["pa"] is None  # no masks in a Middlebury folder
 
 
-def test_real_cdnet_frames_with_their_motion_masks(fixture_data, tmp_path):
+def test_real_cdnet_frames_with_their_motion_masks(fixture_data):
     """Twelve real motorway frames (CDnet 2012 highway) against their hand-labelled masks: cars
-    that move must raise ROIs that hold them. CDnet's labels are 0 static, 50 shadow, 85
-    outside the region of interest, 170 unknown (motion boundary), 255 moving; only 255 is
-    taken for moving here."""
+    that move must raise ROIs that hold them. The `groundtruth/` folder is read with CDnet's
+    rules (255 moving; 0 static, 50 shadow static; 85 outside the ROI and 170 unknown left
+    out)."""
     cdnet = fixture_data / "cdnet_highway"
-    masks = tmp_path / "masks"
-    masks.mkdir()
-    for label in sorted((cdnet / "groundtruth").glob("gt*.png")):
-        moving = (cv2.imread(str(label), cv2.IMREAD_GRAYSCALE) == 255).astype(np.uint8) * 255
-        cv2.imwrite(str(masks / label.name), moving)
-    res = CliRunner().invoke(cli, ["bench", "--source", str(cdnet / "input"), "--gt", str(masks),
+    res = CliRunner().invoke(cli, ["bench", "--source", str(cdnet / "input"),
+                                   "--gt", str(cdnet / "groundtruth"),
                                    "--flow", "farneback", "--json"])
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)

@@ -16,7 +16,9 @@ from neuroflow_hil.vision.encoder import EncoderParams
 @click.command()
 @click.option("--source", required=True,
               help="Frames: synthetic:vehicle|uav|pingpong|grasp, a video, an image folder, camera:N.")
-@click.option("--gt", default=None, help="Ground truth: a folder of PNG masks or a .flo file.")
+@click.option("--gt", default=None,
+              help="Ground truth: a .flo file, or a folder of PNG masks (nonzero = moving), "
+                   "CDnet groundtruth/, DAVIS Annotations/, KITTI flow_occ/ or .flo files.")
 @click.option("--chip", "chip_url", default="sim://", show_default=True, help=CHIP_OPTION_HELP)
 @click.option("--flow", "flow", default="farneback,dis-fast", show_default=True,
               help="Comma-separated engines: farneback, dis-ultrafast, dis-fast, dis-medium, "

@@ -9,10 +9,17 @@ loop (after the flow engine and the tasks of the previous frame have had the cac
 `cue_only_ms` the same stage run frame after frame on its own. Times are medians in ms over the
 frames after the warm-up; the ratios are medians of per-frame ratios (flow cost is linear in
 area, so the inference ratio should equal the median ROI area fraction; ratios of summed times
-are reported too); accuracies are means; a metric without ground truth is None. Scores are
-taken after the timed frames, a batch at a time (`vision.parked`): scoring between two frames
-would evict the caches and charge the next frame's flow call for it, which a deployed loop
-does not pay.
+are reported too); accuracies are means over the frames that have the ground truth for them,
+None (null) where none has. Segmentation precision, recall and F-measure over a sequence are
+the means of the per-frame values (not the scores of the pooled pixel counts), as PA and IoU
+are; CDnet's excluded labels and unknown flow count in none of them (`vision.metrics`). Each
+mode carries `epe_moving`, `epe_all`, `fl_all` (KITTI: share of pixels with an endpoint error
+above 3 px and 5% of the true motion), `ssim`, `pa`, `pa_background` (the PA of a mask saying
+nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`, `f_measure` and
+`iou`; each engine the neuromorphic ROIs' `recall` (mean), `recall_min` and `roi_precision`
+(mean share of ROI pixels that truly move). Scores are taken after the timed frames, a
+batch at a time (`vision.parked`): scoring between two frames would evict the caches and
+charge the next frame's flow call for it, which a deployed loop does not pay.
 
 `overlap=True` also runs the neuromorphic mode through `vision.overlap.OverlappedPipeline`
 (the next frame's cue stage on one Python worker thread while the main thread computes this
@@ -51,7 +58,9 @@ from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 from neuroflow_hil.vision.targets import describe, engine_targets
 
-SCORE_KEYS = ("epe_moving", "ssim", "pa", "iou")
+#: The accuracies each mode's summary carries (means over frames, None where unknown).
+SCORE_KEYS = ("epe_moving", "epe_all", "fl_all", "ssim", "pa", "pa_background", "seg_precision",
+              "seg_recall", "f_measure", "iou")
 PASSES = ("interleaved", "blocks", "separate")
 #: Frames per block with `passes="blocks"`: each mode runs this many frames in a row.
 BLOCK_FRAMES = 5
@@ -302,6 +311,7 @@ def bench_engine(
         "inference_ratio_minus_cue": _diff(_median(inf_ratios), _median(cue_fractions)),
         "recall": _mean(recalls),
         "recall_min": min(known) if known else None,
+        "roi_precision": _mean([r.scores.get("roi_precision") for r in neuro_res]),
         "inference_ratio": _median(inf_ratios),
         "processing_ratio": _median(proc_ratios),
         "inference_ratio_of_sums": _ratio(inf_n, inf_c),
@@ -393,7 +403,7 @@ def format_table(result: dict[str, Any]) -> str:
     if slow:  # times from the Python code are not comparable with the compiled ones
         lines.append("not compiled here: " + "; ".join(f"{k} {v}" for k, v in slow.items()))
     head = (f"{'engine':<14}{'mode':<13}{'cue ms':>8}{'flow ms':>9}{'proc ms':>9}"
-            f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'IoU':>7}")
+            f"{'ROI %':>7}{'recall':>8}{'EPE mov':>9}{'SSIM':>7}{'PA':>7}{'F':>7}{'IoU':>7}")
     lines += [head, "-" * len(head)]
     for name, e in result["engines"].items():
         for mode in ("conventional", "neuromorphic"):
@@ -404,7 +414,8 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{_fmt(m['inference_ms'], '.2f'):>9}{_fmt(m['processing_ms'], '.2f'):>9}"
                 f"{_fmt(100 * e['roi_fraction'] if neuro else 100.0, '.1f'):>7}"
                 f"{_fmt(e['recall'] if neuro else None):>8}{_fmt(m['epe_moving']):>9}"
-                f"{_fmt(m['ssim']):>7}{_fmt(m['pa']):>7}{_fmt(m['iou']):>7}"
+                f"{_fmt(m['ssim']):>7}{_fmt(m['pa']):>7}{_fmt(m.get('f_measure')):>7}"
+                f"{_fmt(m['iou']):>7}"
             )
         lines.append(f"{'':<14}ratio neuromorphic/conventional: inference "
                      f"{_fmt(e['inference_ratio'])}, processing {_fmt(e['processing_ratio'])}; "

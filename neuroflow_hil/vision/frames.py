@@ -22,6 +22,9 @@ class GroundTruth:
     flow: NDArray[np.float32] | None = None  # H x W x 2 forward flow to the next frame (px)
     flow_valid: NDArray[np.bool_] | None = None  # where `flow` is known
     mask: NDArray[np.bool_] | None = None  # moving-object pixels in this frame
+    # Where `mask` is evaluated (None: everywhere). CDnet leaves its "outside the region of
+    # interest" and "unknown" (motion boundary) labels out of every score.
+    mask_valid: NDArray[np.bool_] | None = None
     boxes: list[Box] = field(default_factory=list)  # moving-object boxes in this frame
 
     def moving_flow_mask(self, min_px: float = 0.5) -> NDArray[np.bool_] | None:

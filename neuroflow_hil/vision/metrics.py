@@ -1,8 +1,16 @@
-"""Scores: endpoint error, SSIM, pixel accuracy, box IoU, and ROI recall."""
+"""Scores: endpoint error and KITTI Fl-all, SSIM, pixel accuracy, segmentation precision,
+recall and F-measure, box IoU, and ROI recall and precision.
+
+`valid` (a mask of the pixels evaluated, None = every pixel) is how ground truth that does not
+cover the whole frame is honoured: CDnet's "outside the ROI" and "unknown" labels, KITTI's and
+Middlebury's pixels of unknown flow. Every score is None where it is undefined (no pixel to
+average over, no positive to divide by).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -11,6 +19,9 @@ from numpy.typing import NDArray
 from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.frames import Box
 
+#: The scores `Pipeline.scores` gives per frame (None where there is no ground truth for one).
+FRAME_SCORES = ("epe_moving", "epe_all", "fl_all", "ssim", "pa", "pa_background",
+                "seg_precision", "seg_recall", "f_measure", "iou", "recall", "roi_precision")
 
 def epe(flow: NDArray, gt: NDArray, where: NDArray[np.bool_] | None = None) -> float | None:
     """Mean endpoint error |flow - gt| (px) over `where` (all pixels if None)."""
@@ -36,9 +47,94 @@ def ssim(a: NDArray, b: NDArray, data_range: float = 255.0) -> float:
     return float(s.mean())
 
 
-def pixel_accuracy(pred: NDArray[np.bool_], gt: NDArray[np.bool_]) -> float:
-    """Fraction of pixels where the predicted mask agrees with the ground truth."""
-    return float(np.mean(pred.astype(bool) == gt.astype(bool)))
+#: KITTI 2015's outlier rule: an endpoint error above 3 px and above 5% of the true motion.
+FL_ABS_PX = 3.0
+FL_REL = 0.05
+
+
+def fl_all(flow: NDArray, gt: NDArray, valid: NDArray[np.bool_] | None = None) -> float | None:
+    """KITTI Fl-all: the share of the valid pixels whose endpoint error exceeds both 3 px
+    and 5% of the true flow's magnitude."""
+    err = np.hypot(flow[..., 0] - gt[..., 0], flow[..., 1] - gt[..., 1])
+    mag = np.hypot(gt[..., 0], gt[..., 1])
+    bad = (err > FL_ABS_PX) & (err > FL_REL * mag)
+    if valid is not None:
+        if not valid.any():
+            return None
+        bad = bad[valid]
+    return float(bad.mean())
+
+
+def pixel_accuracy(pred: NDArray[np.bool_], gt: NDArray[np.bool_],
+                   valid: NDArray[np.bool_] | None = None) -> float | None:
+    """Fraction of the evaluated pixels where the predicted mask agrees with the ground truth."""
+    agree = pred.astype(bool) == gt.astype(bool)
+    if valid is not None:
+        if not valid.any():
+            return None
+        agree = agree[valid]
+    return float(agree.mean())
+
+
+def pa_background(gt: NDArray[np.bool_], valid: NDArray[np.bool_] | None = None) -> float | None:
+    """The pixel accuracy of the mask that says nothing moves, on the same pixels: the PA a
+    segmentation has to beat, since where little moves PA is high for no work at all."""
+    return pixel_accuracy(np.zeros(gt.shape, bool), gt, valid)
+
+
+@dataclass(frozen=True)
+class Confusion:
+    """Pixel counts of a predicted mask against the truth over the evaluated pixels, with
+    CDnet's precision, recall and F-measure."""
+
+    tp: int
+    fp: int
+    fn: int
+    tn: int
+
+    @classmethod
+    def of(cls, pred: NDArray[np.bool_], gt: NDArray[np.bool_],
+           valid: NDArray[np.bool_] | None = None) -> Confusion:
+        p, t = pred.astype(bool), gt.astype(bool)
+        if valid is not None:
+            p, t = p[valid], t[valid]
+        tp = int(np.count_nonzero(p & t))
+        fp = int(np.count_nonzero(p)) - tp
+        fn = int(np.count_nonzero(t)) - tp
+        return cls(tp, fp, fn, int(p.size) - tp - fp - fn)
+
+    @property
+    def precision(self) -> float | None:
+        """TP / (TP + FP); None when nothing is predicted."""
+        return self.tp / (self.tp + self.fp) if self.tp + self.fp else None
+
+    @property
+    def recall(self) -> float | None:
+        """TP / (TP + FN); None when nothing truly moves."""
+        return self.tp / (self.tp + self.fn) if self.tp + self.fn else None
+
+    @property
+    def f_measure(self) -> float | None:
+        """2PR / (P + R), written 2TP / (2TP + FP + FN): the same where P and R exist, and 0
+        (not undefined) when one side has positives and none agree, so a frame whose objects
+        were all missed counts as a failure in a mean. None when neither side has any."""
+        den = 2 * self.tp + self.fp + self.fn
+        return 2 * self.tp / den if den else None
+
+
+def seg_precision(pred: NDArray[np.bool_], gt: NDArray[np.bool_],
+                  valid: NDArray[np.bool_] | None = None) -> float | None:
+    return Confusion.of(pred, gt, valid).precision
+
+
+def seg_recall(pred: NDArray[np.bool_], gt: NDArray[np.bool_],
+               valid: NDArray[np.bool_] | None = None) -> float | None:
+    return Confusion.of(pred, gt, valid).recall
+
+
+def f_measure(pred: NDArray[np.bool_], gt: NDArray[np.bool_],
+              valid: NDArray[np.bool_] | None = None) -> float | None:
+    return Confusion.of(pred, gt, valid).f_measure
 
 
 def box_iou(a: Box, b: Box) -> float:
@@ -70,13 +166,32 @@ def boxes_iou(pred: Sequence[Box], gt: Sequence[Box]) -> float | None:
     return total / max(len(pred), len(gt))
 
 
-def roi_recall(mask: NDArray[np.bool_], rois: Sequence[Roi]) -> float | None:
-    """Fraction of the true moving pixels that lie inside the ROIs (None if nothing moves)."""
-    n = int(np.count_nonzero(mask))
+def roi_cover(shape: tuple[int, ...], rois: Sequence[Roi]) -> NDArray[np.bool_]:
+    """The pixels inside any ROI (overlapping ROIs count once)."""
+    cover = np.zeros(shape[:2], bool)
+    for r in rois:
+        cover[r.slices()] = True
+    return cover
+
+
+def roi_recall(mask: NDArray[np.bool_], rois: Sequence[Roi],
+               valid: NDArray[np.bool_] | None = None) -> float | None:
+    """Fraction of the true moving pixels (evaluated ones) that lie inside the ROIs (None if
+    nothing moves)."""
+    moving = mask if valid is None else mask & valid
+    n = int(np.count_nonzero(moving))
     if n == 0:
         return None
-    inside = 0
-    for r in rois:
-        ys, xs = r.slices()
-        inside += int(np.count_nonzero(mask[ys, xs]))
-    return inside / n
+    return int(np.count_nonzero(moving & roi_cover(mask.shape, rois))) / n
+
+
+def roi_precision(mask: NDArray[np.bool_], rois: Sequence[Roi],
+                  valid: NDArray[np.bool_] | None = None) -> float | None:
+    """Fraction of the ROI pixels (evaluated ones) that truly move (None without any)."""
+    inside = roi_cover(mask.shape, rois)
+    if valid is not None:
+        inside &= valid
+    n = int(np.count_nonzero(inside))
+    if n == 0:
+        return None
+    return int(np.count_nonzero(inside & mask)) / n

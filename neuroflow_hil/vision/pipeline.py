@@ -49,6 +49,7 @@ from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, roi_fraction
 from neuroflow_hil.vision.encoder import Encoder, EncoderParams
 from neuroflow_hil.vision.flow import FlowEngine
 from neuroflow_hil.vision.frames import Box, Frame
+from neuroflow_hil.vision.groundtruth import roi_truth
 from neuroflow_hil.vision.readout import ChipStep, TemporalArray
 from neuroflow_hil.vision.tasks import TASKS, TaskParams, Tasks
 
@@ -262,24 +263,31 @@ class Pipeline:
             t[task] = (perf_counter() - t0) * 1e3
 
     def scores(self, prev: Frame, cur: Frame, res: FrameResult) -> dict[str, float | None]:
-        """The result's accuracies against the ground truth (None where there is none)."""
-        s: dict[str, float | None] = {"epe_moving": None, "epe_all": None, "ssim": None,
-                                      "pa": None, "iou": None, "recall": None}
+        """The result's accuracies against the ground truth (None where there is none), each
+        only on the pixels the truth evaluates (`mask_valid`, `flow_valid`). ROI recall and
+        precision take the moving pixels of both frames: the masks, else the pixels whose
+        true flow is at least 0.5 px."""
+        s: dict[str, float | None] = dict.fromkeys(metrics.FRAME_SCORES)
         assert res.flow is not None
         gt = prev.gt
         if gt is not None and gt.flow is not None:
             moving = gt.moving_flow_mask()
             s["epe_moving"] = metrics.epe(res.flow, gt.flow, moving)
             s["epe_all"] = metrics.epe(res.flow, gt.flow, gt.flow_valid)
+            s["fl_all"] = metrics.fl_all(res.flow, gt.flow, gt.flow_valid)
         if res.prediction is not None:
             s["ssim"] = metrics.ssim(res.prediction, cur.image)
         if gt is not None and gt.mask is not None:
             if res.mask is not None:
-                s["pa"] = metrics.pixel_accuracy(res.mask, gt.mask)
+                s["pa"] = metrics.pixel_accuracy(res.mask, gt.mask, gt.mask_valid)
+                s["pa_background"] = metrics.pa_background(gt.mask, gt.mask_valid)
+                seg = metrics.Confusion.of(res.mask, gt.mask, gt.mask_valid)
+                s["seg_precision"], s["seg_recall"] = seg.precision, seg.recall
+                s["f_measure"] = seg.f_measure
             if "tracking" in self.tasks:
                 s["iou"] = metrics.boxes_iou(res.boxes, gt.boxes)
-            if self.mode == "neuromorphic":
-                truth = gt.mask | cur.gt.mask if cur.gt is not None and cur.gt.mask is not None \
-                    else gt.mask
-                s["recall"] = metrics.roi_recall(truth, res.rois)
+        truth = roi_truth(gt, cur.gt) if self.mode == "neuromorphic" else None
+        if truth is not None:
+            s["recall"] = metrics.roi_recall(truth[0], res.rois, truth[1])
+            s["roi_precision"] = metrics.roi_precision(truth[0], res.rois, truth[1])
         return s

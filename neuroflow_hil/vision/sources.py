@@ -9,9 +9,12 @@ Specs:
 - a folder of images, taken in sorted name order. A Middlebury-style folder (`frame10.png`,
   `frame11.png`, `flow10.flo`) gets its `.flo` ground truth attached to the matching frame.
 
-`gt` adds ground truth to a video or folder source: a folder of PNG masks (nonzero = moving)
-aligned with the frames in sorted order, or (image folders) one `.flo` file for the first
-frame.
+`gt` adds ground truth to a video or folder source (`groundtruth.py`): a Middlebury `.flo`
+file (the first frame's flow), a folder of PNG masks (nonzero = moving), a CDnet
+`groundtruth/` folder (255 moving, 0 and 50 static, 85 and 170 not evaluated), a DAVIS
+`Annotations/` folder, a KITTI `flow_occ/`/`flow_noc/` folder of 16-bit flow PNGs or a folder
+of `.flo` files; a folder's files pair with the frames by stem, else by trailing number, else
+in sorted order (a video's always in sorted order).
 
     with open_source("synthetic:vehicle?frames=30") as src:
         for frame in src:          # Frame: .image (grey uint8), .color, .gt, .index
@@ -30,7 +33,7 @@ import numpy as np
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision.frames import Frame, GroundTruth
-from neuroflow_hil.vision.middlebury import read_flo
+from neuroflow_hil.vision.groundtruth import TruthSet, open_truth, read_flo_truth
 from neuroflow_hil.vision.synthetic import KINDS, Nuisance, SyntheticScene
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
@@ -81,9 +84,9 @@ class VideoSource(FrameSource):
 
     def __init__(self, target: str | int, name: str, max_frames: int | None = None,
                  settings: dict[int, float] | None = None,
-                 masks: list[Path] | None = None) -> None:
+                 truth: TruthSet | None = None) -> None:
         self.name = name
-        self._masks = masks or []  # ground-truth masks aligned with the frames
+        self._gt_files = truth  # ground-truth files in frame order
         self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
             what = f"camera {target}" if isinstance(target, int) else f"video {target}"
@@ -104,12 +107,10 @@ class VideoSource(FrameSource):
             if not ok:
                 return
             grey, color = _grey(img)
-            gt = None
-            if n < len(self._masks):
-                gt = GroundTruth()
-                gt.mask = _read_mask(self._masks[n], grey.shape)
-                gt.boxes = _mask_boxes(gt.mask)
-            yield Frame(index=n, image=grey, color=color, gt=gt, time_s=n / self.fps)
+            gt = GroundTruth()
+            known = self._gt_files is not None and self._gt_files.fill(gt, n, grey.shape)
+            yield Frame(index=n, image=grey, color=color, gt=gt if known else None,
+                        time_s=n / self.fps)
             n += 1
 
     def __len__(self) -> int:
@@ -125,7 +126,8 @@ def _number(path: Path) -> str | None:
 
 
 class FolderSource(FrameSource):
-    """Images of a folder in sorted order, with Middlebury `.flo` or PNG-mask ground truth."""
+    """Images of a folder in sorted order, with its Middlebury `.flo` files and the ground
+    truth `gt` names (`groundtruth.open_truth`)."""
 
     def __init__(self, folder: Path, gt: str | None = None, max_frames: int | None = None):
         self.name = str(folder)
@@ -136,22 +138,14 @@ class FolderSource(FrameSource):
         if max_frames is not None:
             self.files = self.files[:max_frames]
         self._flo: dict[int, Path] = {}
-        self._masks: list[Path] = []
         for i, f in enumerate(self.files):  # Middlebury: flowNN.flo belongs to frameNN.png
             num = _number(f)
             cand = folder / f"flow{num}.flo" if num is not None else None
             if cand is not None and cand.is_file():
                 self._flo[i] = cand
-        if gt:
-            g = Path(gt)
-            if g.suffix.lower() == ".flo":
-                if not g.is_file():
-                    raise ConfigError(f"ground-truth flow file not found: {g}")
-                self._flo = {0: g}
-            elif g.is_dir():
-                self._masks = _mask_files(g)
-            else:
-                raise ConfigError(f"ground truth must be a .flo file or a folder of PNG masks: {g}")
+        self._gt_files = open_truth(gt, self.files) if gt else None
+        if self._gt_files is not None and self._gt_files.gives_flow:
+            self._flo = {}  # flow truth named with `gt` replaces the folder's own `.flo`
 
     def __iter__(self) -> Iterator[Frame]:
         for i, f in enumerate(self.files):
@@ -166,37 +160,14 @@ class FolderSource(FrameSource):
         gt = GroundTruth()
         known = False
         if i in self._flo:
-            flow, valid = read_flo(self._flo[i])
-            if flow.shape[:2] != shape[:2]:
-                raise ConfigError(f"{self._flo[i]} is {flow.shape[1]}x{flow.shape[0]}, "
-                                  f"the frame is {shape[1]}x{shape[0]}")
-            gt.flow, gt.flow_valid, known = flow, valid, True
-        if i < len(self._masks):
-            gt.mask, known = _read_mask(self._masks[i], shape), True
-            gt.boxes = _mask_boxes(gt.mask)
+            gt.flow, gt.flow_valid = read_flo_truth(self._flo[i], shape)
+            known = True
+        if self._gt_files is not None:
+            known = self._gt_files.fill(gt, i, shape) or known
         return gt if known else None
 
     def __len__(self) -> int:
         return len(self.files)
-
-
-def _mask_files(folder: Path) -> list[Path]:
-    masks = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".png")
-    if not masks:
-        raise ConfigError(f"no PNG masks in ground-truth folder {folder}")
-    return masks
-
-
-def _read_mask(path: Path, shape: tuple[int, ...]) -> np.ndarray:
-    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if m is None or m.shape != shape[:2]:
-        raise ConfigError(f"mask {path} is unreadable or not frame-sized ({shape[1]}x{shape[0]})")
-    return m > 0
-
-
-def _mask_boxes(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    return [tuple(int(v) for v in stats[k, :4]) for k in range(1, n) if stats[k, 4] >= 20]
 
 
 _SYNTH_OPTS = {"seed": int, "frames": int, "noise": float, "drift": float, "sway": float,
@@ -273,12 +244,7 @@ def open_source(spec: str, gt: str | None = None, max_frames: int | None = None)
     if path.is_dir():
         return FolderSource(path, gt, max_frames)
     if path.is_file():
-        masks = None
-        if gt:
-            g = Path(gt).expanduser()
-            if not g.is_dir():
-                raise ConfigError(f"ground truth for a video must be a folder of PNG masks: {g}")
-            masks = _mask_files(g)
-        return VideoSource(str(path), spec, max_frames, masks=masks)
+        truth = open_truth(gt, None) if gt else None  # a video's frames have no names
+        return VideoSource(str(path), spec, max_frames, truth=truth)
     raise ConfigError(f"frame source not found: {spec!r} (a video, an image folder, camera:N "
                       f"or synthetic:{'|'.join(KINDS)})")
