@@ -33,7 +33,8 @@ def test_the_kernel_is_built_and_used_here():
     assert not Encoder((800, 800), (4, 4), native=False).native
     assert not CueDetector(enc.grid, native=False).native
     # Settings the kernel does not cover keep the Python code, or say why if forced.
-    assert not Encoder((800, 800), (4, 4), EncoderParams(change="block-mean")).native
+    assert not Encoder((800, 800), (4, 4), EncoderParams(change="block-mean",
+                                                         reference="previous")).native
     assert not CueDetector(enc.grid, CueParams(expand_cells=1)).native
     with pytest.raises(ConfigError):
         CueDetector(enc.grid, CueParams(expand_cells=1), native=True)

@@ -58,10 +58,14 @@ def test_encoder_signs_strong_change_negative_quiet_positive():
 def test_encoder_rejects_global_brightness_change():
     a = _textured((400, 400))
     b = np.clip(a.astype(int) + 6, 0, 255).astype(np.uint8)  # lights up by 6 grey levels
-    out = Encoder(a.shape, (4, 4)).encode(a, b)
-    assert np.all(out.pulses > 0)
-    # Without common-mode rejection the same brightening reads as motion everywhere.
-    raw = Encoder(a.shape, (4, 4), EncoderParams(common_mode_quantile=None)).encode(a, b)
+    out = Encoder(a.shape, (4, 4)).encode(a, b)  # the camera reference: a brightness model
+    assert np.all(out.pulses > 0) and out.offset == 6.0 and not out.camera.moving
+    # The frame difference with its common mode rejects it too ...
+    cm = Encoder(a.shape, (4, 4), EncoderParams(reference="previous")).encode(a, b)
+    assert np.all(cm.pulses > 0)
+    # ... and without either the same brightening reads as motion everywhere.
+    raw = Encoder(a.shape, (4, 4), EncoderParams(reference="previous",
+                                                 common_mode_quantile=None)).encode(a, b)
     assert np.all(raw.pulses < 0)
 
 
@@ -69,17 +73,20 @@ def test_encoder_paper_literal_block_mean_mode():
     a = np.full((400, 400), 100, np.uint8)
     b = a.copy()
     b[100:200, 300:400] = 200  # cell (1, 3) brightens as a whole
-    out = Encoder(a.shape, (4, 4), EncoderParams(change="block-mean")).encode(a, b)
+    literal = EncoderParams(change="block-mean", reference="previous", common_mode_quantile=None)
+    out = Encoder(a.shape, (4, 4), literal).encode(a, b)
     assert out.pulses[1, 3] < 0 and (out.pulses > 0).sum() == 15
     with pytest.raises(ConfigError):
         Encoder(a.shape, (4, 4), EncoderParams(change="bogus"))
+    with pytest.raises(ConfigError, match="needs reference=previous"):
+        EncoderParams(change="block-mean")
 
 
 def test_encoder_cells_equal_the_array_formulas():
     """The per-frame path works on plain floats; it must agree with Eq. 1-3 on arrays."""
     a, b = _square_pair(x0=215, dx=12)
     b = np.clip(b.astype(int) + 3, 0, 255).astype(np.uint8)  # some drift for a common mode
-    enc = Encoder(a.shape, (4, 4), EncoderParams(a=1.5))
+    enc = Encoder(a.shape, (4, 4), EncoderParams(a=1.5, reference="previous"))
     out = enc.encode(a, b)
     want = enc._sampled.mean(cv2.absdiff(b[::4], a[::4]))  # noqa: SLF001 - the sampled grid
     np.testing.assert_allclose(out.change, want, rtol=1e-12)
@@ -551,8 +558,10 @@ def test_grid_components_equal_opencv(rows, cols, seed, connectivity):
 
 
 def test_settings_parse_to_each_fields_type():
-    p = EncoderParams.parse("vth=2,row_step=8,change=block-mean,common_mode_quantile=none")
+    p = EncoderParams.parse("vth=2,row_step=8,change=block-mean,common_mode_quantile=none,"
+                            "reference=previous")
     assert (p.vth, p.row_step, p.change, p.common_mode_quantile) == (2.0, 8, "block-mean", None)
+    assert p.reference == "previous" and EncoderParams.parse("noise_z=4").noise_z == 4.0
     assert isinstance(p.vth, float) and isinstance(p.row_step, int)
     assert parse_cue_settings(" tighten = off , pad_px=24,min_share=0.2 ") == {
         "tighten": False, "pad_px": 24, "min_share": 0.2}

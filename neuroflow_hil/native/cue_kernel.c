@@ -57,14 +57,68 @@ static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int 
     return acc;
 }
 
+/* The histogram of cur - prev over every HIST_COL_STEP-th pixel of a row: hist[d + 255]. */
+#define HIST_COL_STEP 4
+static void signed_hist(const uint8_t *prev, const uint8_t *cur, int n, int64_t *hist) {
+    for (int x = 0; x < n; x += HIST_COL_STEP) hist[(int)cur[x] - (int)prev[x] + 255]++;
+}
+
+/* What the histogram of the signed change says: the twin of vision/camera.py
+ * `ChangeStats.from_hist`, the same double arithmetic in the same order. */
+#define CHANGED_LEVEL 16
+#define NOISE_QUANTILE 0.25
+#define Q_PER_S 0.3186
+typedef struct {
+    double changed_share, offset, noise_s;
+} change_stats;
+
+static double upto(const int64_t *cum, int i) { return i >= 0 ? (double)cum[i > 510 ? 510 : i] : 0.0; }
+
+static change_stats nf_change_stats(const int64_t *hist) {
+    int64_t cum[511];
+    int64_t acc = 0;
+    for (int i = 0; i < 511; i++) cum[i] = acc += hist[i];
+    change_stats out = {0.0, 0.0, 0.0};
+    double total = (double)cum[510];
+    if (total <= 0) return out;
+    double half = 0.5 * total;
+    int m = 0;
+    while (m < 511 && (double)cum[m] < half) m++;
+    double width = upto(cum, m) - upto(cum, m - 1);
+    out.offset = ((double)m - 0.5 + (half - upto(cum, m - 1)) / (width > 1.0 ? width : 1.0)) -
+                 255.0;
+    int c = (int)nearbyint(out.offset) + 255;
+    int k = CHANGED_LEVEL;
+    double changed = total - (upto(cum, c + k) - upto(cum, c - k - 1));
+    double want = NOISE_QUANTILE * total;
+    double inside = upto(cum, c) - upto(cum, c - 1);
+    int r = 0;
+    while (inside < want && r < 255) {
+        r++;
+        inside = upto(cum, c + r) - upto(cum, c - r - 1);
+    }
+    double before = r > 0 ? upto(cum, c + r - 1) - upto(cum, c - r) : 0.0;
+    double lo = r == 0 ? 0.0 : (double)r - 0.5, step = r == 0 ? 0.5 : 1.0;
+    double ring = inside - before;
+    double q = lo + step * (want - before) / (ring > 1.0 ? ring : 1.0);
+    out.changed_share = changed / total;
+    out.noise_s = q / Q_PER_S;
+    return out;
+}
+
 /* |cur - prev| of every `step`-th row (rows_s rows of w pixels) into `diff` (contiguous),
  * block sums over the R x C cells of m x n sampled pixels, and Eq. 1-3.
  * eq = {a, vth, plus1, bia1, plus2, bia2, vmax}; cm_rank < 0: no common mode.
- * Writes the change per cell and the pulses (R * C each), returns the common mode. */
+ * Writes the change per cell and the pulses (R * C each), returns the common mode.
+ * hist (511 counts, or NULL): adds the histogram of cur - prev over every hist_rows-th
+ * sampled row and every HIST_COL_STEP-th pixel of it (the noise and brightness statistics of
+ * vision/encoder.py); with `stats` (and hist) the floor under Eq. 1 is floor_per_s times the
+ * noise scale read from it (the camera reference), and `stats` receives what it says. */
 double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
                           ptrdiff_t cur_stride, int rows_s, int w, int step, uint8_t *diff,
                           int R, int C, int m, int n, int cm_rank, const double *eq,
-                          double *cells, double *pulses) {
+                          double *cells, double *pulses, int hist_rows, int64_t *hist,
+                          double floor_per_s, change_stats *stats) {
     const int K = R * C;
     int64_t sums[K];
     memset(sums, 0, sizeof sums);
@@ -82,6 +136,7 @@ double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint
                 __builtin_prefetch(nb + x);
             }
         }
+        if (hist != NULL && s % hist_rows == 0) signed_hist(a, b, w, hist);
         int r = s / m;
         if (r >= R) { /* remainder rows: in the change image, not in a cell */
             absdiff_sum(a, b, d, w);
@@ -94,7 +149,10 @@ double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint
     const double inv = 1.0 / (double)(m * n);
     for (int k = 0; k < K; k++) cells[k] = (double)sums[k] * inv;
     double cm = 0.0;
-    if (cm_rank >= 0) {
+    if (stats != NULL && hist != NULL) {
+        *stats = nf_change_stats(hist);
+        cm = floor_per_s * stats->noise_s;
+    } else if (cm_rank >= 0) {
         double sorted[K];
         memcpy(sorted, cells, sizeof sorted);
         qsort(sorted, (size_t)K, sizeof(double), cmp_double);
@@ -102,8 +160,12 @@ double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint
     }
     const double a = eq[0], vth = eq[1], g1 = eq[2], b1 = eq[3], g2 = eq[4], b2 = eq[5],
                  vmax = eq[6];
+    /* Over the noise floor (the camera reference) a cell's change below it is no change;
+     * the common mode's Eq. 2 takes the absolute value. */
+    const int over_floor = stats != NULL && hist != NULL;
     for (int k = 0; k < K; k++) {
-        double v_abs = fabs((cells[k] - cm) * a);
+        double v = (cells[k] - cm) * a;
+        double v_abs = over_floor ? (v > 0.0 ? v : 0.0) : fabs(v);
         double x = v_abs > vth ? g1 * (v_abs - b1) : g2 * (v_abs - b2);
         pulses[k] = x > vmax ? vmax : x < -vmax ? -vmax : x;
     }

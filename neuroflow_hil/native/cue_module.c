@@ -9,8 +9,12 @@
  * Arrays of another type or layout raise TypeError, of another shape ValueError (the callers
  * then run the Python code).
  *
- *   encode(ctx, prev, cur, diff, cells, pulses) -> common mode (float)
+ *   encode(ctx, prev, cur, diff, cells, pulses[, hist, hist_rows[, floor_per_s]])
+ *       -> common mode (float); with floor_per_s -> (changed share, offset, noise scale),
+ *       the pulses taken over the floor floor_per_s * noise scale
  *       ctx: bytes, the packed `encode_ctx` (vision/cue_kernel.py builds it once)
+ *       hist: int64[511], zeroed by the caller: the histogram of cur - prev + 255 over every
+ *       hist_rows-th sampled row, every 4th pixel
  *   cues(ctx, currents, threshold, active, change | None, step, common_mode)
  *       -> (rois, cores) as lists of (x0, y0, x1, y1), or None if the kernel gave up
  */
@@ -59,9 +63,24 @@ static int check(int ok, const char *what) {
 
 static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 6) {
-        PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, cells, pulses)");
+    if (nargs != 6 && nargs != 8 && nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, cells, pulses[, hist, "
+                                         "hist_rows[, floor_per_s]])");
         return NULL;
+    }
+    long hist_rows = 1;
+    double floor_per_s = 0.0;
+    if (nargs == 9) {
+        floor_per_s = PyFloat_AsDouble(args[8]);
+        if (floor_per_s == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    if (nargs >= 8) {
+        hist_rows = PyLong_AsLong(args[7]);
+        if (hist_rows == -1 && PyErr_Occurred()) return NULL;
+        if (hist_rows < 1) {
+            PyErr_SetString(PyExc_ValueError, "encode: hist_rows must be >= 1");
+            return NULL;
+        }
     }
     if (!PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)sizeof(encode_ctx)) {
         PyErr_SetString(PyExc_TypeError, "encode: bad context");
@@ -72,12 +91,16 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
         PyErr_SetString(PyExc_ValueError, "encode: bad context");
         return NULL;
     }
-    Py_buffer prev, cur, diff, cells, pulses;
+    Py_buffer prev, cur, diff, cells, pulses, hist = {0};
     if (get(args[1], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
     if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
     if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "B", "diff")) goto fail_cur;
     if (get(args[4], &cells, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "cells")) goto fail_diff;
     if (get(args[5], &pulses, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "pulses")) goto fail_cells;
+    if (nargs >= 8 && get(args[6], &hist, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "q", "hist")) {
+        PyBuffer_Release(&pulses);
+        goto fail_cells;
+    }
     const int K = c->R * c->C;
     /* frames: uint8, H x W with H covering the sampled rows, pixels adjacent in a row */
     int ok = check(prev.ndim == 2 && cur.ndim == 2 && prev.itemsize == 1 && cur.itemsize == 1 &&
@@ -88,21 +111,28 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
                    "frames") &&
              check(diff.len == (Py_ssize_t)c->rows * c->width, "diff") &&
              check(cells.len == (Py_ssize_t)sizeof(double) * K, "cells") &&
-             check(pulses.len == (Py_ssize_t)sizeof(double) * K, "pulses");
+             check(pulses.len == (Py_ssize_t)sizeof(double) * K, "pulses") &&
+             check(nargs == 6 || hist.len == (Py_ssize_t)sizeof(int64_t) * 511, "hist");
     double cm = 0.0;
+    change_stats stats = {0.0, 0.0, 0.0};
     if (ok) {
         {
         cm = nf_encode_mean_abs(prev.buf, prev.strides[0], cur.buf, cur.strides[0], c->rows,
                                 c->width, c->step, diff.buf, c->R, c->C, c->m, c->n,
-                                c->cm_rank, c->eq, cells.buf, pulses.buf);
+                                c->cm_rank, c->eq, cells.buf, pulses.buf, (int)hist_rows,
+                                nargs >= 8 ? (int64_t *)hist.buf : NULL, floor_per_s,
+                                nargs == 9 ? &stats : NULL);
         }
     }
+    if (nargs >= 8) PyBuffer_Release(&hist);
     PyBuffer_Release(&pulses);
     PyBuffer_Release(&cells);
     PyBuffer_Release(&diff);
     PyBuffer_Release(&cur);
     PyBuffer_Release(&prev);
     if (!ok) return NULL;
+    if (nargs == 9)
+        return Py_BuildValue("(ddd)", stats.changed_share, stats.offset, stats.noise_s);
     return PyFloat_FromDouble(cm);
 fail_cells:
     PyBuffer_Release(&cells);

@@ -69,6 +69,19 @@ class EncodeKernel:
         pulses = np.empty(self.shape)
         return cells, pulses, self._fn(self._ctx, prev, cur, diff, cells, pulses)
 
+    def with_floor(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
+                   diff: NDArray[np.uint8], hist: NDArray[np.longlong], hist_rows: int,
+                   floor_per_s: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float]]:
+        """The camera reference's pass: as `__call__`, and `hist` (511 counts, zeroed) gets
+        the histogram of cur - prev + 255 over every `hist_rows`-th sampled row and every 4th
+        pixel; the pulses are taken over floor_per_s times the noise scale it gives. -> (cells,
+        pulses, (changed share, offset, noise scale)), as `camera.ChangeStats`."""
+        cells = np.empty(self.cells)
+        pulses = np.empty(self.shape)
+        stats = self._fn(self._ctx, prev, cur, diff, cells, pulses, hist, hist_rows, floor_per_s)
+        return cells, pulses, stats
+
 
 class CueKernel:
     """Threshold of the read currents and `CueDetector.detect_with_cores` in one call."""

@@ -6,11 +6,23 @@ at 4 x 4 a pedestrian moving inside a 200 x 200 block barely changes the block's
 only swaps which background it hides), while the mean absolute change counts every pixel it
 touched. `change="block-mean"` is the paper's literal |mean_t - mean_(t-1)|.
 
-Global brightness drift and sensor noise raise every cell alike, so a common-mode level (a low
-quantile over the cells) is subtracted before Eq. 1; a moving object that covers fewer than
-three quarters of the cells stays above it.
+The change is taken against a reference frame (`reference`):
+- `"camera"` (default): the previous frame moved with the camera (vision/camera.py: a
+  homography or translation estimated on reduced frames, only when most of the frame changed)
+  and corrected by the global brightness offset (drift, gain, flicker: the median change of
+  block means). From the change image that leaves, the sensor's noise is estimated (a low
+  quantile of the per-pixel change, see camera.noise_scale). The noise floor subtracted before
+  Eq. 1 is the mean change of a still cell plus `noise_z` standard deviations of a cell's mean
+  over its sampled pixels. It therefore follows the sensor, the scene and the cell size: a
+  12 x 12 px cell of a 64 x 64 array averages far fewer pixels than a 200 x 200 px one, and its
+  floor sits higher.
+- `"previous"`: the previous frame as it is, the paper's frame difference. Global drift and
+  noise are then rejected by a common-mode level, a low quantile over the cells
+  (`common_mode_quantile`), so motion on more than three quarters of the cells is taken for
+  drift. With `change="block-mean"` and `common_mode_quantile=none` this is the paper's Eq. 1
+  literally.
 
-    Eq. 1  V  = a * (change - common mode)
+    Eq. 1  V  = a * (change - floor)
     Eq. 2  V^ = |V|
     Eq. 3  V~ = plus1 * (V^ - bia1)   if V^ > Vth   (strong change: negative pulse, potentiate)
            V~ = plus2 * (V^ - bia2)   otherwise     (mild change: positive pulse, depress)
@@ -31,6 +43,14 @@ from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.camera import (
+    MEAN_PER_S,
+    MOVING_SHARE,
+    SD_PER_S,
+    CameraMotion,
+    CameraMotionEstimator,
+    ChangeStats,
+)
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
 from neuroflow_hil.vision.settings import check_range, parse_settings
 
@@ -43,6 +63,17 @@ MIN_SAMPLED_ROWS = 25
 #: Eq. 1's change per cell: the mean absolute pixel change, or the paper's literal difference
 #: of block means.
 CHANGE_KINDS = ("mean-abs", "block-mean")
+#: What the change is taken against: the previous frame moved with the camera, or as it is.
+REFERENCES = ("camera", "previous")
+#: The noise and the brightness offset are read on every NOISE_ROW_STEP-th row of the
+#: sampled change image, every HIST_COL_STEP-th pixel (as native/cue_kernel.c does).
+NOISE_ROW_STEP = 8
+HIST_COL_STEP = 4
+NOISE_SAMPLES = 2000
+#: Up to this many cells Eq. 1-3 run on plain floats, beyond it on numpy arrays.
+PLAIN_CELLS = 64
+#: A brightness offset smaller than this (grey levels) is left to the noise floor.
+MIN_OFFSET = 1.0
 
 
 @dataclass(frozen=True)
@@ -63,12 +94,22 @@ class EncoderParams:
     # (cells of >= 200 rows, e.g. 800 x 800 on 4 x 4: the same recall and ROIs within a few
     # px, ~30 us less per frame right after the flow engine).
     row_step: int = 0
-    common_mode_quantile: float | None = 0.25  # None: no common-mode rejection
+    common_mode_quantile: float | None = 0.25  # reference "previous": None, no common mode
+    reference: str = "camera"  # or "previous" (the frame difference, with the common mode)
+    # reference "camera": the floor's margin, in standard deviations of a still cell's mean
+    noise_z: float = 6.0
 
     def __post_init__(self) -> None:
         if self.change not in CHANGE_KINDS:
             raise ConfigError(f"encoder setting change must be {' or '.join(CHANGE_KINDS)}, "
                               f"got {self.change!r}")
+        if self.reference not in REFERENCES:
+            raise ConfigError(f"encoder setting reference must be {' or '.join(REFERENCES)}, "
+                              f"got {self.reference!r}")
+        if self.reference == "camera" and self.change != "mean-abs":
+            raise ConfigError("encoder setting change=block-mean needs reference=previous (the "
+                              "camera reference works on the per-pixel change)")
+        check_range("encoder", "noise_z", self.noise_z, lo=0)
         check_range("encoder", "a", self.a, lo=0, lo_open=True)
         check_range("encoder", "width_s", self.width_s, lo=0, lo_open=True)
         check_range("encoder", "row_step", self.row_step, lo=0)
@@ -138,15 +179,20 @@ class Encoded:
     """One frame through Eq. 1-3. `change`, `v` and `v_abs` are built when asked: the
     per-frame path works on the cells as plain floats."""
 
-    cells: Sequence[float]  # change per cell, row-major, grey levels (before common mode)
+    cells: Sequence[float]  # change per cell, row-major, grey levels (before the floor)
     grid_shape: tuple[int, int]
     a: float  # Eq. 1 gain (V per grey level)
-    common_mode: float  # grey levels
+    # The change of a still cell (grey levels): the common mode, or with the camera
+    # reference the noise's mean |d|; the cue stage's per-pixel levels scale with it.
+    common_mode: float
     pulses: F64  # Eq. 3, clipped to the board limit (V)
-    # |I(t) - I(t-1)| of every row_step-th row ("mean-abs"). It lives in one of the encoder's
-    # two buffers: valid until the encode after next.
+    # |I(t) - reference| of every row_step-th row ("mean-abs"). It lives in one of the
+    # encoder's two buffers: valid until the encode after next.
     absdiff: NDArray[np.uint8] | None
     row_step: int
+    floor: float | None = None  # subtracted before Eq. 1 (None: the common mode)
+    camera: CameraMotion | None = None  # the camera reference's motion estimate
+    offset: float = 0.0  # the global brightness offset taken out (grey levels)
 
     @cached_property
     def change(self) -> F64:
@@ -156,7 +202,8 @@ class Encoded:
     @cached_property
     def v(self) -> F64:
         """Eq. 1 (V)."""
-        return (self.change - self.common_mode) * self.a
+        floor = self.common_mode if self.floor is None else self.floor
+        return (self.change - floor) * self.a
 
     @cached_property
     def v_abs(self) -> F64:
@@ -191,10 +238,30 @@ class Encoder:
         self._prev_mean: list[float] | None = None
         n_cells = grid_shape[0] * grid_shape[1]
         q = self.params.common_mode_quantile
-        self._cm_rank = None if q is None else min(int(q * (n_cells - 1)), n_cells - 1)
+        camera = self.params.reference == "camera"
+        self._cm_rank = None if q is None or camera else min(int(q * (n_cells - 1)), n_cells - 1)
+        self._camera = CameraMotionEstimator(frame_shape) if camera else None
+        rows = -(-frame_shape[0] // step)  # sampled rows
+        self._hist = np.zeros(511, np.longlong)
+        # every k-th sampled row into the histogram, k up to NOISE_ROW_STEP while at least
+        # NOISE_SAMPLES pixels are read (a small frame reads all its sampled rows)
+        per_row = -(-frame_shape[1] // HIST_COL_STEP)
+        self._hist_rows = int(min(NOISE_ROW_STEP, max(1, rows * per_row // NOISE_SAMPLES)))
+        # The reference frame's sampled rows, laid out so that a view of it reads like a
+        # full frame sampled every `step`-th row (row s * step of the view is row s here):
+        # both paths then read it as they read the previous frame.
+        pitch = step * -(-frame_shape[1] // step)
+        self._ref_store = np.zeros(rows * pitch + pitch, np.uint8)
+        self._ref_rows = np.lib.stride_tricks.as_strided(
+            self._ref_store, shape=(rows, frame_shape[1]), strides=(pitch, 1))
+        self._ref_view = np.lib.stride_tricks.as_strided(
+            self._ref_store, shape=frame_shape, strides=(pitch // step, 1))
+        # The noise floor's margin: noise_z standard deviations of a cell's mean over its
+        # sampled pixels.
+        sampled_px = self._sampled.m * self._sampled.n if step > 1 else self.grid.m * self.grid.n
+        self._floor_per_s = MEAN_PER_S + self.params.noise_z * SD_PER_S / np.sqrt(sampled_px)
         # Two change buffers, alternating, so a frame's change image is not overwritten by the
         # next frame's while someone still holds it, and nothing is allocated per frame.
-        rows = -(-frame_shape[0] // step)
         self._diff = [np.empty((rows, frame_shape[1]), np.uint8) for _ in range(2)]
         self._flip = 0
         self._eq3_x, self._eq3_v = self._eq3_table()
@@ -242,44 +309,115 @@ class Encoder:
         """Eq. 3 for given Eq. 2 values, clipped to the board's |V_gs| limit."""
         return np.interp(v_abs, self._eq3_x, self._eq3_v)
 
-    def _pulses_of(self, cells: list[float], cm: float) -> F64:
+    def _pulses_of(self, cells: Sequence[float], cm: float, over_floor: bool = False) -> F64:
         """Eq. 1-3 of one frame's cells, as plain floats: on a few cells a handful of float
         operations cost less than the numpy calls they replace (each one a cold start right
-        after the flow engine has had the caches). The same branches as `_eq3`."""
+        after the flow engine has had the caches). The same branches as `_eq3`. `over_floor`:
+        `cm` is the camera reference's noise floor, and a change below it is none (Eq. 2's
+        absolute value only for the common mode, which sits inside the cells' spread)."""
         p = self.params
+        if len(cells) > PLAIN_CELLS:  # a large array: numpy's loops, the same arithmetic
+            v = (np.asarray(cells, np.float64) - cm) * p.a
+            v_abs = np.maximum(v, 0.0) if over_floor else np.abs(v)
+            with np.errstate(over="ignore"):
+                x = np.where(v_abs > p.vth, p.plus1 * (v_abs - p.bia1),
+                             p.plus2 * (v_abs - p.bia2))
+            return np.clip(x, -self.vmax_abs, self.vmax_abs).reshape(self.grid.grid_shape)
         a, vth, vmax = p.a, p.vth, self.vmax_abs
         g1, b1, g2, b2 = p.plus1, p.bia1, p.plus2, p.bia2
         out = []
         for c in cells:
-            v_abs = abs((c - cm) * a)
+            v = (c - cm) * a
+            v_abs = (v if v > 0.0 else 0.0) if over_floor else abs(v)
             x = g1 * (v_abs - b1) if v_abs > vth else g2 * (v_abs - b2)
             out.append(vmax if x > vmax else -vmax if x < -vmax else x)
         return np.array(out).reshape(self.grid.grid_shape)
 
-    def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
+    def _pass(self, ref: NDArray[np.uint8], cur: NDArray[np.uint8]
+              ) -> tuple[Sequence[float], NDArray[np.uint8] | None, F64, float]:
+        """The change against `ref` (the previous frame): (cells, change image, pulses, common
+        mode)."""
         p = self.params
         st = self._step
-        absdiff = None
-        grid = self._sampled if st > 1 else self.grid
         kernel = self._native
-        if kernel is not None and prev.shape == cur.shape == self.grid.frame_shape:
+        if kernel is not None and ref.shape == cur.shape == self.grid.frame_shape:
             absdiff = self._diff[self._flip ^ 1]
             try:
-                cells, pulses, cm = kernel(prev, cur, absdiff)
+                cells, pulses, cm = kernel(ref, cur, absdiff)
             except (TypeError, ValueError):  # not uint8, or a layout it cannot read
                 pass
             else:
                 self._flip ^= 1
-                return Encoded(cells, self.grid.grid_shape, p.a, cm, pulses, absdiff, st)
+                return cells, absdiff, pulses, cm
+        grid = self._sampled if st > 1 else self.grid
+        absdiff = None
         if p.change == "mean-abs":
             self._flip ^= 1
-            absdiff = cv2.absdiff(cur[::st], prev[::st], dst=self._diff[self._flip])
+            absdiff = cv2.absdiff(cur[::st], ref[::st], dst=self._diff[self._flip])
             cells = grid.mean_list(absdiff)
         else:
             m = grid.mean_list(cur[::st])
-            prev_m = self._prev_mean if self._prev_mean is not None else grid.mean_list(prev[::st])
+            prev_m = self._prev_mean if self._prev_mean is not None else grid.mean_list(ref[::st])
             cells = [abs(x - y) for x, y in zip(m, prev_m, strict=True)]
             self._prev_mean = m
         cm = 0.0 if self._cm_rank is None else sorted(cells)[self._cm_rank]
-        return Encoded(cells, self.grid.grid_shape, p.a, cm, self._pulses_of(cells, cm),
-                       absdiff, st)
+        return cells, absdiff, self._pulses_of(cells, cm), cm
+
+    def _camera_pass(self, ref: NDArray[np.uint8], cur: NDArray[np.uint8]
+                     ) -> tuple[Sequence[float], NDArray[np.uint8], F64, ChangeStats]:
+        """The change against `ref` with the camera reference's statistics (its histogram of
+        the signed change) and the pulses over the noise floor they give."""
+        st = self._step
+        hist = self._hist
+        hist.fill(0)
+        kernel = self._native
+        if kernel is not None and ref.shape == cur.shape == self.grid.frame_shape:
+            absdiff = self._diff[self._flip ^ 1]
+            try:
+                cells, pulses, got = kernel.with_floor(ref, cur, absdiff, hist, self._hist_rows,
+                                                       self._floor_per_s)
+            except (TypeError, ValueError):  # not uint8, or a layout it cannot read
+                hist.fill(0)
+            else:
+                self._flip ^= 1
+                return cells, absdiff, pulses, ChangeStats(*got)
+        self._flip ^= 1
+        absdiff = cv2.absdiff(cur[::st], ref[::st], dst=self._diff[self._flip])
+        cells = (self._sampled if st > 1 else self.grid).mean_list(absdiff)
+        a = ref[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
+        b = cur[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
+        hist += np.bincount((b - a + 255).ravel(), minlength=511)
+        stats = ChangeStats.from_hist(hist)
+        floor = self._floor_per_s * stats.noise_s
+        return cells, absdiff, self._pulses_of(cells, floor, over_floor=True), stats
+
+    def encode(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> Encoded:
+        p = self.params
+        st = self._step
+        shape = self.grid.grid_shape
+        if self._camera is None:
+            cells, absdiff, pulses, cm = self._pass(prev, cur)
+            return Encoded(cells, shape, p.a, cm, pulses, absdiff, st)
+        # The camera reference: the change against the previous frame as it is, which also
+        # says whether the camera moved and by how much the light changed; again against the
+        # previous frame moved and brightness-corrected where it has to be.
+        cells, absdiff, pulses, stats = self._camera_pass(prev, cur)
+        motion = CameraMotion.still(self.grid.frame_shape)
+        rows = self._ref_rows
+        # the reference is built on whole 8-bit frames (the tracking and warping need them)
+        full = prev.shape == cur.shape == self.grid.frame_shape and prev.dtype == cur.dtype == np.uint8
+        if stats.changed_share >= MOVING_SHARE and full:
+            motion = self._camera.track(prev, cur)
+            if motion.moving:
+                motion.warp_rows(prev, cur, st, rows)
+                cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+        shift = int(round(stats.offset)) if abs(stats.offset) >= MIN_OFFSET else 0
+        if shift and full:
+            if not motion.moving:
+                np.copyto(rows, prev[::st])
+            # the rows hold the reference: brighten or darken it by the offset (saturating)
+            (cv2.add if shift > 0 else cv2.subtract)(rows, abs(shift), dst=rows)
+            cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+        floor = self._floor_per_s * stats.noise_s
+        return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
+                       floor, motion, float(shift))

@@ -1,0 +1,235 @@
+"""Camera motion and global change: what the cue stage compares each frame with.
+
+When the camera moves, every textured cell changes, so the change must be taken against the
+previous frame *moved with the camera*; then the chip sees only what moves on its own. Global
+brightness changes (drift, gain, flicker) and sensor noise are taken out the same way, by a
+model of them, rather than by discarding change that covers many cells.
+
+- `ChangeStats` reads a histogram of the signed pixel change, which the encoder's own pass over
+  the frames fills (every 8th sampled row, every 4th pixel). From it come the share of pixels
+  that changed far beyond noise (most of them when the camera moves over a textured scene, the
+  object's when it is still), the median change (the global brightness offset), and the noise
+  scale: a low quantile of the change about that median, which the pixels of moving things
+  cannot reach while at least a quarter of the pixels is still.
+- `CameraMotionEstimator.track` runs only when that share is large. Pyramidal Lucas-Kanade
+  tracks a fixed grid of points on frames reduced to 1/4 per side. Where their median
+  translation explains them to within half a pixel, that translation is the model; otherwise
+  a homography is fitted to them (PROSAC, then least squares on its inliers).
+- `CameraMotion` warps the previous frame onto the sampled rows of the current one, and gives
+  the camera's flow field for the background outside the ROIs.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+#: Reduction factor (per side) of the frames the tracking works on.
+FINE = 4
+#: The share of pixels changed by more than CHANGED_LEVEL grey levels (about the median
+#: change) above which the camera is taken to have moved, and the tracking runs.
+MOVING_SHARE = 0.3
+CHANGED_LEVEL = 16
+#: Noise quantile: the share of the absolute differences taken to be noise alone.
+NOISE_QUANTILE = 0.25
+#: Half-normal |d| (d ~ N(0, s^2)): its 25 % quantile is 0.3186 s, its mean 0.7979 s, the
+#: standard deviation 0.6028 s.
+_Q_PER_S = 0.3186
+MEAN_PER_S = 0.7979
+SD_PER_S = 0.6028
+#: Grid of points tracked for the homography (rows, columns) and the LK window.
+TRACK_GRID = (6, 8)
+LK_WINDOW = (9, 9)
+LK_LEVELS = 3
+#: RANSAC (PROSAC "RHO") inlier distance of the homography fit (px, full resolution).
+HOMOGRAPHY_FIT_PX = 4.0
+#: Fewer tracks than this (a flat or dark frame) give no estimate.
+MIN_TRACKS = 12
+#: A translation whose tracks agree within this (px, full resolution) needs no homography.
+TRANSLATION_FIT_PX = 0.5
+#: Below this displacement anywhere in the frame (px) the camera counts as still.
+STILL_PX = 0.5
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CameraMotion:
+    """The previous frame's motion to the current one, as a homography (full-resolution
+    pixel coordinates, previous -> current). `model` is "static", "translation" or
+    "homography"."""
+
+    model: str
+    matrix: F64
+    frame_shape: tuple[int, int]
+
+    @classmethod
+    def still(cls, frame_shape: tuple[int, int]) -> CameraMotion:
+        return cls("static", STILL, frame_shape)
+
+    @property
+    def moving(self) -> bool:
+        return self.model != "static"
+
+    def displacement(self, x: F64, y: F64) -> tuple[F64, F64]:
+        """(u, v) of the previous frame's pixels (x, y)."""
+        h = self.matrix
+        w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
+        u = (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w - x
+        v = (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w - y
+        return u, v
+
+    def median_px(self) -> float:
+        """Median displacement over a grid of the frame (px)."""
+        if not self.moving:
+            return 0.0
+        H, W = self.frame_shape
+        y, x = np.mgrid[0:H:H / 16, 0:W:W / 16]
+        u, v = self.displacement(x.astype(np.float64), y.astype(np.float64))
+        return float(np.median(np.hypot(u, v)))
+
+    def flow(self, shape: tuple[int, int] | None = None, region: tuple[slice, slice] | None = None
+             ) -> NDArray[np.float32]:
+        """The camera's flow field (u, v) over `region` of the frame (all of it if None)."""
+        H, W = shape or self.frame_shape
+        ys, xs = region or (slice(0, H), slice(0, W))
+        y0, y1, _ = ys.indices(H)
+        x0, x1, _ = xs.indices(W)
+        out = np.empty((y1 - y0, x1 - x0, 2), np.float32)
+        if not self.moving:
+            out.fill(0.0)
+            return out
+        h = self.matrix
+        if self.model == "translation":
+            out[..., 0] = h[0, 2]
+            out[..., 1] = h[1, 2]
+            return out
+        x = np.arange(x0, x1, dtype=np.float64)[None, :]
+        y = np.arange(y0, y1, dtype=np.float64)[:, None]
+        u, v = self.displacement(x, y)
+        out[..., 0] = u
+        out[..., 1] = v
+        return out
+
+    def warp_rows(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
+                  out: NDArray[np.uint8]) -> None:
+        """The previous frame moved with the camera, on every `step`-th row of the current
+        frame, into `out` (rows x W). Where the moved frame has no pixel (it came into view),
+        the current frame's own pixel is kept: no change there."""
+        rows = out.shape[0]
+        np.copyto(out, cur[::step][:rows])
+        # out(x, s) = prev(H^-1 (x, s * step)): the inverse map of H^-1 composed with the
+        # row sampling.
+        sample = np.diag([1.0, float(step), 1.0])
+        back = np.linalg.inv(self.matrix) @ sample
+        cv2.warpPerspective(prev, back, (out.shape[1], rows), dst=out,
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_TRANSPARENT)
+
+
+STILL = np.eye(3)
+
+
+class CameraMotionEstimator:
+    """Tracks the camera between frames of one size; each frame is reduced once (the
+    reductions of the last two frames are kept)."""
+
+    def __init__(self, frame_shape: tuple[int, int]) -> None:
+        H, W = frame_shape
+        self.frame_shape = (H, W)
+        self.fine_shape = (max(H // FINE, 8), max(W // FINE, 8))
+        h, w = self.fine_shape
+        self.scale = (W / w, H / h)
+        gy, gx = np.mgrid[0:TRACK_GRID[0], 0:TRACK_GRID[1]]
+        margin = LK_WINDOW[0]  # grid points a window's width inside the border
+        xs = margin + gx * (w - 2 * margin) / max(TRACK_GRID[1] - 1, 1)
+        ys = margin + gy * (h - 2 * margin) / max(TRACK_GRID[0] - 1, 1)
+        self._points = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)[:, None, :]
+        self._reduced: dict[int, NDArray[np.uint8]] = {}
+
+    def _reduce(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        small = self._reduced.get(id(frame))
+        if small is None:
+            if len(self._reduced) >= 2:
+                self._reduced.pop(next(iter(self._reduced)))
+            h, w = self.fine_shape
+            small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_LINEAR)
+            self._reduced[id(frame)] = small
+        return small
+
+    def track(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> CameraMotion:
+        """The camera's motion from frame `prev` to frame `cur` (full size): the grid's
+        tracks, and the model that explains them."""
+        pts = self._points
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(
+            self._reduce(prev), self._reduce(cur), pts, None, winSize=LK_WINDOW,
+            maxLevel=LK_LEVELS)
+        ok = status.ravel() == 1
+        sx, sy = self.scale
+        to_full = np.array([sx, sy], np.float64)
+        src = pts[ok, 0].astype(np.float64) * to_full
+        dst = moved[ok, 0].astype(np.float64) * to_full
+        if len(src) < MIN_TRACKS:
+            return CameraMotion("static", STILL, self.frame_shape)  # nothing to go by
+        step = dst - src
+        shift = np.median(step, axis=0)
+        if np.median(np.hypot(*(step - shift).T)) <= TRANSLATION_FIT_PX:
+            return self._translation(shift)
+        # PROSAC ("RHO") picks the tracks on the background quickly; a least-squares fit on
+        # them refines the model (RHO's own is a minimal-sample fit).
+        h, inliers = cv2.findHomography(src, dst, cv2.RHO, HOMOGRAPHY_FIT_PX)
+        if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
+            return self._translation(shift)
+        keep = inliers.ravel().astype(bool)
+        refined, _ = cv2.findHomography(src[keep], dst[keep], 0)
+        return CameraMotion("homography", h if refined is None else refined, self.frame_shape)
+
+    def _translation(self, shift: F64) -> CameraMotion:
+        if float(np.hypot(*shift)) < STILL_PX:
+            return CameraMotion("static", STILL, self.frame_shape)
+        m = np.eye(3)
+        m[0, 2], m[1, 2] = shift
+        return CameraMotion("translation", m, self.frame_shape)
+
+
+@dataclass(frozen=True)
+class ChangeStats:
+    """What a histogram of the signed change cur - reference tells (see the module doc)."""
+
+    changed_share: float  # share of pixels changed by more than CHANGED_LEVEL about the median
+    offset: float  # median change (grey levels): the global brightness offset
+    noise_s: float  # scale s of the noise difference d ~ N(0, s^2) about the offset
+
+    @classmethod
+    def from_hist(cls, hist: NDArray[np.integer]) -> ChangeStats:
+        """`hist[d + 255]`: the count of pixels whose change is d (-255..255)."""
+        cum = hist.cumsum().tolist()  # plain floats: a few lookups, no numpy calls
+        total = float(cum[-1])
+        if total <= 0:
+            return cls(0.0, 0.0, 0.0)
+
+        def upto(i: int) -> float:  # count of bins 0..i
+            return float(cum[min(i, 510)]) if i >= 0 else 0.0
+
+        half = 0.5 * total
+        m = bisect.bisect_left(cum, half)
+        offset = (m - 0.5 + (half - upto(m - 1)) / max(upto(m) - upto(m - 1), 1.0)) - 255.0
+        c = int(round(offset)) + 255
+        k = CHANGED_LEVEL
+        changed = total - (upto(c + k) - upto(c - k - 1))
+        # the NOISE_QUANTILE quantile of |d - offset| about the integer centre c: the least r
+        # with NOISE_QUANTILE of the pixels within r of it, interpolated inside the ring at r
+        # (r = 0 holds [0, 0.5), ring r >= 1 holds [r - 0.5, r + 0.5))
+        want = NOISE_QUANTILE * total
+        inside, r = upto(c) - upto(c - 1), 0
+        while inside < want and r < 255:
+            r += 1
+            inside = upto(c + r) - upto(c - r - 1)
+        before = upto(c + r - 1) - upto(c - r) if r > 0 else 0.0
+        lo, width = (0.0, 0.5) if r == 0 else (r - 0.5, 1.0)
+        q = lo + width * (want - before) / max(inside - before, 1.0)
+        return cls(changed / total, offset, q / _Q_PER_S)
