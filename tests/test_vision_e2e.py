@@ -132,7 +132,10 @@ def test_traffic_video_end_to_end(fixture_data, tmp_path):
     assert len(results) == 10 and results[0][0].shape == (240, 320)
     with_roi = [res for _, res in results[2:] if res.rois]
     assert with_roi, "moving cars must raise ROIs"
-    assert all(0 < r.roi_fraction < 1 for r in with_roi)
+    # ROIs under the frame, or (Farneback's crops need 128 px sides on this 320 x 240 frame)
+    # the one full-frame call the break-even rule makes when the crops would cost as much
+    assert all(0 < r.roi_fraction < 1 or (r.full_frame and r.roi_fraction == 1) for r in with_roi)
+    assert any(r.roi_fraction < 1 for r in with_roi)
     assert any(np.abs(r.flow).max() > 0.5 for r in with_roi)
     out = tmp_path / "demo"
     res = CliRunner().invoke(cli, ["demo", "--source", video, "--out", str(out), "--frames", "6"])

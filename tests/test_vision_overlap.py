@@ -155,11 +155,11 @@ class _FailingDis(DisEngine):
 
     calls = 0
 
-    def calc_rois(self, prev, cur, rois):
+    def calc_rois(self, prev, cur, rois, out=None):
         self.calls += 1
         if self.calls == 3:
             raise RuntimeError("flow failed")
-        return super().calc_rois(prev, cur, rois)
+        return super().calc_rois(prev, cur, rois, out)
 
 
 def test_an_error_during_flow_waits_for_the_running_cue_stage_and_stops_the_worker():

@@ -53,6 +53,10 @@ MIN_TRACKS = 12
 TRANSLATION_FIT_PX = 0.5
 #: Below this displacement anywhere in the frame (px) the camera counts as still.
 STILL_PX = 0.5
+#: The camera's flow field is computed on cells of this many pixels and interpolated.
+FIELD_CELL = 8
+#: A dense flow field is fitted on a grid of this many points (rows, columns).
+FIT_GRID = (12, 16)
 
 F64 = NDArray[np.float64]
 
@@ -66,6 +70,9 @@ class CameraMotion:
     model: str
     matrix: F64
     frame_shape: tuple[int, int]
+    #: how far the motion the model was fitted to strays from it (px, median): the flow of a
+    #: still background is uncertain by about this much
+    residual_px: float = 0.0
 
     @classmethod
     def still(cls, frame_shape: tuple[int, int]) -> CameraMotion:
@@ -92,43 +99,84 @@ class CameraMotion:
         u, v = self.displacement(x.astype(np.float64), y.astype(np.float64))
         return float(np.median(np.hypot(u, v)))
 
-    def flow(self, shape: tuple[int, int] | None = None, region: tuple[slice, slice] | None = None
-             ) -> NDArray[np.float32]:
-        """The camera's flow field (u, v) over `region` of the frame (all of it if None)."""
-        H, W = shape or self.frame_shape
+    def flow(self, region: tuple[slice, slice] | None = None) -> NDArray[np.float32]:
+        """The camera's flow (u, v) over `region` of the frame (all of it if None), on the
+        previous frame's grid. A homography's flow is smooth: computed on the centres of
+        FIELD_CELL-pixel cells and interpolated bilinearly (cv2.resize maps those centres back
+        onto themselves), within 0.001 px of the exact field but for the outermost few pixels,
+        where it holds the nearest centre's slope (0.2 px off at 4 px for a 1 % zoom)."""
+        H, W = self.frame_shape
         ys, xs = region or (slice(0, H), slice(0, W))
         y0, y1, _ = ys.indices(H)
         x0, x1, _ = xs.indices(W)
-        out = np.empty((y1 - y0, x1 - x0, 2), np.float32)
-        if not self.moving:
-            out.fill(0.0)
+        h, w = y1 - y0, x1 - x0
+        if not self.moving or self.model == "translation":
+            out = np.empty((h, w, 2), np.float32)
+            out[..., 0] = self.matrix[0, 2] if self.moving else 0.0
+            out[..., 1] = self.matrix[1, 2] if self.moving else 0.0
             return out
-        h = self.matrix
-        if self.model == "translation":
-            out[..., 0] = h[0, 2]
-            out[..., 1] = h[1, 2]
-            return out
-        x = np.arange(x0, x1, dtype=np.float64)[None, :]
-        y = np.arange(y0, y1, dtype=np.float64)[:, None]
+        ch, cw = max(h // FIELD_CELL, 2), max(w // FIELD_CELL, 2)
+        x = (x0 + (np.arange(cw) + 0.5) * (w / cw) - 0.5)[None, :]
+        y = (y0 + (np.arange(ch) + 0.5) * (h / ch) - 0.5)[:, None]
         u, v = self.displacement(x, y)
-        out[..., 0] = u
-        out[..., 1] = v
-        return out
+        coarse = np.dstack([u, v]).astype(np.float32)
+        return cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
+
+    def field(self) -> NDArray[np.float32] | None:
+        """The camera's flow over the whole frame (H x W x 2), or None for a still camera."""
+        return self.flow() if self.moving else None
 
     def warp_rows(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
-                  out: NDArray[np.uint8]) -> None:
+                  out: NDArray[np.uint8], dy: float = 0.0,
+                  interpolation: int = cv2.INTER_LINEAR) -> None:
         """The previous frame moved with the camera, on every `step`-th row of the current
-        frame, into `out` (rows x W). Where the moved frame has no pixel (it came into view),
-        the current frame's own pixel is kept: no change there."""
+        frame (shifted by `dy` rows), into `out` (rows x W). Where the moved frame has no
+        pixel (it came into view), the current frame's own pixel is kept: no change there."""
         rows = out.shape[0]
         np.copyto(out, cur[::step][:rows])
-        # out(x, s) = prev(H^-1 (x, s * step)): the inverse map of H^-1 composed with the
-        # row sampling.
-        sample = np.diag([1.0, float(step), 1.0])
+        # out(x, s) = prev(H^-1 (x, s * step + dy)): the inverse map of H^-1 composed with
+        # the row sampling.
+        sample = np.array([[1.0, 0.0, 0.0], [0.0, float(step), dy], [0.0, 0.0, 1.0]])
         back = np.linalg.inv(self.matrix) @ sample
         cv2.warpPerspective(prev, back, (out.shape[1], rows), dst=out,
-                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                            flags=interpolation | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_TRANSPARENT)
+
+
+class ToleratedReference:
+    """The previous frame moved with the camera, as the reference of a change that tolerates
+    the estimate's residual error: each current pixel is compared with the range (min to max)
+    of the moved previous frame within `px` pixels of it. A pixel the camera model puts
+    within a pixel of where it was shows no change on texture, while things that moved on
+    their own by more than that still do. Written as the current pixel clamped into that
+    range, so |cur - reference| is the distance to it and the encoder's pass is unchanged."""
+
+    def __init__(self, rows: int, width: int, px: int = 1) -> None:
+        self.px = px
+        self._warped = [np.empty((rows, width), np.uint8) for _ in range(2 * px + 1)]
+        self._lo = np.empty((rows, width), np.uint8)
+        self._hi = np.empty((rows, width), np.uint8)
+        self._kernel = np.ones((1, 2 * px + 1), np.uint8)
+
+    def write(self, motion: CameraMotion, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
+              step: int, out: NDArray[np.uint8]) -> None:
+        """The reference for `cur`'s every `step`-th row into `out` (rows x W)."""
+        if self.px == 0:
+            motion.warp_rows(prev, cur, step, out)
+            return
+        for k, warped in enumerate(self._warped):
+            motion.warp_rows(prev, cur, step, warped, dy=float(k - self.px),
+                             interpolation=cv2.INTER_NEAREST)
+        lo, hi = self._lo, self._hi
+        np.copyto(lo, self._warped[0])
+        np.copyto(hi, self._warped[0])
+        for warped in self._warped[1:]:
+            cv2.min(lo, warped, dst=lo)
+            cv2.max(hi, warped, dst=hi)
+        cv2.erode(lo, self._kernel, dst=lo)
+        cv2.dilate(hi, self._kernel, dst=hi)
+        rows = out.shape[0]
+        cv2.min(cv2.max(cur[::step][:rows], lo), hi, dst=out)
 
 
 STILL = np.eye(3)
@@ -177,23 +225,59 @@ class CameraMotionEstimator:
             return CameraMotion("static", STILL, self.frame_shape)  # nothing to go by
         step = dst - src
         shift = np.median(step, axis=0)
-        if np.median(np.hypot(*(step - shift).T)) <= TRANSLATION_FIT_PX:
-            return self._translation(shift)
+        spread = float(np.median(np.hypot(*(step - shift).T)))
+        if spread <= TRANSLATION_FIT_PX:
+            return self._translation(shift, spread)
         # PROSAC ("RHO") picks the tracks on the background quickly; a least-squares fit on
         # them refines the model (RHO's own is a minimal-sample fit).
         h, inliers = cv2.findHomography(src, dst, cv2.RHO, HOMOGRAPHY_FIT_PX)
         if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
-            return self._translation(shift)
-        keep = inliers.ravel().astype(bool)
-        refined, _ = cv2.findHomography(src[keep], dst[keep], 0)
-        return CameraMotion("homography", h if refined is None else refined, self.frame_shape)
+            return self._translation(shift, spread)
+        return _refined(h, src, dst, inliers, self.frame_shape)
 
-    def _translation(self, shift: F64) -> CameraMotion:
-        if float(np.hypot(*shift)) < STILL_PX:
-            return CameraMotion("static", STILL, self.frame_shape)
-        m = np.eye(3)
-        m[0, 2], m[1, 2] = shift
-        return CameraMotion("translation", m, self.frame_shape)
+    def _translation(self, shift: F64, spread: float) -> CameraMotion:
+        return translation(shift, spread, self.frame_shape)
+
+
+def translation(shift: F64, spread: float, frame_shape: tuple[int, int]) -> CameraMotion:
+    if float(np.hypot(*shift)) < STILL_PX:
+        return CameraMotion("static", STILL, frame_shape, spread)
+    m = np.eye(3)
+    m[0, 2], m[1, 2] = shift
+    return CameraMotion("translation", m, frame_shape, spread)
+
+
+def _refined(h: F64, src: F64, dst: F64, inliers: NDArray, frame_shape: tuple[int, int]
+             ) -> CameraMotion:
+    """A least-squares refit of homography `h` on its inliers, with its residual."""
+    keep = inliers.ravel().astype(bool)
+    refined, _ = cv2.findHomography(src[keep], dst[keep], 0)
+    h = h if refined is None else refined
+    w = src @ h[2, :2] + h[2, 2]
+    proj = (src @ h[:2, :2].T + h[:2, 2]) / w[:, None]
+    resid = float(np.median(np.hypot(*(proj - dst)[keep].T)))
+    return CameraMotion("homography", h, frame_shape, resid)
+
+
+def fit_flow(flow: NDArray[np.float32]) -> CameraMotion:
+    """The camera's motion as a dense flow field shows it (the conventional mode, which has
+    the whole field): the translation or homography of a grid of its vectors, as `track`
+    fits the grid's tracks."""
+    H, W = flow.shape[:2]
+    gy = np.linspace(0, H - 1, FIT_GRID[0]).round().astype(np.intp)
+    gx = np.linspace(0, W - 1, FIT_GRID[1]).round().astype(np.intp)
+    yy, xx = np.meshgrid(gy, gx, indexing="ij")
+    src = np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64)
+    step = flow[yy.ravel(), xx.ravel()].astype(np.float64)
+    shift = np.median(step, axis=0)
+    spread = float(np.median(np.hypot(*(step - shift).T)))
+    if spread <= TRANSLATION_FIT_PX:
+        return translation(shift, spread, (H, W))
+    dst = src + step
+    h, inliers = cv2.findHomography(src, dst, cv2.RHO, HOMOGRAPHY_FIT_PX)
+    if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
+        return translation(shift, spread, (H, W))
+    return _refined(h, src, dst, inliers, (H, W))
 
 
 @dataclass(frozen=True)

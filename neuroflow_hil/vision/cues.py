@@ -222,6 +222,9 @@ class CueParams:
     split_gap_px: int = 48  # a gap this wide without change splits a component's box in two
     min_band_px: int = 4  # narrower column bands of change are edges swaying
     band_share: float = 0.05  # ... as are bands this much fainter than the component's best
+    # The break-even rule: crops covering this share of the frame cost about one full-frame
+    # call (flow time is linear in area, plus a per-call overhead): the full call is made.
+    full_frame_share: float = 0.85
 
     def __post_init__(self) -> None:
         if self.connectivity not in (4, 8):
@@ -232,6 +235,7 @@ class CueParams:
             check_range("cue", name, getattr(self, name), lo=0)
         for name in ("min_share", "band_share"):
             check_range("cue", name, getattr(self, name), lo=0, hi=1)
+        check_range("cue", "full_frame_share", self.full_frame_share, lo=0, lo_open=True)
 
 
 def parse_cue_settings(text: str) -> dict[str, Any]:

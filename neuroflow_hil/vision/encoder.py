@@ -50,6 +50,7 @@ from neuroflow_hil.vision.camera import (
     CameraMotion,
     CameraMotionEstimator,
     ChangeStats,
+    ToleratedReference,
 )
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
 from neuroflow_hil.vision.settings import check_range, parse_settings
@@ -98,6 +99,12 @@ class EncoderParams:
     reference: str = "camera"  # or "previous" (the frame difference, with the common mode)
     # reference "camera": the floor's margin, in standard deviations of a still cell's mean
     noise_z: float = 6.0
+    # reference "camera", a moving camera: the camera model's error tolerated (px), see
+    # camera.ToleratedReference
+    tolerance_px: int = 1
+    # ... and the change image the cue stage tightens on is opened along its rows over this
+    # many pixels: the residual texture the model leaves is specks, moving edges are runs
+    open_px: int = 5
 
     def __post_init__(self) -> None:
         if self.change not in CHANGE_KINDS:
@@ -110,6 +117,8 @@ class EncoderParams:
             raise ConfigError("encoder setting change=block-mean needs reference=previous (the "
                               "camera reference works on the per-pixel change)")
         check_range("encoder", "noise_z", self.noise_z, lo=0)
+        check_range("encoder", "tolerance_px", self.tolerance_px, lo=0, hi=3)
+        check_range("encoder", "open_px", self.open_px, lo=0, hi=31)
         check_range("encoder", "a", self.a, lo=0, lo_open=True)
         check_range("encoder", "width_s", self.width_s, lo=0, lo_open=True)
         check_range("encoder", "row_step", self.row_step, lo=0)
@@ -241,6 +250,10 @@ class Encoder:
         camera = self.params.reference == "camera"
         self._cm_rank = None if q is None or camera else min(int(q * (n_cells - 1)), n_cells - 1)
         self._camera = CameraMotionEstimator(frame_shape) if camera else None
+        self._tolerated = ToleratedReference(-(-frame_shape[0] // step), frame_shape[1],
+                                             self.params.tolerance_px) if camera else None
+        self._open = np.ones((1, self.params.open_px), np.uint8) if self.params.open_px > 1 \
+            else None
         rows = -(-frame_shape[0] // step)  # sampled rows
         self._hist = np.zeros(511, np.longlong)
         # every k-th sampled row into the histogram, k up to NOISE_ROW_STEP while at least
@@ -409,7 +422,8 @@ class Encoder:
         if stats.changed_share >= MOVING_SHARE and full:
             motion = self._camera.track(prev, cur)
             if motion.moving:
-                motion.warp_rows(prev, cur, st, rows)
+                assert self._tolerated is not None
+                self._tolerated.write(motion, prev, cur, st, rows)
                 cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
         shift = int(round(stats.offset)) if abs(stats.offset) >= MIN_OFFSET else 0
         if shift and full:
@@ -418,6 +432,8 @@ class Encoder:
             # the rows hold the reference: brighten or darken it by the offset (saturating)
             (cv2.add if shift > 0 else cv2.subtract)(rows, abs(shift), dst=rows)
             cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+        if motion.moving and self._open is not None:
+            cv2.morphologyEx(absdiff, cv2.MORPH_OPEN, self._open, dst=absdiff)
         floor = self._floor_per_s * stats.noise_s
         return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
                        floor, motion, float(shift))

@@ -88,10 +88,13 @@ class FlowEngine(abc.ABC):
                           np.ascontiguousarray(cur[cys, cxs]), False)
         view[...] = flow[r.y0 - c.y0 : r.y1 - c.y0, r.x0 - c.x0 : r.x1 - c.x0]
 
-    def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi]) -> Flow:
-        """The flow inside each ROI (non-overlapping), zero elsewhere. The field may be one
-        returned before that nothing references any more (see `ZeroPool`)."""
-        out = self._fields.take(prev.shape[:2], rois)
+    def calc_rois(self, prev: Grey, cur: Grey, rois: list[Roi], out: Flow | None = None) -> Flow:
+        """The flow inside each ROI (non-overlapping), zero elsewhere, or into the field `out`
+        (H x W x 2, float32: e.g. the camera's flow, which the ROIs' flow then replaces). The
+        zero field may be one returned before that nothing references any more (see
+        `ZeroPool`)."""
+        if out is None:
+            out = self._fields.take(prev.shape[:2], rois)
         shape = prev.shape[:2]
         crops = [self.crop_of(r, shape) for r in rois]
         self.last_processed_px = sum(c.area for c in crops)

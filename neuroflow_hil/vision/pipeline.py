@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from neuroflow_hil.driver.chip import Chip
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import metrics
+from neuroflow_hil.vision.camera import CameraMotion, fit_flow
 from neuroflow_hil.vision.cues import CueDetector, CueParams, Roi, roi_fraction
 from neuroflow_hil.vision.encoder import Encoder, EncoderParams
 from neuroflow_hil.vision.flow import FlowEngine
@@ -66,6 +67,8 @@ class FrameResult:
     roi_fraction: float = 0.0
     chip: ChipStep | None = None  # currents, Eq. 4 temporal image, active cells
     pulses: NDArray[np.float64] | None = None
+    camera: CameraMotion | None = None  # the camera's motion from the previous frame
+    full_frame: bool = False  # the flow was one full-frame call (the break-even rule)
     flow: NDArray[np.float32] | None = None
     prediction: NDArray[np.uint8] | None = None
     mask: NDArray[np.bool_] | None = None
@@ -88,7 +91,8 @@ class FrameResult:
 
     @property
     def tasks_ms(self) -> float:
-        return sum(self.timings_ms.get(k, 0.0) for k in TASKS)
+        """The tasks, with the conventional mode's camera fit they work from."""
+        return sum(self.timings_ms.get(k, 0.0) for k in (*TASKS, "camera"))
 
     @property
     def processing_ms(self) -> float:
@@ -114,6 +118,7 @@ class CueResult:
     chip: ChipStep
     pulses: NDArray[np.float64]
     timings_ms: dict[str, float]
+    camera: CameraMotion | None = None  # the encoder's camera estimate (camera reference)
 
     @property
     def cue_ms(self) -> float:
@@ -158,6 +163,7 @@ class Pipeline:
         self._encoder: Encoder | None = None
         self._array: TemporalArray | None = None
         self._cues: CueDetector | None = None
+        self._full_frame_share = CueParams().full_frame_share
 
     def _setup(self, shape: tuple[int, int]) -> None:
         if self.mode != "neuromorphic":
@@ -173,6 +179,7 @@ class Pipeline:
             min_long_side_px=self.engine.min_long_side_for(shape),
         )
         cp = replace(cp, **self.cue_settings)
+        self._full_frame_share = cp.full_frame_share
         self._cues = CueDetector(self._encoder.grid, cp)
 
     def prepare(self, shape: tuple[int, int]) -> None:
@@ -200,7 +207,7 @@ class Pipeline:
         step = ChipStep(currents, active)
         timings = {"grid_encode": (t1 - t0) * 1e3, "chip": (t2 - t1) * 1e3,
                    "cues": (t3 - t2) * 1e3}
-        return CueResult(rois, cores, step, enc.pulses, timings)
+        return CueResult(rois, cores, step, enc.pulses, timings, enc.camera)
 
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
@@ -235,32 +242,60 @@ class Pipeline:
                        cue: CueResult | None) -> None:
         """The stages after the cue stage, into `res`: velocity inference (in the cue's ROIs,
         or on the whole frame without a cue) and the tasks, timed. Touches no chip, so it can
-        run while another thread computes the next frame's cues (`vision/overlap.py`)."""
+        run while another thread computes the next frame's cues (`vision/overlap.py`).
+
+        In the ROIs the field is the engine's flow; outside them it is the camera's (zero for
+        a still camera), so the whole field is the motion of the frame. Where the ROIs' crops
+        would cost as much as one full-frame call (`CueParams.full_frame_share` of the frame),
+        the full call is made instead. Segmentation and tracking work on the flow relative
+        to the camera's: in the conventional mode the camera's motion is fitted to the whole
+        field."""
         t = res.timings_ms
         a, b = prev.image, frame.image
         cores: list[Roi] | None = None
+        camera = None
         if cue is not None:
             t.update(cue.timings_ms)
             rois, cores = cue.rois, cue.task_rois
+            camera = cue.camera if cue.camera is not None and cue.camera.moving else None
             res.chip, res.pulses, res.rois, res.task_rois = cue.chip, cue.pulses, rois, cores
-            res.roi_fraction = roi_fraction(rois, frame.shape)
             t0 = perf_counter()
-            flow = self.engine.calc_rois(a, b, rois)
+            shape = frame.shape
+            if rois and self._crops_share(rois, shape) >= self._full_frame_share:
+                res.full_frame = True
+                rois = res.rois = [Roi(0, 0, shape[1], shape[0])]
+                flow = self.engine.calc(a, b)
+            else:
+                background = None if camera is None else camera.field()
+                flow = self.engine.calc_rois(a, b, rois, out=background)
+            res.roi_fraction = roi_fraction(rois, shape)
         else:
             res.roi_fraction = 1.0
             t0 = perf_counter()
             flow = self.engine.calc(a, b)
         t["inference"] = (perf_counter() - t0) * 1e3
         res.flow = flow
+        if cue is None and set(self.tasks) - {"prediction"}:
+            t0 = perf_counter()
+            fitted = fit_flow(flow)  # the conventional mode's camera: from its own field
+            camera = fitted if fitted.moving else None
+            t["camera"] = (perf_counter() - t0) * 1e3
+        res.camera = camera
+        # With a moving camera the whole frame changes: the prediction warps all of it.
+        predict_in = cores if camera is None else None
         for task in self.tasks:
             t0 = perf_counter()
             if task == "prediction":
-                res.prediction = self.runner.predict(a, flow, cores)
+                res.prediction = self.runner.predict(a, flow, predict_in)
             elif task == "segmentation":
-                res.mask = self.runner.segment(flow, cores)
+                res.mask = self.runner.segment(flow, cores, camera)
             else:
-                res.boxes = self.runner.track(flow, cores)
+                res.boxes = self.runner.track(flow, cores, camera)
             t[task] = (perf_counter() - t0) * 1e3
+
+    def _crops_share(self, rois: list[Roi], shape: tuple[int, int]) -> float:
+        """The share of the frame the engine's crops of `rois` cover."""
+        return sum(self.engine.crop_of(r, shape).area for r in rois) / float(shape[0] * shape[1])
 
     def scores(self, prev: Frame, cur: Frame, res: FrameResult) -> dict[str, float | None]:
         """The result's accuracies against the ground truth (None where there is none), each

@@ -8,6 +8,11 @@
   suppression; scored by IoU against the true boxes.
 
 `rois=None` is the conventional mode (the whole frame); a list restricts the work to the ROIs.
+Segmentation and tracking take the flow relative to the camera: `camera`'s own flow
+(vision/camera.py) is subtracted first, so what moves with the camera is still.
+Their speed threshold follows the data: at least `min_speed_px`, and at least
+`residual_factor` times the camera model's residual (how uncertain a still background's flow
+is under that model).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.vision.buffers import ZeroPool
+from neuroflow_hil.vision.camera import CameraMotion
 from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.frames import Box
 
@@ -34,6 +40,7 @@ class TaskParams:
     open_kernel: int = 5  # opening kernel (tracking)
     min_box_area: int = 40  # px: smaller contours are noise
     nms_iou: float = 0.3
+    residual_factor: float = 3.0  # the speed threshold over the camera model's residual
 
 
 def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
@@ -52,10 +59,18 @@ def flow_hsv(flow: NDArray[np.float32], vmax_px: float) -> NDArray[np.uint8]:
     return hsv
 
 
-def _speed_mask(flow: NDArray[np.float32], p: TaskParams) -> NDArray[np.uint8]:
+def _speed_mask(flow: NDArray[np.float32], p: TaskParams, min_speed: float) -> NDArray[np.uint8]:
     hsv = flow_hsv(flow, p.vmax_px)
-    v_lo = int(np.ceil(p.min_speed_px * 255.0 / p.vmax_px))
+    v_lo = min(int(np.ceil(min_speed * 255.0 / p.vmax_px)), 255)
     return cv2.inRange(hsv, (0, 0, v_lo), (180, 255, 255))
+
+
+def _relative(flow: NDArray[np.float32], camera: CameraMotion | None, ys: slice, xs: slice
+              ) -> NDArray[np.float32]:
+    """The flow of a region relative to the camera's (the region itself without a camera)."""
+    if camera is None or not camera.moving:
+        return flow[ys, xs]
+    return cv2.subtract(flow[ys, xs], camera.flow(region=(ys, xs)))
 
 
 class Tasks:
@@ -66,21 +81,33 @@ class Tasks:
         self._grid_cache: NDArray[np.float32] | None = None
         self._masks = ZeroPool(np.bool_)
 
-    def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> NDArray[np.bool_]:
+    def min_speed(self, camera: CameraMotion | None = None) -> float:
+        """The speed (px per frame) above which a pixel moves on its own: with a moving
+        camera, also above the camera model's uncertainty."""
+        if camera is None or not camera.moving:
+            return self.p.min_speed_px
+        return max(self.p.min_speed_px, self.p.residual_factor * camera.residual_px)
+
+    def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
+                camera: CameraMotion | None = None) -> NDArray[np.bool_]:
         # Thresholded region by region: no pass over the frame outside the ROIs (the mask
         # there is zero from the pool; the whole frame is one region, written in full).
         shape = flow.shape[:2]
         mask = np.empty(shape, np.bool_) if rois is None else self._masks.take(shape, list(rois))
+        speed = self.min_speed(camera)
         for ys, xs in _regions(flow.shape[:2], rois):
-            m = _speed_mask(flow[ys, xs], self.p)
+            m = _speed_mask(_relative(flow, camera, ys, xs), self.p, speed)
             m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
             np.greater(m, 0, out=mask[ys, xs])
         return mask
 
-    def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None) -> list[Box]:
+    def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
+              camera: CameraMotion | None = None) -> list[Box]:
         boxes: list[list[int]] = []
+        speed = self.min_speed(camera)
         for ys, xs in _regions(flow.shape[:2], rois):
-            m = cv2.morphologyEx(_speed_mask(flow[ys, xs], self.p), cv2.MORPH_OPEN, self._k_open)
+            m = cv2.morphologyEx(_speed_mask(_relative(flow, camera, ys, xs), self.p, speed),
+                                 cv2.MORPH_OPEN, self._k_open)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             for c in contours:
                 x, y, w, h = cv2.boundingRect(c)
