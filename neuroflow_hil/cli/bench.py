@@ -39,16 +39,20 @@ from neuroflow_hil.vision.encoder import EncoderParams
               help="Also run the neuromorphic mode as a two-stage pipeline: the next frame's "
                    "cue stage on a Python worker thread (on a second chip of the same URL) "
                    "beside this frame's flow; adds cue_ms_overlapped, cue_wait_ms, wall_ms.")
+@click.option("--peer/--no-peer", default=True, show_default=True,
+              help="Also run the software peer: host-only frame differencing (no chip) with "
+                   "the cue stage's ROI rules, timed and scored beside the chip's cues; "
+                   "--no-peer leaves it out (each engine's peer is then null).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
-          roi_workers: int, encoder: str, cues: str, passes: str, overlap: bool,
+          roi_workers: int, encoder: str, cues: str, passes: str, overlap: bool, peer: bool,
           as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
     engines = [e.strip() for e in flow.split(",") if e.strip()]
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
                        threads=threads, roi_workers=roi_workers, progress=not as_json,
                        encoder_params=EncoderParams.parse(encoder), passes=passes,
-                       overlap=overlap, cue_settings=parse_cue_settings(cues))
+                       overlap=overlap, cue_settings=parse_cue_settings(cues), peer=peer)
     if encoder:
         result["encoder"] = encoder
     if cues:

@@ -31,6 +31,15 @@ per-frame ratio of the overlapped wall time to the conventional one (`processing
 the in-line one's), and, paired per frame with the in-line loop, `overlap_wall_saved_ms` and
 `overlap_main_slowdown_ms` (how much slower the main thread's flow and tasks ran beside the
 worker: GIL contention, which `cue_wait_ms` cannot see).
+
+`peer=True` (the default) also runs a software peer of the chip's cue stage
+(`vision.peer.PeerPipeline`: host-only frame differencing, the chip's ROI rules, its own
+engine of the same name, the same tasks and scores), frame by frame between the neuromorphic
+and the conventional step; each engine's `peer` holds its `cue_ms` (median detection time),
+`roi_fraction` (mean share of the frame in its flow ROIs), `recall` (mean ROI recall of the
+moving pixels, the chip's truth), `recall_min`, `roi_precision`, `inference_ratio` and
+`processing_ratio` (medians of per-frame peer / conventional times, as the chip's), and its
+loop's summary shaped like `neuromorphic`; `peer=False` leaves it null.
 """
 
 from __future__ import annotations
@@ -54,6 +63,8 @@ from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
 from neuroflow_hil.vision.overlap import OverlappedPipeline
 from neuroflow_hil.vision.parked import ScoreQueue, batch_frames
+from neuroflow_hil.vision.peer import METHOD as PEER_METHOD
+from neuroflow_hil.vision.peer import PeerPipeline
 from neuroflow_hil.vision.pipeline import FrameResult, Pipeline
 from neuroflow_hil.vision.sources import open_source
 from neuroflow_hil.vision.targets import describe, engine_targets
@@ -152,6 +163,7 @@ def bench_engine(
     passes: str = "interleaved",
     overlap: bool = False,
     cue_settings: Mapping[str, Any] | None = None,
+    peer: bool = True,
 ) -> dict[str, Any]:
     """Run both modes of one engine over `frames`; the summary for the JSON `engines` table.
 
@@ -162,7 +174,8 @@ def bench_engine(
     one mode, then the same frames of the other, in turn (each mode mostly follows its own
     previous frame, and the two see the machine's load within a second). `overlap`: the
     overlapped neuromorphic loop as a third, between the two (its worker runs only beside its
-    own flow and tasks)."""
+    own flow and tasks). `peer`: the software peer (`vision.peer`) as another, right before
+    the conventional step."""
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     neuro_engine = make_engine(engine_name, workers=roi_workers)
@@ -171,9 +184,11 @@ def bench_engine(
     neuro_all: list[FrameResult | None] = []
     conv_all: list[FrameResult | None] = []
     ovl_all: list[FrameResult | None] = []
+    peer_all: list[FrameResult | None] = []
     given_all: list[float] = []  # share of the frame the engine was given, per frame
 
     ovl_engine = make_engine(engine_name, workers=roi_workers) if overlap else None
+    peer_engine = make_engine(engine_name, workers=roi_workers) if peer else None
     with ExitStack() as stack:
         chip = stack.enter_context(open_chip(chip_url))
         # Scored after the timed frames, a batch at a time (see `vision.parked`).
@@ -190,6 +205,11 @@ def bench_engine(
             queues.append(ScoreQueue(ovl))
             ovl_results = OverlappedPipeline(ovl).run(frames)
             stack.callback(ovl_results.close)  # stops the worker thread if a step fails
+        peer_pipe = peer_queue = None
+        if peer_engine is not None:
+            peer_pipe = PeerPipeline(peer_engine, cue_settings=cue_settings, score=False)
+            peer_queue = ScoreQueue(peer_pipe)  # type: ignore[arg-type]  # it has `scores`
+            queues.append(peer_queue)
 
         def kept(res: FrameResult, i: int, queue: ScoreQueue) -> FrameResult | None:
             if not res.primed or frames[i].index < warm:
@@ -208,6 +228,10 @@ def bench_engine(
                 assert res.index == frames[i].index
                 ovl_all.append(kept(res, i, queues[2]))
 
+        def peer_step(i: int) -> None:
+            if peer_pipe is not None and peer_queue is not None:
+                peer_all.append(kept(peer_pipe.step(frames[i]), i, peer_queue))
+
         def conv_step(i: int) -> None:
             conv_all.append(kept(conv.step(frames[i]), i, queues[1]))
             if on_frame:
@@ -219,14 +243,15 @@ def bench_engine(
             run = {"interleaved": 1, "blocks": BLOCK_FRAMES}.get(passes, len(chunk))
             for first in range(chunk.start, chunk.stop, run):
                 block = range(first, min(first + run, chunk.stop))
-                for step in (neuro_step, ovl_step, conv_step):
+                for step in (neuro_step, ovl_step, peer_step, conv_step):
                     for i in block:
                         step(i)
             for queue in queues:
                 queue.flush()
     neuro_engine.close()
-    if ovl_engine is not None:
-        ovl_engine.close()
+    for engine in (ovl_engine, peer_engine):
+        if engine is not None:
+            engine.close()
     keep = [i for i, (n, c) in enumerate(zip(neuro_all, conv_all, strict=True))
             if n is not None and c is not None]
     neuro_res = [r for r in (neuro_all[i] for i in keep) if r is not None]
@@ -295,6 +320,8 @@ def bench_engine(
             "neuromorphic_overlapped": so,
         })
         extra["wall_ms"]["neuromorphic_overlapped"] = so["wall_ms"]
+    extra["peer"] = (_peer_summary([peer_all[i] for i in keep], conv_res) if peer_engine
+                     else None)
     return {
         "cue_ms": _median([r.cue_ms for r in neuro_res]),
         "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
@@ -328,6 +355,30 @@ def bench_engine(
     }
 
 
+def _peer_summary(results: list[FrameResult | None],
+                  conv_res: list[FrameResult]) -> dict[str, Any]:
+    """The software peer's row, on the frames the two modes kept (`conv_res`, same order)."""
+    pairs = [(p, c) for p, c in zip(results, conv_res, strict=True) if p is not None]
+    res = [p for p, _ in pairs]
+    conv = [c for _, c in pairs]
+    recalls = [r.scores.get("recall") for r in res]
+    known = [x for x in recalls if x is not None]
+    return {
+        "method": PEER_METHOD,
+        "cue_ms": _median([r.cue_ms for r in res]),
+        "roi_fraction": _mean([r.roi_fraction for r in res]),
+        "recall": _mean(recalls),
+        "recall_min": min(known) if known else None,
+        "roi_precision": _mean([r.scores.get("roi_precision") for r in res]),
+        "inference_ratio": _per_frame_ratio([r.inference_ms for r in res],
+                                            [c.inference_ms for c in conv]),
+        "processing_ratio": _per_frame_ratio([r.processing_ms for r in res],
+                                             [c.processing_ms for c in conv]),
+        "frames_measured": len(res),
+        "loop": _mode_summary(res) if res else None,
+    }
+
+
 def kernels() -> dict[str, str]:
     """Which parts of the cue stage ran compiled ("native") or in Python (and why)."""
     return {"cue_stage": cue_kernel.status(), "simulator": fgt_native.status()}
@@ -346,8 +397,10 @@ def run_bench(
     passes: str = "interleaved",
     overlap: bool = False,
     cue_settings: Mapping[str, Any] | None = None,
+    peer: bool = True,
 ) -> dict[str, Any]:
-    """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`."""
+    """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`; `peer=False`
+    leaves out the software peer (each engine's `peer` is then null)."""
     if not engines:
         raise ConfigError("name at least one flow engine")
     if passes not in PASSES:
@@ -372,14 +425,15 @@ def run_bench(
     out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
                            "frame": list(data[0].image.shape[:2]),
                            "array": array, "threads": cv2.getNumThreads(), "passes": passes,
-                           "overlap": overlap, "kernels": kernels(), "engines": {}}
+                           "overlap": overlap, "peer": peer, "kernels": kernels(),
+                           "engines": {}}
     with tqdm(total=len(data) * len(engines), desc="bench", unit="frame", disable=not progress,
               leave=False, delay=1.0) as bar:
         for name in engines:
             bar.set_postfix_str(name)
             out["engines"][name] = bench_engine(data, name, chip_url, roi_workers, bar.update,
                                                 encoder_params, passes, overlap,
-                                                cue_settings)
+                                                cue_settings, peer=peer)
     out["targets"] = engine_targets(out)
     return out
 
@@ -423,6 +477,13 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{'':<14}frame share given to the engine "
                      f"{_fmt(_pct(e.get('processed_fraction')), '.1f')}%, cue boxes "
                      f"{_fmt(_pct(e.get('cue_fraction')), '.1f')}%")
+        p = e.get("peer")
+        if p:
+            lines.append(f"{'':<14}software peer ({p.get('method', PEER_METHOD)}): cue "
+                         f"{_fmt(p['cue_ms'])} ms, ROI {_fmt(_pct(p['roi_fraction']), '.1f')} %, "
+                         f"recall {_fmt(p['recall'])}, inference ratio "
+                         f"{_fmt(p['inference_ratio'])}, processing ratio "
+                         f"{_fmt(p['processing_ratio'])}")
         verdicts = result.get("targets", {}).get(name)
         if verdicts:
             lines.append(f"{'':<14}targets: {describe(verdicts)}")

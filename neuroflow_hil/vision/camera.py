@@ -42,13 +42,14 @@ _Q_PER_S = 0.3186
 MEAN_PER_S = 0.7979
 SD_PER_S = 0.6028
 #: Grid of points tracked for the homography (rows, columns) and the LK window.
-TRACK_GRID = (6, 8)
-LK_WINDOW = (9, 9)
-LK_LEVELS = 3
-#: RANSAC (PROSAC "RHO") inlier distance of the homography fit (px, full resolution).
+TRACK_GRID = (4, 6)
+LK_WINDOW = (11, 11)
+LK_LEVELS = 2
+#: RANSAC (OpenCV's USAC "fast" variant) inlier distance of the homography fit (px, full
+#: resolution).
 HOMOGRAPHY_FIT_PX = 4.0
 #: Fewer tracks than this (a flat or dark frame) give no estimate.
-MIN_TRACKS = 12
+MIN_TRACKS = 8
 #: A translation whose tracks agree within this (px, full resolution) needs no homography.
 TRANSLATION_FIT_PX = 0.5
 #: Below this displacement anywhere in the frame (px) the camera counts as still.
@@ -126,9 +127,14 @@ class CameraMotion:
         """The camera's flow over the whole frame (H x W x 2), or None for a still camera."""
         return self.flow() if self.moving else None
 
+    @property
+    def inverse(self) -> F64:
+        """The homography back from the current frame to the previous one."""
+        return np.linalg.inv(self.matrix)
+
     def warp_rows(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
                   out: NDArray[np.uint8], dy: float = 0.0,
-                  interpolation: int = cv2.INTER_LINEAR) -> None:
+                  interpolation: int = cv2.INTER_LINEAR, inverse: F64 | None = None) -> None:
         """The previous frame moved with the camera, on every `step`-th row of the current
         frame (shifted by `dy` rows), into `out` (rows x W). Where the moved frame has no
         pixel (it came into view), the current frame's own pixel is kept: no change there."""
@@ -137,7 +143,7 @@ class CameraMotion:
         # out(x, s) = prev(H^-1 (x, s * step + dy)): the inverse map of H^-1 composed with
         # the row sampling.
         sample = np.array([[1.0, 0.0, 0.0], [0.0, float(step), dy], [0.0, 0.0, 1.0]])
-        back = np.linalg.inv(self.matrix) @ sample
+        back = (self.inverse if inverse is None else inverse) @ sample
         cv2.warpPerspective(prev, back, (out.shape[1], rows), dst=out,
                             flags=interpolation | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_TRANSPARENT)
@@ -164,9 +170,10 @@ class ToleratedReference:
         if self.px == 0:
             motion.warp_rows(prev, cur, step, out)
             return
+        inverse = motion.inverse
         for k, warped in enumerate(self._warped):
             motion.warp_rows(prev, cur, step, warped, dy=float(k - self.px),
-                             interpolation=cv2.INTER_NEAREST)
+                             interpolation=cv2.INTER_NEAREST, inverse=inverse)
         lo, hi = self._lo, self._hi
         np.copyto(lo, self._warped[0])
         np.copyto(hi, self._warped[0])
@@ -223,20 +230,7 @@ class CameraMotionEstimator:
         dst = moved[ok, 0].astype(np.float64) * to_full
         if len(src) < MIN_TRACKS:
             return CameraMotion("static", STILL, self.frame_shape)  # nothing to go by
-        step = dst - src
-        shift = np.median(step, axis=0)
-        spread = float(np.median(np.hypot(*(step - shift).T)))
-        if spread <= TRANSLATION_FIT_PX:
-            return self._translation(shift, spread)
-        # PROSAC ("RHO") picks the tracks on the background quickly; a least-squares fit on
-        # them refines the model (RHO's own is a minimal-sample fit).
-        h, inliers = cv2.findHomography(src, dst, cv2.RHO, HOMOGRAPHY_FIT_PX)
-        if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
-            return self._translation(shift, spread)
-        return _refined(h, src, dst, inliers, self.frame_shape)
-
-    def _translation(self, shift: F64, spread: float) -> CameraMotion:
-        return translation(shift, spread, self.frame_shape)
+        return _model(src, dst, self.frame_shape)
 
 
 def translation(shift: F64, spread: float, frame_shape: tuple[int, int]) -> CameraMotion:
@@ -247,37 +241,41 @@ def translation(shift: F64, spread: float, frame_shape: tuple[int, int]) -> Came
     return CameraMotion("translation", m, frame_shape, spread)
 
 
-def _refined(h: F64, src: F64, dst: F64, inliers: NDArray, frame_shape: tuple[int, int]
-             ) -> CameraMotion:
-    """A least-squares refit of homography `h` on its inliers, with its residual."""
+def _median(values: F64) -> float:
+    """The median of a few values (numpy's median costs more than the sort)."""
+    ordered = np.sort(values)
+    n = len(ordered)
+    return float(ordered[n // 2]) if n % 2 else 0.5 * float(ordered[n // 2 - 1] + ordered[n // 2])
+
+
+def _model(src: F64, dst: F64, frame_shape: tuple[int, int]) -> CameraMotion:
+    """The camera model of point motions src -> dst (full resolution): their median
+    translation where it explains them to within TRANSLATION_FIT_PX, else a homography
+    (USAC: RANSAC with local optimisation and a final least-squares fit on the inliers)."""
+    step = dst - src
+    shift = np.array([_median(step[:, 0]), _median(step[:, 1])])
+    spread = _median(np.hypot(step[:, 0] - shift[0], step[:, 1] - shift[1]))
+    if spread <= TRANSLATION_FIT_PX:
+        return translation(shift, spread, frame_shape)
+    h, inliers = cv2.findHomography(src, dst, cv2.USAC_FAST, HOMOGRAPHY_FIT_PX)
+    if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
+        return translation(shift, spread, frame_shape)
     keep = inliers.ravel().astype(bool)
-    refined, _ = cv2.findHomography(src[keep], dst[keep], 0)
-    h = h if refined is None else refined
-    w = src @ h[2, :2] + h[2, 2]
-    proj = (src @ h[:2, :2].T + h[:2, 2]) / w[:, None]
-    resid = float(np.median(np.hypot(*(proj - dst)[keep].T)))
-    return CameraMotion("homography", h, frame_shape, resid)
+    w = src[keep] @ h[2, :2] + h[2, 2]
+    proj = (src[keep] @ h[:2, :2].T + h[:2, 2]) / w[:, None]
+    resid = proj - dst[keep]
+    return CameraMotion("homography", h, frame_shape, _median(np.hypot(resid[:, 0], resid[:, 1])))
 
 
 def fit_flow(flow: NDArray[np.float32]) -> CameraMotion:
     """The camera's motion as a dense flow field shows it (the conventional mode, which has
-    the whole field): the translation or homography of a grid of its vectors, as `track`
-    fits the grid's tracks."""
+    the whole field): the model of a grid of its vectors, as `track` fits the grid's tracks."""
     H, W = flow.shape[:2]
     gy = np.linspace(0, H - 1, FIT_GRID[0]).round().astype(np.intp)
     gx = np.linspace(0, W - 1, FIT_GRID[1]).round().astype(np.intp)
     yy, xx = np.meshgrid(gy, gx, indexing="ij")
     src = np.stack([xx.ravel(), yy.ravel()], 1).astype(np.float64)
-    step = flow[yy.ravel(), xx.ravel()].astype(np.float64)
-    shift = np.median(step, axis=0)
-    spread = float(np.median(np.hypot(*(step - shift).T)))
-    if spread <= TRANSLATION_FIT_PX:
-        return translation(shift, spread, (H, W))
-    dst = src + step
-    h, inliers = cv2.findHomography(src, dst, cv2.RHO, HOMOGRAPHY_FIT_PX)
-    if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
-        return translation(shift, spread, (H, W))
-    return _refined(h, src, dst, inliers, (H, W))
+    return _model(src, src + flow[yy.ravel(), xx.ravel()].astype(np.float64), (H, W))
 
 
 @dataclass(frozen=True)
