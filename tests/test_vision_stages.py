@@ -98,14 +98,22 @@ def test_encoder_cells_equal_the_array_formulas():
 
 def test_row_sampling_follows_the_cell_height():
     """By default every 4th row, every 8th where each cell keeps >= 25 sampled rows; a given
-    row_step is kept, and a frame too short for it is read whole."""
+    row_step is kept where it divides the cell height, so the sampled rows fall into the cells
+    as the frame's rows do: otherwise the nearest divisor below it, or above it where the only
+    one below is 1 and the cell has the rows for it."""
     a = _textured((800, 800))
     assert Encoder(a.shape, (4, 4)).encode(a, a).row_step == 8  # 200-row cells
     assert Encoder(a.shape, (8, 8)).encode(a, a).row_step == 4  # 100-row cells
     assert Encoder((480, 640), (4, 4)).encode(a[:480, :640], a[:480, :640]).row_step == 4
     assert Encoder(a.shape, (4, 4), EncoderParams(row_step=4)).encode(a, a).row_step == 4
     assert Encoder((12, 12), (4, 4), EncoderParams(row_step=4)).encode(a[:12, :12],
-                                                                        a[:12, :12]).row_step == 1
+                                                                        a[:12, :12]).row_step == 3
+    assert Encoder((480, 640), (32, 32))._step == 3  # 15-row cells
+    assert Encoder((480, 640), (64, 64))._step == 1  # 7-row cells: every row
+    assert Encoder(a.shape, (32, 32))._step == 5  # 25-row cells
+    for grid in ((32, 32), (64, 64)):  # the sampled cells cover the frame's cells' rows
+        enc = Encoder((480, 640), grid)
+        assert enc._sampled.m * enc._step == enc.grid.m
     with pytest.raises(ConfigError):
         Encoder(a.shape, (4, 4), EncoderParams(row_step=-1))
 

@@ -52,6 +52,8 @@ HOMOGRAPHY_FIT_PX = 4.0
 MIN_TRACKS = 8
 #: A translation whose tracks agree within this (px, full resolution) needs no homography.
 TRANSLATION_FIT_PX = 0.5
+#: A track further than this from the model (px) moves on its own.
+OUTLIER_PX = 1.0
 #: Below this displacement anywhere in the frame (px) the camera counts as still.
 STILL_PX = 0.5
 #: The camera's flow field is computed on cells of this many pixels and interpolated.
@@ -74,6 +76,9 @@ class CameraMotion:
     #: how far the motion the model was fitted to strays from it (px, median): the flow of a
     #: still background is uncertain by about this much
     residual_px: float = 0.0
+    #: the share of those tracks more than OUTLIER_PX from the model: the scene's own motion
+    #: (objects, parallax); where it is most of the scene, the motion is dense
+    outlier_share: float = 0.0
 
     @classmethod
     def still(cls, frame_shape: tuple[int, int]) -> CameraMotion:
@@ -165,15 +170,26 @@ class ToleratedReference:
         self._kernel = np.ones((1, 2 * px + 1), np.uint8)
 
     def write(self, motion: CameraMotion, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
-              step: int, out: NDArray[np.uint8]) -> None:
-        """The reference for `cur`'s every `step`-th row into `out` (rows x W)."""
+              step: int, out: NDArray[np.uint8], offset: int = 0) -> None:
+        """The reference for `cur`'s every `step`-th row into `out` (rows x W); `offset`
+        (grey levels) brightens the moved previous frame first (the global brightness
+        change)."""
+        rows = out.shape[0]
         if self.px == 0:
             motion.warp_rows(prev, cur, step, out)
+            if offset:
+                (cv2.add if offset > 0 else cv2.subtract)(out, abs(offset), dst=out)
             return
-        inverse = motion.inverse
-        for k, warped in enumerate(self._warped):
-            motion.warp_rows(prev, cur, step, warped, dy=float(k - self.px),
-                             interpolation=cv2.INTER_NEAREST, inverse=inverse)
+        if not motion.moving:  # the previous frame's own rows around each sampled one
+            H = prev.shape[0]
+            for k, warped in enumerate(self._warped):
+                ys = np.clip(np.arange(rows) * step + (k - self.px), 0, H - 1)
+                np.take(prev, ys, axis=0, out=warped)
+        else:
+            inverse = motion.inverse
+            for k, warped in enumerate(self._warped):
+                motion.warp_rows(prev, cur, step, warped, dy=float(k - self.px),
+                                 interpolation=cv2.INTER_NEAREST, inverse=inverse)
         lo, hi = self._lo, self._hi
         np.copyto(lo, self._warped[0])
         np.copyto(hi, self._warped[0])
@@ -182,7 +198,9 @@ class ToleratedReference:
             cv2.max(hi, warped, dst=hi)
         cv2.erode(lo, self._kernel, dst=lo)
         cv2.dilate(hi, self._kernel, dst=hi)
-        rows = out.shape[0]
+        if offset:
+            (cv2.add if offset > 0 else cv2.subtract)(lo, abs(offset), dst=lo)
+            (cv2.add if offset > 0 else cv2.subtract)(hi, abs(offset), dst=hi)
         cv2.min(cv2.max(cur[::step][:rows], lo), hi, dst=out)
 
 
@@ -233,12 +251,13 @@ class CameraMotionEstimator:
         return _model(src, dst, self.frame_shape)
 
 
-def translation(shift: F64, spread: float, frame_shape: tuple[int, int]) -> CameraMotion:
+def translation(shift: F64, spread: float, frame_shape: tuple[int, int],
+                outliers: float = 0.0) -> CameraMotion:
     if float(np.hypot(*shift)) < STILL_PX:
-        return CameraMotion("static", STILL, frame_shape, spread)
+        return CameraMotion("static", STILL, frame_shape, spread, outliers)
     m = np.eye(3)
     m[0, 2], m[1, 2] = shift
-    return CameraMotion("translation", m, frame_shape, spread)
+    return CameraMotion("translation", m, frame_shape, spread, outliers)
 
 
 def _median(values: F64) -> float:
@@ -254,17 +273,20 @@ def _model(src: F64, dst: F64, frame_shape: tuple[int, int]) -> CameraMotion:
     (USAC: RANSAC with local optimisation and a final least-squares fit on the inliers)."""
     step = dst - src
     shift = np.array([_median(step[:, 0]), _median(step[:, 1])])
-    spread = _median(np.hypot(step[:, 0] - shift[0], step[:, 1] - shift[1]))
+    off = np.hypot(step[:, 0] - shift[0], step[:, 1] - shift[1])
+    spread = _median(off)
+    shifted = float(np.mean(off > OUTLIER_PX))
     if spread <= TRANSLATION_FIT_PX:
-        return translation(shift, spread, frame_shape)
+        return translation(shift, spread, frame_shape, shifted)
     h, inliers = cv2.findHomography(src, dst, cv2.USAC_FAST, HOMOGRAPHY_FIT_PX)
     if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
-        return translation(shift, spread, frame_shape)
+        return translation(shift, spread, frame_shape, shifted)
     keep = inliers.ravel().astype(bool)
-    w = src[keep] @ h[2, :2] + h[2, 2]
-    proj = (src[keep] @ h[:2, :2].T + h[:2, 2]) / w[:, None]
-    resid = proj - dst[keep]
-    return CameraMotion("homography", h, frame_shape, _median(np.hypot(resid[:, 0], resid[:, 1])))
+    w = src @ h[2, :2] + h[2, 2]
+    resid = (src @ h[:2, :2].T + h[:2, 2]) / w[:, None] - dst
+    dist = np.hypot(resid[:, 0], resid[:, 1])
+    return CameraMotion("homography", h, frame_shape, _median(dist[keep]),
+                        float(np.mean(dist > OUTLIER_PX)))
 
 
 def fit_flow(flow: NDArray[np.float32]) -> CameraMotion:

@@ -225,6 +225,12 @@ class CueParams:
     # The break-even rule: crops covering this share of the frame cost about one full-frame
     # call (flow time is linear in area, plus a per-call overhead): the full call is made.
     full_frame_share: float = 0.85
+    # The dense-motion rule: where the motion is not a few things on a background, the ROIs
+    # would miss its weaker parts and save little; one full-frame call is made when at least
+    # this share of the array's cells is active (a still camera), or the camera model leaves
+    # at least this share of the tracked points moving on their own (a moving camera).
+    dense_cells_share: float = 0.5
+    dense_tracks_share: float = 0.6
 
     def __post_init__(self) -> None:
         if self.connectivity not in (4, 8):
@@ -236,6 +242,8 @@ class CueParams:
         for name in ("min_share", "band_share"):
             check_range("cue", name, getattr(self, name), lo=0, hi=1)
         check_range("cue", "full_frame_share", self.full_frame_share, lo=0, lo_open=True)
+        for name in ("dense_cells_share", "dense_tracks_share"):
+            check_range("cue", name, getattr(self, name), lo=0, lo_open=True)
 
 
 def parse_cue_settings(text: str) -> dict[str, Any]:

@@ -71,6 +71,9 @@ REFERENCES = ("camera", "previous")
 NOISE_ROW_STEP = 8
 HIST_COL_STEP = 4
 NOISE_SAMPLES = 2000
+#: Cells smaller than this (px) take the change within `tolerance_px` on a still camera too
+#: (below it an edge swaying by a fraction of a pixel can fill enough of a cell).
+STILL_TOLERANCE_CELL_PX = 50 * 50
 #: Up to this many cells Eq. 1-3 run on plain floats, beyond it on numpy arrays.
 PLAIN_CELLS = 64
 #: A brightness offset smaller than this (grey levels) is left to the noise floor.
@@ -99,8 +102,8 @@ class EncoderParams:
     reference: str = "camera"  # or "previous" (the frame difference, with the common mode)
     # reference "camera": the floor's margin, in standard deviations of a still cell's mean
     noise_z: float = 6.0
-    # reference "camera", a moving camera: the camera model's error tolerated (px), see
-    # camera.ToleratedReference
+    # reference "camera", a moving camera (or cells under STILL_TOLERANCE_CELL_PX): the
+    # camera model's error (a swaying edge's) tolerated, px, see camera.ToleratedReference
     tolerance_px: int = 1
     # ... and the change image the cue stage tightens on is opened along its rows over this
     # many pixels: the residual texture the model leaves is specks, moving edges are runs
@@ -239,7 +242,14 @@ class Encoder:
         if step == 0:
             sparse = frame_shape[0] // grid_shape[0] >= SPARSE_ROW_STEP * MIN_SAMPLED_ROWS
             step = SPARSE_ROW_STEP if sparse else DEFAULT_ROW_STEP
-        step = step if frame_shape[0] >= grid_shape[0] * step else 1
+        # The sampled rows must fall into the cells as the frame's rows do: the step divides
+        # the cell height (a 480-row frame on 64 rows of cells has 7-row cells, read whole;
+        # on 32 rows, 15-row cells, every 3rd row).
+        cell_rows = max(frame_shape[0] // grid_shape[0], 1)
+        below = max(d for d in range(1, step + 1) if cell_rows % d == 0)
+        above = min(d for d in range(step, cell_rows + 1) if cell_rows % d == 0) \
+            if cell_rows >= 2 * step else below
+        step = below if below > 1 or above > 2 * step else above
         self._step = step
         # The same cells over the row-sampled image.
         self._sampled = BlockGrid(((frame_shape[0] + step - 1) // step, frame_shape[1]), grid_shape)
@@ -254,6 +264,8 @@ class Encoder:
                                              self.params.tolerance_px) if camera else None
         self._open = np.ones((1, self.params.open_px), np.uint8) if self.params.open_px > 1 \
             else None
+        self._still_tolerance = camera and self.params.tolerance_px > 0 \
+            and self.grid.m * self.grid.n < STILL_TOLERANCE_CELL_PX
         rows = -(-frame_shape[0] // step)  # sampled rows
         self._hist = np.zeros(511, np.longlong)
         # every k-th sampled row into the histogram, k up to NOISE_ROW_STEP while at least
@@ -417,23 +429,52 @@ class Encoder:
         cells, absdiff, pulses, stats = self._camera_pass(prev, cur)
         motion = CameraMotion.still(self.grid.frame_shape)
         rows = self._ref_rows
+        tolerated = self._tolerated
+        assert tolerated is not None
         # the reference is built on whole 8-bit frames (the tracking and warping need them)
         full = prev.shape == cur.shape == self.grid.frame_shape and prev.dtype == cur.dtype == np.uint8
         if stats.changed_share >= MOVING_SHARE and full:
             motion = self._camera.track(prev, cur)
-            if motion.moving:
-                assert self._tolerated is not None
-                self._tolerated.write(motion, prev, cur, st, rows)
-                cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
-        shift = int(round(stats.offset)) if abs(stats.offset) >= MIN_OFFSET else 0
-        if shift and full:
-            if not motion.moving:
-                np.copyto(rows, prev[::st])
-            # the rows hold the reference: brighten or darken it by the offset (saturating)
-            (cv2.add if shift > 0 else cv2.subtract)(rows, abs(shift), dst=rows)
+        shift = 0
+        if motion.moving:
+            tolerated.write(motion, prev, cur, st, rows)
             cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+            shift = _offset(stats)
+            if shift:  # the light changed too: the same reference, brightness-corrected
+                tolerated.write(motion, prev, cur, st, rows, shift)
+                cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+        elif full:
+            shift = _offset(stats)
+            if shift:
+                # the previous frame's rows brightened or darkened by the offset (saturating)
+                (cv2.add if shift > 0 else cv2.subtract)(prev[::st][: rows.shape[0]], abs(shift),
+                                                          dst=rows)
+                cells, absdiff, pulses, stats = self._camera_pass(self._ref_view, cur)
+            if self._still_tolerance:
+                # Small cells on a still camera: an edge swaying by a fraction of a pixel
+                # changes enough of a cell to read as motion, so its change is taken within a
+                # pixel too; the cue stage still tightens on the plain change image.
+                plain = absdiff
+                tolerated.write(motion, prev, cur, st, rows, shift)
+                cells, _, pulses, stats = self._camera_pass(self._ref_view, cur)
+                absdiff = plain
         if motion.moving and self._open is not None:
             cv2.morphologyEx(absdiff, cv2.MORPH_OPEN, self._open, dst=absdiff)
         floor = self._floor_per_s * stats.noise_s
+        if motion.moving:
+            # Most of a moving camera's frame is background: the change its model leaves
+            # there (texture, blur, parallax), the median cell's, is no motion either.
+            ordered = sorted(cells)
+            n = len(ordered)
+            median = ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+            if median > floor:
+                floor = median
+                pulses = self._pulses_of(cells, floor, over_floor=True)
         return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
                        floor, motion, float(shift))
+
+
+def _offset(stats: ChangeStats) -> int:
+    """The global brightness offset to take out (grey levels; small ones are left to the
+    noise floor)."""
+    return int(round(stats.offset)) if abs(stats.offset) >= MIN_OFFSET else 0

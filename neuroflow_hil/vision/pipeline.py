@@ -163,7 +163,7 @@ class Pipeline:
         self._encoder: Encoder | None = None
         self._array: TemporalArray | None = None
         self._cues: CueDetector | None = None
-        self._full_frame_share = CueParams().full_frame_share
+        self._cue_params = CueParams()
 
     def _setup(self, shape: tuple[int, int]) -> None:
         if self.mode != "neuromorphic":
@@ -179,7 +179,7 @@ class Pipeline:
             min_long_side_px=self.engine.min_long_side_for(shape),
         )
         cp = replace(cp, **self.cue_settings)
-        self._full_frame_share = cp.full_frame_share
+        self._cue_params = cp
         self._cues = CueDetector(self._encoder.grid, cp)
 
     def prepare(self, shape: tuple[int, int]) -> None:
@@ -247,9 +247,9 @@ class Pipeline:
         In the ROIs the field is the engine's flow; outside them it is the camera's (zero for
         a still camera), so the whole field is the motion of the frame. Where the ROIs' crops
         would cost as much as one full-frame call (`CueParams.full_frame_share` of the frame),
-        the full call is made instead. Segmentation and tracking work on the flow relative
-        to the camera's: in the conventional mode the camera's motion is fitted to the whole
-        field."""
+        or where the motion is dense (`_dense`), the full call is made instead. Segmentation
+        and tracking work on the flow relative to the camera's: in the conventional mode the
+        camera's motion is fitted to the whole field."""
         t = res.timings_ms
         a, b = prev.image, frame.image
         cores: list[Roi] | None = None
@@ -261,7 +261,8 @@ class Pipeline:
             res.chip, res.pulses, res.rois, res.task_rois = cue.chip, cue.pulses, rois, cores
             t0 = perf_counter()
             shape = frame.shape
-            if rois and self._crops_share(rois, shape) >= self._full_frame_share:
+            if rois and (self._crops_share(rois, shape) >= self._cue_params.full_frame_share
+                         or self._dense(cue)):
                 res.full_frame = True
                 rois = res.rois = [Roi(0, 0, shape[1], shape[0])]
                 flow = self.engine.calc(a, b)
@@ -292,6 +293,15 @@ class Pipeline:
             else:
                 res.boxes = self.runner.track(flow, cores, camera)
             t[task] = (perf_counter() - t0) * 1e3
+
+    def _dense(self, cue: CueResult) -> bool:
+        """The dense-motion rule (`CueParams.dense_cells_share`, `dense_tracks_share`)."""
+        p = self._cue_params
+        camera = cue.camera
+        if camera is not None and camera.moving:
+            return camera.outlier_share >= p.dense_tracks_share
+        active = cue.chip.active
+        return int(active.sum()) >= p.dense_cells_share * active.size
 
     def _crops_share(self, rois: list[Roi], shape: tuple[int, int]) -> float:
         """The share of the frame the engine's crops of `rois` cover."""
