@@ -323,6 +323,8 @@ def bench_engine(
     extra["peer"] = (_peer_summary([peer_all[i] for i in keep], conv_res) if peer_engine
                      else None)
     return {
+        "camera_motion": camera_summary(neuro_res),
+        "full_frame_share": sum(r.full_frame for r in neuro_res) / len(neuro_res),
         "cue_ms": _median([r.cue_ms for r in neuro_res]),
         "cue_stages_ms": {k: sn["stages_ms"].get(k) for k in ("grid_encode", "chip", "cues")},
         "cue_only_ms": hot,
@@ -376,6 +378,21 @@ def _peer_summary(results: list[FrameResult | None],
                                              [c.processing_ms for c in conv]),
         "frames_measured": len(res),
         "loop": _mode_summary(res) if res else None,
+    }
+
+
+def camera_summary(results: Sequence[FrameResult]) -> dict[str, Any]:
+    """The camera's motion over the measured frames as the cue stage estimated it: the model
+    most frames had ("static" when none moved), the median over frames of its median
+    displacement (px; 0 for a still frame), and the share of frames it moved in."""
+    models = [r.camera.model if r.camera is not None else "static" for r in results]
+    moving = [m for m in models if m != "static"]
+    model = max(set(moving), key=moving.count) if len(moving) * 2 > len(models) else "static"
+    return {
+        "model": model,
+        "median_px": _median([r.camera.median_px() if r.camera is not None else 0.0
+                              for r in results]),
+        "moving_share": len(moving) / len(models) if models else None,
     }
 
 

@@ -108,9 +108,9 @@ class CameraMotion:
     def flow(self, region: tuple[slice, slice] | None = None) -> NDArray[np.float32]:
         """The camera's flow (u, v) over `region` of the frame (all of it if None), on the
         previous frame's grid. A homography's flow is smooth: computed on the centres of
-        FIELD_CELL-pixel cells and interpolated bilinearly (cv2.resize maps those centres back
-        onto themselves), within 0.001 px of the exact field but for the outermost few pixels,
-        where it holds the nearest centre's slope (0.2 px off at 4 px for a 1 % zoom)."""
+        FIELD_CELL-pixel cells reaching a cell beyond the region and interpolated bilinearly
+        (cv2.resize maps those centres back onto themselves), within 0.001 px of the exact
+        field for a 1 % zoom."""
         H, W = self.frame_shape
         ys, xs = region or (slice(0, H), slice(0, W))
         y0, y1, _ = ys.indices(H)
@@ -121,12 +121,15 @@ class CameraMotion:
             out[..., 0] = self.matrix[0, 2] if self.moving else 0.0
             out[..., 1] = self.matrix[1, 2] if self.moving else 0.0
             return out
-        ch, cw = max(h // FIELD_CELL, 2), max(w // FIELD_CELL, 2)
-        x = (x0 + (np.arange(cw) + 0.5) * (w / cw) - 0.5)[None, :]
-        y = (y0 + (np.arange(ch) + 0.5) * (h / ch) - 0.5)[:, None]
+        # one cell more on every side, so that the region itself lies between cell centres
+        c = FIELD_CELL
+        ch, cw = -(-h // c) + 2, -(-w // c) + 2
+        x = (x0 - c + (np.arange(cw) + 0.5) * c - 0.5)[None, :]
+        y = (y0 - c + (np.arange(ch) + 0.5) * c - 0.5)[:, None]
         u, v = self.displacement(x, y)
         coarse = np.dstack([u, v]).astype(np.float32)
-        return cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
+        grown = cv2.resize(coarse, (cw * c, ch * c), interpolation=cv2.INTER_LINEAR)
+        return grown[c : c + h, c : c + w]
 
     def field(self) -> NDArray[np.float32] | None:
         """The camera's flow over the whole frame (H x W x 2), or None for a still camera."""

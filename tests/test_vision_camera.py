@@ -1,0 +1,209 @@
+"""The cue stage with a moving camera, stage by stage on pairs made here with known answers,
+then end to end on real footage (a DAVIS panning-camera cut committed under tests/data, and
+the optional full sequences)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from neuroflow_hil.cli import cli
+from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.camera import (
+    CameraMotion,
+    CameraMotionEstimator,
+    ChangeStats,
+    fit_flow,
+)
+from neuroflow_hil.vision.cues import Roi
+from neuroflow_hil.vision.encoder import Encoder, EncoderParams
+from neuroflow_hil.vision.flow import make_engine
+from neuroflow_hil.vision.frames import Frame, GroundTruth
+from neuroflow_hil.vision.pipeline import Pipeline
+
+H, W = 480, 640
+
+
+def _texture(shape: tuple[int, int], seed: int = 0) -> np.ndarray:
+    """A band-limited random texture, 0..255, as real scenes have at several scales."""
+    rng = np.random.default_rng(seed)
+    out = np.zeros(shape, np.float32)
+    for sigma in (1.5, 4.0, 10.0):
+        n = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), sigma)
+        out += n / n.std()
+    return np.clip(128 + 30 * out, 0, 255).astype(np.uint8)
+
+
+def _pan(frames: int, step: tuple[int, int], obj_step: tuple[int, int] | None = None,
+         noise: float = 2.0, seed: int = 1) -> list[Frame]:
+    """A camera panning by `step` px per frame over a static textured scene (crops of a
+    larger texture), with sensor noise; with `obj_step`, a 70 x 70 textured square that moves
+    by that much per frame in the image, i.e. against the pan. Ground truth: the square's
+    mask and boxes, and the exact flow (the pan everywhere, the square's own step on it)."""
+    rng = np.random.default_rng(seed)
+    big = _texture((H + abs(step[1]) * frames + 8, W + abs(step[0]) * frames + 8), seed)
+    patch = _texture((70, 70), seed + 7)
+    out = []
+    for t in range(frames):
+        x0 = 4 + (step[0] * t if step[0] >= 0 else abs(step[0]) * (frames - t))
+        y0 = 4 + (step[1] * t if step[1] >= 0 else abs(step[1]) * (frames - t))
+        img = big[y0 : y0 + H, x0 : x0 + W].astype(np.float32)
+        flow = np.zeros((H, W, 2), np.float32)
+        flow[..., 0], flow[..., 1] = -step[0], -step[1]  # the scene moves against the pan
+        mask = np.zeros((H, W), bool)
+        if obj_step is not None:
+            ox, oy = 300 + obj_step[0] * t, 200 + obj_step[1] * t
+            img[oy : oy + 70, ox : ox + 70] = patch
+            mask[oy : oy + 70, ox : ox + 70] = True
+            flow[oy : oy + 70, ox : ox + 70] = obj_step
+        img += rng.normal(0, noise, img.shape)
+        gt = GroundTruth(flow=flow, flow_valid=np.ones((H, W), bool), mask=mask,
+                         boxes=[(ox, oy, 70, 70)] if obj_step is not None else [])
+        out.append(Frame(t, np.clip(img, 0, 255).astype(np.uint8), gt=gt))
+    return out
+
+
+def test_a_known_shift_is_estimated_as_a_translation():
+    a = _texture((H, W))
+    b = np.roll(a, (-5, 9), axis=(0, 1))  # the scene moves by (+9, -5)
+    motion = CameraMotionEstimator((H, W)).track(a, b)
+    assert motion.model == "translation"
+    np.testing.assert_allclose(motion.matrix[:2, 2], [9.0, -5.0], atol=0.3)
+    assert motion.moving and abs(motion.median_px() - np.hypot(9, 5)) < 0.3
+
+
+def test_a_known_homography_is_estimated():
+    a = _texture((H, W), seed=3)
+    true = np.array([[1.02, 0.01, -6.0], [-0.012, 1.015, 4.0], [2e-5, -1e-5, 1.0]])
+    b = cv2.warpPerspective(a, true, (W, H), borderMode=cv2.BORDER_REFLECT)
+    motion = CameraMotionEstimator((H, W)).track(a, b)
+    assert motion.model == "homography"
+    y, x = np.mgrid[40:H - 40:40, 40:W - 40:40].astype(np.float64)
+    got = motion.displacement(x, y)
+    want = CameraMotion("homography", true, (H, W)).displacement(x, y)
+    err = np.hypot(got[0] - want[0], got[1] - want[1])
+    assert float(np.median(err)) < 0.3 and float(err.max()) < 1.0
+
+
+def test_the_camera_field_is_the_model_everywhere():
+    true = np.array([[1.01, 0.02, 5.0], [-0.01, 0.99, -3.0], [1e-5, 2e-5, 1.0]])
+    motion = CameraMotion("homography", true, (H, W))
+    field = motion.flow()
+    u, v = motion.displacement(np.arange(W, dtype=float)[None, :],
+                               np.arange(H, dtype=float)[:, None])
+    err = np.hypot(field[..., 0] - u, field[..., 1] - v)
+    assert err.max() < 0.01  # bilinear between the centres of 8 px cells
+    part = motion.flow(region=(slice(100, 180), slice(200, 330)))
+    np.testing.assert_allclose(part, field[100:180, 200:330], atol=0.01)
+    assert fit_flow(np.dstack([u, v]).astype(np.float32)).model == "homography"
+    assert CameraMotion.still((H, W)).field() is None
+
+
+def test_change_statistics_of_a_known_histogram():
+    rng = np.random.default_rng(0)
+    d = np.round(rng.normal(3.0, 2.0 * np.sqrt(2), 100_000)).astype(int)  # offset 3, s 2.83
+    d[:10_000] = rng.integers(-120, 120, 10_000)  # 10 % moving pixels
+    stats = ChangeStats.from_hist(np.bincount(d + 255, minlength=511))
+    assert abs(stats.offset - 3.0) < 0.2 and 2.7 < stats.noise_s < 3.4
+    assert 0.07 < stats.changed_share < 0.1
+
+
+def test_a_pure_pan_over_a_still_scene_raises_no_roi():
+    frames = _pan(8, (6, 2))
+    enc = Encoder((H, W), (4, 4))
+    moved = [enc.encode(a.image, b.image) for a, b in zip(frames, frames[1:], strict=False)]
+    assert all(e.camera.moving for e in moved)
+    for e in moved:  # the pan is the camera's (the scene moves by -6, -2)
+        np.testing.assert_allclose(e.camera.matrix[:2, 2], [-6.0, -2.0], atol=0.3)
+    with open_chip("sim://?seed=1") as chip:
+        pipe = Pipeline(make_engine("dis-fast"), chip=chip)
+        results = [pipe.step(f) for f in frames]
+    assert all(not r.rois for r in results[1:])
+    # the paper's frame difference flags every cell, and a common mode not all of them
+    literal = Encoder((H, W), (4, 4), EncoderParams(reference="previous",
+                                                    common_mode_quantile=None))
+    assert (literal.encode(frames[3].image, frames[4].image).pulses < 0).sum() == 16
+
+
+def test_an_object_moving_against_the_pan_gets_the_roi_and_the_rest_the_pan():
+    frames = _pan(8, (6, 2), obj_step=(-10, 3))
+    with open_chip("sim://?seed=1") as chip:
+        pipe = Pipeline(make_engine("dis-fast"), chip=chip)
+        results = [pipe.step(f) for f in frames]
+    for r in results[2:]:
+        assert r.camera is not None and r.camera.moving
+        assert r.scores["recall"] >= 0.99 and 0 < r.roi_fraction < 0.5
+        assert not r.full_frame
+        # outside the ROIs the field is the camera's flow, inside it the engine's
+        outside = np.ones((H, W), bool)
+        for roi in r.rois:
+            outside[roi.slices()] = False
+        assert np.abs(r.flow[outside] - np.array([-6.0, -2.0])).max() < 0.3
+        assert r.scores["epe_all"] < 1.0
+        # segmentation works on the flow relative to the camera: the square, not the scene
+        assert r.scores["f_measure"] > 0.6 and r.scores["pa"] > 0.95
+
+
+def test_the_break_even_rule_makes_one_full_frame_call():
+    frames = _pan(4, (0, 0), obj_step=(8, 0))
+    with open_chip("sim://?seed=1") as chip:
+        pipe = Pipeline(make_engine("farneback"), chip=chip,
+                        cue_settings={"full_frame_share": 0.01})
+        results = [pipe.step(f) for f in frames]
+    for r in results[2:]:
+        assert r.full_frame and r.rois == [Roi(0, 0, W, H)] and r.roi_fraction == 1.0
+        assert r.task_rois and r.task_rois[0].area < H * W  # the tasks still look in the cues
+
+
+def test_brightness_flicker_and_noise_alone_raise_no_roi():
+    rng = np.random.default_rng(4)
+    base = _texture((H, W), seed=5).astype(np.float32)
+    frames = []
+    for t in range(10):
+        gain = 1.0 + (0.06 if t % 2 else -0.04)  # the light flickers by +-5 %
+        img = base * gain + (8.0 if t % 3 == 0 else 0.0) + rng.normal(0, 3.0, base.shape)
+        frames.append(Frame(t, np.clip(img, 0, 255).astype(np.uint8)))
+    with open_chip("sim://?seed=1") as chip:
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=chip, tasks=())
+        results = [pipe.step(f) for f in frames]
+    assert all(not r.rois for r in results)
+
+
+def _bench(source: str, gt: str, engine: str = "dis-fast", frames: int | None = None) -> dict:
+    args = ["bench", "--source", source, "--gt", gt, "--flow", engine, "--json", "--no-peer"]
+    res = CliRunner().invoke(cli, args + ([] if frames is None else ["--frames", str(frames)]))
+    assert res.exit_code == 0, res.output
+    return json.loads(res.output)["engines"][engine]
+
+
+def test_real_panning_camera_cut(fixture_data):
+    """Ten DAVIS 2016 `dog` frames (the camera pans and tilts to follow the dog)."""
+    davis = fixture_data / "davis_dog"
+    e = _bench(str(davis / "JPEGImages"), str(davis / "Annotations"))
+    assert e["camera_motion"]["model"] == "homography" and e["camera_motion"]["median_px"] > 3
+    assert e["recall"] >= 0.99 and e["roi_fraction"] <= 0.4
+    n, c = e["neuromorphic"], e["conventional"]
+    assert n["f_measure"] >= 0.6 and n["f_measure"] >= c["f_measure"] - 0.05
+    assert n["pa"] >= n["pa_background"] - 0.02
+
+
+@pytest.mark.slow
+def test_real_panning_camera_whole_clip(optional_data):
+    davis = optional_data("real/davis_dog")
+    e = _bench(str(davis / "JPEGImages"), str(davis / "Annotations"), frames=60)
+    assert e["recall"] >= 0.98 and e["roi_fraction"] <= 0.45
+    assert e["neuromorphic"]["f_measure"] >= 0.6
+
+
+@pytest.mark.slow
+def test_real_static_camera_motorway_whole_clip(optional_data):
+    cdnet = optional_data("real/cdnet_highway_train")
+    e = _bench(str(cdnet / "input"), str(cdnet / "groundtruth"), frames=300)
+    assert e["camera_motion"]["model"] == "static"
+    assert e["recall"] >= 0.8 and e["roi_fraction"] <= 0.5
+    n = e["neuromorphic"]
+    assert n["pa"] >= n["pa_background"]
