@@ -32,8 +32,9 @@ def test_every_committed_data_file_is_listed_with_its_sha256():
 
 
 def test_nothing_but_the_test_fixture_looks_beside_the_checkout():
-    """The optional data's default location is known in one place (conftest.py), so a bare
-    clone, where nothing is beside it, differs from a full one only in the tests that skip."""
+    """The optional data's default location is known to the tests in one place (conftest.py),
+    so a bare clone, where nothing is beside it, differs from a full one only in the tests
+    that skip; the one script that benchmarks that data set looks there as well."""
     tracked = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True,
                              check=True).stdout.split()
     code = [REPO / f for f in tracked
@@ -41,7 +42,7 @@ def test_nothing_but_the_test_fixture_looks_beside_the_checkout():
     pattern = re.compile(r"\.\./shared|[\"']shared[\"']\s*/|/\s*[\"']shared[\"']")
     reaching = sorted(str(p.relative_to(REPO)) for p in code
                       if p.name != "test_packaging.py" and pattern.search(p.read_text()))
-    assert reaching == ["tests/conftest.py"]
+    assert reaching == ["scripts/bench_real.py", "tests/conftest.py"]
 
 
 def _info(env: dict[str, str], cli: list[str] = CLI, cwd: Path | None = None) -> dict:
