@@ -81,18 +81,25 @@ def test_bench_scenes_repeats_give_medians_ranges_and_a_verdict_per_target():
     assert targets["no_false_rois"]["met"] is True
     assert targets["vehicle_farneback_epe_ratio"]["value"] == runs[0]["vehicle_farneback_epe_ratio"]
     above = targets["inference_ratio_above_roi_fraction"]
-    assert set(above["met"]) == set(summary["inference_ratio_minus_roi_fraction"])
+    # uav (160 x 160) reported without a bound; Farneback against the ROI area (0.02), DIS
+    # against its crops (0.05)
+    assert set(above["met"]) == {c for c in summary["inference_ratio_minus_roi_fraction"]
+                                 if not c.startswith("uav/")}
     assert above["all_met"] == all(above["met"].values())
     for case, met in above["met"].items():
-        assert met == (summary["inference_ratio_minus_roi_fraction"][case] <= 0.02)
+        if case.endswith("/farneback"):
+            assert met == (summary["inference_ratio_minus_roi_fraction"][case] <= 0.02)
+        else:
+            assert met == (summary["inference_ratio_minus_processed_fraction"][case] <= 0.05)
 
 
 def test_bench_scenes_multithreaded_dis_is_reported_but_not_bound():
     data = _run("bench_scenes.py", "--frames", "4", "--flow", "farneback,dis-ultrafast",
                 "--threads", "2")
     above = data["summary"]["targets"]["inference_ratio_above_roi_fraction"]
-    assert sorted(above["not_bound"]) == sorted(f"{k}/dis-ultrafast" for k in data["scenes"])
-    assert set(above["met"]) == {f"{k}/farneback" for k in data["scenes"]}
+    assert sorted(above["not_bound"]) == sorted(
+        [f"{k}/dis-ultrafast" for k in data["scenes"]] + ["uav/farneback"])
+    assert set(above["met"]) == {f"{k}/farneback" for k in data["scenes"] if k != "uav"}
 
 
 def test_bench_scenes_out_writes_the_whole_document_and_prints_the_summary(tmp_path: Path):

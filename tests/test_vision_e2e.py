@@ -295,9 +295,14 @@ def test_bench_judges_each_engine_against_the_targets_that_apply_to_its_source(
     for name, t in vehicle["targets"].items():
         e = vehicle["engines"][name]
         assert t["cue_ms"] == {"value": e["cue_ms"], "limit": 0.2, "met": e["cue_ms"] <= 0.2}
-        above = t["inference_ratio_above_roi_fraction"]
-        assert above["value"] == pytest.approx(e["inference_ratio"] - e["roi_fraction_median"])
-        assert above["met"] == (above["value"] <= 0.02)
+        if name == "farneback":  # against the ROI area
+            above = t["inference_ratio_above_roi_fraction"]
+            want, limit = e["inference_ratio"] - e["roi_fraction_median"], 0.02
+        else:  # DIS: against the share of the frame in its crops
+            above = t["inference_ratio_above_processed"]
+            want, limit = e["inference_ratio"] - e["processed_fraction"], 0.05
+        assert above["value"] == pytest.approx(want)
+        assert above["limit"] == limit and above["met"] == (above["value"] <= limit)
         assert t["recall_min"]["met"] is True  # recall does not depend on timing
     fb = vehicle["targets"]["farneback"]
     assert fb["vehicle_epe_ratio"]["limit"] == 1.05 and fb["vehicle_epe_ratio"]["met"] is True
@@ -311,13 +316,13 @@ def test_bench_judges_each_engine_against_the_targets_that_apply_to_its_source(
     assert uav["frame"] == [160, 160]
     assert all("cue_ms" not in t and "vehicle_epe_ratio" not in t
                for t in uav["targets"].values())
-    assert uav["targets"]["dis-ultrafast"]["inference_ratio_above_roi_fraction"]["met"] is None
-    assert uav["targets"]["farneback"]["inference_ratio_above_roi_fraction"]["met"] in (
-        True, False)
+    # on 160 x 160 the per-call cost sets the intercept: reported, for every engine, unbound
+    assert uav["targets"]["dis-ultrafast"]["inference_ratio_above_processed"]["met"] is None
+    assert uav["targets"]["farneback"]["inference_ratio_above_roi_fraction"]["limit"] is None
 
     text = CliRunner().invoke(cli, ["bench", "--source", "synthetic:uav", "--frames", "4",
                                     "--flow", "dis-ultrafast", "--threads", "2"]).output
-    assert "targets: inference ratio - ROI share: " in text and "(no bound)" in text
+    assert "targets: inference ratio - crop share: " in text and "(no bound)" in text
     assert "recall >= 0.99: 1.000 met" in text
 
 
