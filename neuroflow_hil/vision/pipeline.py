@@ -284,14 +284,19 @@ class Pipeline:
         res.camera = camera
         # With a moving camera the whole frame changes: the prediction warps all of it.
         predict_in = cores if camera is None else None
+        speed = None
         for task in self.tasks:
             t0 = perf_counter()
             if task == "prediction":
                 res.prediction = self.runner.predict(a, flow, predict_in)
-            elif task == "segmentation":
-                res.mask = self.runner.segment(flow, cores, camera)
             else:
-                res.boxes = self.runner.track(flow, cores, camera)
+                if speed is None:  # from where the engine ran: mostly background
+                    speed = self.runner.speed_threshold(flow, res.rois if cue else None, camera,
+                                                        cores or ())
+                if task == "segmentation":
+                    res.mask = self.runner.segment(flow, cores, camera, speed)
+                else:
+                    res.boxes = self.runner.track(flow, cores, camera, speed)
             t[task] = (perf_counter() - t0) * 1e3
 
     def _dense(self, cue: CueResult) -> bool:

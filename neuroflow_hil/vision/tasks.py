@@ -10,9 +10,11 @@
 `rois=None` is the conventional mode (the whole frame); a list restricts the work to the ROIs.
 Segmentation and tracking take the flow relative to the camera: `camera`'s own flow
 (vision/camera.py) is subtracted first, so what moves with the camera is still.
-Their speed threshold follows the data: at least `min_speed_px`, and at least
-`residual_factor` times the camera model's residual (how uncertain a still background's flow
-is under that model).
+Their speed threshold follows the data (`Tasks.speed_threshold`): at least `min_speed_px`, and
+with a moving camera at least `residual_factor` times the camera model's residual (how
+uncertain a still background's flow is under that model), with a still one at least
+`background_factor` times the median speed of the flow where the engine ran (most of it
+background: what the engine reports for things that do not move).
 """
 
 from __future__ import annotations
@@ -30,17 +32,22 @@ from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.frames import Box
 
 TASKS = ("prediction", "segmentation", "tracking")
+#: The background speed is read on every SPEED_SAMPLE-th pixel each way, from at least
+#: MIN_SPEED_SAMPLES of them.
+SPEED_SAMPLE = 4
+MIN_SPEED_SAMPLES = 64
 
 
 @dataclass(frozen=True)
 class TaskParams:
-    min_speed_px: float = 1.0  # segmentation / tracking: slower pixels are background
+    min_speed_px: float = 0.3  # segmentation / tracking: slower pixels are background
     vmax_px: float = 16.0  # speed that maps to HSV value 255
     kernel: int = 3  # erosion / dilation kernel (segmentation)
     open_kernel: int = 5  # opening kernel (tracking)
     min_box_area: int = 40  # px: smaller contours are noise
     nms_iou: float = 0.3
     residual_factor: float = 3.0  # the speed threshold over the camera model's residual
+    background_factor: float = 5.0  # ... and over the flow's median speed (a still camera)
 
 
 def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
@@ -80,21 +87,44 @@ class Tasks:
         self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.open_kernel,) * 2)
         self._grid_cache: NDArray[np.float32] | None = None
         self._masks = ZeroPool(np.bool_)
+        self._background_speed = 0.0  # the flow's speed on still background, last measured
 
-    def min_speed(self, camera: CameraMotion | None = None) -> float:
-        """The speed (px per frame) above which a pixel moves on its own: with a moving
-        camera, also above the camera model's uncertainty."""
-        if camera is None or not camera.moving:
-            return self.p.min_speed_px
-        return max(self.p.min_speed_px, self.p.residual_factor * camera.residual_px)
+    def speed_threshold(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
+                        camera: CameraMotion | None = None,
+                        objects: Sequence[Roi] = ()) -> float:
+        """The speed (px per frame) above which a pixel moves on its own: from the camera
+        model where it moves, else from the flow in `rois` (where the engine ran; the whole
+        frame if None) outside the `objects` boxes. Without such pixels the last frame's
+        background speed stands."""
+        p = self.p
+        if camera is not None and camera.moving:
+            return max(p.min_speed_px, p.residual_factor * camera.residual_px)
+        regions = rois if rois is not None else [Roi(0, 0, flow.shape[1], flow.shape[0])]
+        samples = []
+        for r in regions:
+            uv = flow[r.y0 : r.y1 : SPEED_SAMPLE, r.x0 : r.x1 : SPEED_SAMPLE]
+            keep = np.ones(uv.shape[:2], bool)
+            for o in objects:  # the cue boxes: the moving things, not background
+                if o.overlaps(r):
+                    keep[max(o.y0 - r.y0, 0) // SPEED_SAMPLE: -(-(o.y1 - r.y0) // SPEED_SAMPLE),
+                         max(o.x0 - r.x0, 0) // SPEED_SAMPLE: -(-(o.x1 - r.x0) // SPEED_SAMPLE)] = False
+            samples.append(uv[keep])
+        uv = np.concatenate(samples) if samples else np.empty((0, 2), np.float32)
+        if len(uv) >= MIN_SPEED_SAMPLES:
+            self._background_speed = float(np.median(np.hypot(uv[:, 0], uv[:, 1])))
+        return max(p.min_speed_px, p.background_factor * self._background_speed)
 
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
-                camera: CameraMotion | None = None) -> NDArray[np.bool_]:
+                camera: CameraMotion | None = None, speed: float | None = None
+                ) -> NDArray[np.bool_]:
+        """The moving pixels' mask, in `rois` (the whole frame if None); `speed`: the
+        threshold (`speed_threshold` of the flow there if None)."""
         # Thresholded region by region: no pass over the frame outside the ROIs (the mask
         # there is zero from the pool; the whole frame is one region, written in full).
         shape = flow.shape[:2]
         mask = np.empty(shape, np.bool_) if rois is None else self._masks.take(shape, list(rois))
-        speed = self.min_speed(camera)
+        if speed is None:
+            speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(flow.shape[:2], rois):
             m = _speed_mask(_relative(flow, camera, ys, xs), self.p, speed)
             m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
@@ -102,9 +132,11 @@ class Tasks:
         return mask
 
     def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
-              camera: CameraMotion | None = None) -> list[Box]:
+              camera: CameraMotion | None = None, speed: float | None = None) -> list[Box]:
+        """Boxes of the moving objects in `rois` (the whole frame if None)."""
         boxes: list[list[int]] = []
-        speed = self.min_speed(camera)
+        if speed is None:
+            speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(flow.shape[:2], rois):
             m = cv2.morphologyEx(_speed_mask(_relative(flow, camera, ys, xs), self.p, speed),
                                  cv2.MORPH_OPEN, self._k_open)
