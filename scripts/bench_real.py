@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -233,6 +234,24 @@ def rounded(v: Any, digits: int = 4) -> Any:
     return v
 
 
+SHORT_FRAMES = 3
+SHORT_REPEATS = 9
+
+
+def repeat_ratios(result: dict, more: list[dict]) -> None:
+    """One measured frame gives one noisy time ratio: the ratios (and the cue time) of a
+    short sequence become medians over repeated runs, the accuracies being the same in
+    every run (the loop is deterministic)."""
+    result["repeats"] = 1 + len(more)
+    for name, e in result["engines"].items():
+        for key in ("inference_ratio", "processing_ratio", "cue_ms"):
+            runs = [e.get(key)] + [r["engines"][name].get(key) for r in more]
+            known = [v for v in runs if v is not None]
+            if known:
+                e[key] = float(statistics.median(known))
+                e[f"{key}_runs"] = known
+
+
 def _peer(e: dict) -> dict:
     peer = e.get("peer")
     return peer if isinstance(peer, dict) else {}
@@ -329,6 +348,10 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1)")
     ap.add_argument("--out", type=Path, default=None,
                     help="also write the whole JSON document (every full result) here")
+    ap.add_argument("--repeat-short", type=int, default=SHORT_REPEATS, metavar="N",
+                    help="a sequence of at most 3 frames (a Middlebury pair: one measured "
+                         "frame) is run N times, its ratios the medians over the runs "
+                         f"(default {SHORT_REPEATS})")
     args = ap.parse_args()
     prog = Path(sys.argv[0]).name
     if args.frames is not None and args.frames < 2:
@@ -352,6 +375,11 @@ def main() -> None:
             try:
                 result = run_bench(seq.source, engines, gt=seq.gt, chip_url=args.chip,
                                    frames=args.frames, threads=args.threads, progress=True)
+                if result["frames"] <= SHORT_FRAMES and args.repeat_short > 1:
+                    more = [run_bench(seq.source, engines, gt=seq.gt, chip_url=args.chip,
+                                      frames=args.frames, threads=args.threads,
+                                      progress=False) for _ in range(args.repeat_short - 1)]
+                    repeat_ratios(result, more)
             except (ChipError, OSError, ValueError, cv2.error) as e:
                 errors[seq.name] = str(e).splitlines()[0] if str(e) else type(e).__name__
                 tqdm.write(f"{seq.name}: failed: {errors[seq.name]}", file=sys.stderr)
