@@ -227,9 +227,12 @@ class CueParams:
     full_frame_share: float = 0.85
     # The dense-motion rule: where the motion is not a few things on a background, the ROIs
     # would miss its weaker parts and save little; one full-frame call is made when at least
-    # this share of the array's cells is active (a still camera), or the camera model leaves
-    # at least this share of the tracked points moving on their own (a moving camera).
+    # this share of the array's cells is active and this share of the pixels changed far
+    # beyond noise (a still camera: a busy road has many cells, not many pixels), or the
+    # camera model leaves at least this share of the tracked points moving on their own (a
+    # moving camera).
     dense_cells_share: float = 0.5
+    dense_pixels_share: float = 0.06
     dense_tracks_share: float = 0.6
 
     def __post_init__(self) -> None:
@@ -242,7 +245,7 @@ class CueParams:
         for name in ("min_share", "band_share"):
             check_range("cue", name, getattr(self, name), lo=0, hi=1)
         check_range("cue", "full_frame_share", self.full_frame_share, lo=0, lo_open=True)
-        for name in ("dense_cells_share", "dense_tracks_share"):
+        for name in ("dense_cells_share", "dense_pixels_share", "dense_tracks_share"):
             check_range("cue", name, getattr(self, name), lo=0, lo_open=True)
 
 

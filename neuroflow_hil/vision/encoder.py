@@ -205,6 +205,8 @@ class Encoded:
     floor: float | None = None  # subtracted before Eq. 1 (None: the common mode)
     camera: CameraMotion | None = None  # the camera reference's motion estimate
     offset: float = 0.0  # the global brightness offset taken out (grey levels)
+    # the camera reference: the share of the sampled pixels changed far beyond noise
+    changed_share: float | None = None
 
     @cached_property
     def change(self) -> F64:
@@ -471,7 +473,7 @@ class Encoder:
                 floor = median
                 pulses = self._pulses_of(cells, floor, over_floor=True)
         return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
-                       floor, motion, float(shift))
+                       floor, motion, float(shift), stats.changed_share)
 
 
 def _offset(stats: ChangeStats) -> int:

@@ -119,6 +119,7 @@ class CueResult:
     pulses: NDArray[np.float64]
     timings_ms: dict[str, float]
     camera: CameraMotion | None = None  # the encoder's camera estimate (camera reference)
+    changed_share: float | None = None  # the share of pixels changed far beyond noise
 
     @property
     def cue_ms(self) -> float:
@@ -207,7 +208,7 @@ class Pipeline:
         step = ChipStep(currents, active)
         timings = {"grid_encode": (t1 - t0) * 1e3, "chip": (t2 - t1) * 1e3,
                    "cues": (t3 - t2) * 1e3}
-        return CueResult(rois, cores, step, enc.pulses, timings, enc.camera)
+        return CueResult(rois, cores, step, enc.pulses, timings, enc.camera, enc.changed_share)
 
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
@@ -306,7 +307,9 @@ class Pipeline:
         if camera is not None and camera.moving:
             return camera.outlier_share >= p.dense_tracks_share
         active = cue.chip.active
-        return int(active.sum()) >= p.dense_cells_share * active.size
+        changed = cue.changed_share
+        return (int(active.sum()) >= p.dense_cells_share * active.size
+                and (changed is None or changed >= p.dense_pixels_share))
 
     def _crops_share(self, rois: list[Roi], shape: tuple[int, int]) -> float:
         """The share of the frame the engine's crops of `rois` cover."""
