@@ -40,7 +40,7 @@ MIN_SPEED_SAMPLES = 64
 
 @dataclass(frozen=True)
 class TaskParams:
-    min_speed_px: float = 0.3  # segmentation / tracking: slower pixels are background
+    min_speed_px: float = 0.5  # segmentation / tracking: slower pixels are background
     vmax_px: float = 16.0  # speed that maps to HSV value 255
     kernel: int = 3  # erosion / dilation kernel (segmentation)
     open_kernel: int = 5  # opening kernel (tracking)
