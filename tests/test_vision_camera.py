@@ -202,8 +202,12 @@ def test_real_panning_camera_whole_clip(optional_data):
 @pytest.mark.slow
 def test_real_static_camera_motorway_whole_clip(optional_data):
     cdnet = optional_data("real/cdnet_highway_train")
-    e = _bench(str(cdnet / "input"), str(cdnet / "groundtruth"), frames=300)
-    assert e["camera_motion"]["model"] == "static"
+    e = _bench(str(cdnet / "input"), str(cdnet / "groundtruth"), engine="farneback",
+               frames=300)
+    assert e["camera_motion"]["model"] == "static" and e["full_frame_share"] < 0.05
     assert e["recall"] >= 0.8 and e["roi_fraction"] <= 0.5
-    n = e["neuromorphic"]
-    assert n["pa"] >= n["pa_background"]
+    n, c = e["neuromorphic"], e["conventional"]
+    # the segmentation finds the cars (the flow-speed threshold from the still background)
+    # without marking more of the road than it finds: PA at least the all-background mask's
+    assert n["pa"] >= n["pa_background"] and n["f_measure"] >= 0.4
+    assert n["f_measure"] >= c["f_measure"] - 0.02
