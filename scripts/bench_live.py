@@ -7,7 +7,7 @@ On `sim://` with 800x800 `synthetic:vehicle` frames, the full loop (chip step, c
 task, overlay, MP4 + JSONL recording):
 - as fast as possible with DIS-fast and with Farneback: sustained fps and latency; the frames
   are rendered before the clock starts, as a camera delivers them, so the scene renderer
-  (~16 ms per frame, slower than the loop) does not set the rate;
+  (~1.3 ms per frame) does not share the rate;
 - in real time at 25 fps (the prepared frames delivered at that pace, as by a camera, and
   once more with the scene rendered live in the capture thread): drops and latency p99;
 - the same real-time loop on the firmware under QEMU, when a backend for its URL exists,
@@ -111,7 +111,7 @@ def main() -> None:
                                                 task=args.task, frames=args.frames,
                                                 realtime=True, fps=25.0, preload=True)
         # The same with the scene rendered live in the capture thread: a source that costs
-        # the host ~16 ms per frame, unlike a camera.
+        # the host ~1.3 ms per frame, unlike a camera.
         runs["dis-fast_realtime25_rendered"] = _run(t / "rendered", engine="dis-fast",
                                                     task=args.task, frames=args.frames,
                                                     realtime=True, fps=25.0)

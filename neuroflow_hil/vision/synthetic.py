@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -27,6 +28,10 @@ from neuroflow_hil.vision.frames import Box, Frame, GroundTruth
 
 KINDS = ("vehicle", "uav", "pingpong", "grasp")
 MAX_OBJECTS = 3
+#: Sensor noise: this many banks of noise frames per scene, each this many px larger than the
+#: frame each way (a frame's noise is a window of one of them).
+NOISE_BANKS = 4
+NOISE_MARGIN = 64
 F32 = NDArray[np.float32]
 
 
@@ -231,6 +236,10 @@ class SyntheticScene:
         return Sprite(sp.texture, sp.alpha, path)
 
     # ----- rendering ----------------------------------------------------------------------
+    # A frame is rendered in 8 bits with OpenCV calls, so a scene stands in for a camera in
+    # the live loop's capture thread (about 1 ms at 800 x 800): the background is kept in
+    # 8 bits, the sensor noise comes from banks drawn once per scene (a frame takes a window
+    # of one at an offset of its own), and the flow truth is built only when asked for.
     def _sway(self, t: int) -> tuple[float, float]:
         a = self.nuisance.sway_px
         return a * np.sin(0.7 * t + 0.3), a * np.cos(0.45 * t)
@@ -244,40 +253,104 @@ class SyntheticScene:
             return None
         return slice(y0, y1), slice(x0, x1), slice(y0 - y, y1 - y), slice(x0 - x, x1 - x)
 
+    @cached_property
+    def _background8(self) -> NDArray[np.uint8]:
+        return np.clip(self.background + 0.5, 0, 255).astype(np.uint8)
+
+    @cached_property
+    def _textures8(self) -> list[NDArray[np.uint8]]:
+        return [np.clip(sp.texture + 0.5, 0, 255).astype(np.uint8) for sp in self.sprites]
+
+    @cached_property
+    def _noise_banks(self) -> list[tuple[NDArray[np.uint8], NDArray[np.uint8]]]:
+        """NOISE_BANKS frames of N(0, sigma) noise, NOISE_MARGIN px larger each way, rounded
+        and split into their positive and negative parts (8-bit saturating adds)."""
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7919]))
+        H, W = self.height + NOISE_MARGIN, self.width + NOISE_MARGIN
+        banks = []
+        for _ in range(NOISE_BANKS):
+            n = np.rint(self.nuisance.noise_sigma * rng.standard_normal((H, W), np.float32))
+            n = np.clip(n, -255, 255)
+            banks.append((np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8)))
+        return banks
+
+    def _noise(self, t: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+        """Frame t's noise: a window of one bank at an offset drawn for t."""
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7919, t]))
+        k = int(rng.integers(NOISE_BANKS))
+        oy, ox = (int(v) for v in rng.integers(0, NOISE_MARGIN + 1, 2))
+        pos, neg = self._noise_banks[k]
+        window = (slice(oy, oy + self.height), slice(ox, ox + self.width))
+        return pos[window], neg[window]
+
     def render(self, t: int) -> Frame:
         nz = self.nuisance
         H, W = self.height, self.width
         sx, sy = self._sway(t)
         shift = np.float32([[1, 0, sx], [0, 1, sy]])
-        img = cv2.warpAffine(self.background, shift, (W, H), flags=cv2.INTER_LINEAR,
+        img = cv2.warpAffine(self._background8, shift, (W, H), flags=cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_REFLECT)
         nx, ny = self._sway(t + 1)
-        flow = np.empty((H, W, 2), np.float32)
-        flow[..., 0], flow[..., 1] = nx - sx, ny - sy
         mask = np.zeros((H, W), bool)
         boxes: list[Box] = []
-        for sp in self.sprites:
+        moves: list[tuple[slice, slice, NDArray[np.bool_], NDArray[np.int64]]] = []
+        for sp, tex in zip(self.sprites, self._textures8, strict=True):
             where = self._place(sp, t)
             if where is None:
                 continue
             fy, fx, sy_, sx_ = where
             a = sp.alpha[sy_, sx_]
-            img[fy, fx][a] = sp.texture[sy_, sx_][a]
+            img[fy, fx][a] = tex[sy_, sx_][a]
             mask[fy, fx] |= a
             d = sp.path[min(t + 1, len(sp.path) - 1)] - sp.path[min(t, len(sp.path) - 1)]
-            flow[fy, fx][a] = d.astype(np.float32)
+            moves.append((fy, fx, a, d))
             ys, xs = np.nonzero(a)
             boxes.append((fx.start + int(xs.min()), fy.start + int(ys.min()),
                           int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)))
-        gain = 1.0 + nz.gain_drift * t
-        img = img * gain + nz.offset_drift * t
+        # lighting drift: gain and offset, rounded to the nearest grey level (saturating)
+        cv2.convertScaleAbs(img, dst=img, alpha=1.0 + nz.gain_drift * t,
+                            beta=nz.offset_drift * t)
         if nz.noise_sigma > 0:
-            noise_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7919, t]))
-            img += nz.noise_sigma * noise_rng.standard_normal((H, W), dtype=np.float32)
-        grey = np.clip(img + 0.5, 0, 255).astype(np.uint8)
-        gt = GroundTruth(flow=flow, flow_valid=None, mask=mask, boxes=boxes)
-        return Frame(index=t, image=grey, color=None, gt=gt, time_s=t / 30.0)
+            pos, neg = self._noise(t)
+            cv2.add(img, pos, dst=img)
+            cv2.subtract(img, neg, dst=img)
+        gt = SyntheticTruth(flow=None, flow_valid=None, mask=mask, boxes=boxes)
+        gt.flow_maker = _FlowTruth((H, W), (nx - sx, ny - sy), moves)
+        return Frame(index=t, image=img, color=None, gt=gt, time_s=t / 30.0)
 
     def frames(self) -> Iterator[Frame]:
         for t in range(self.n_frames):
             yield self.render(t)
+
+
+class _FlowTruth:
+    """Frame t's true flow, built when first asked for: the background's sway everywhere and
+    each sprite's whole-pixel step on its pixels."""
+
+    def __init__(self, shape: tuple[int, int], background: tuple[float, float],
+                 moves: list[tuple[slice, slice, NDArray[np.bool_], NDArray[np.int64]]]) -> None:
+        self.shape, self.background, self.moves = shape, background, moves
+
+    def __call__(self) -> F32:
+        flow = np.empty((*self.shape, 2), np.float32)
+        flow[..., 0], flow[..., 1] = self.background
+        for fy, fx, a, d in self.moves:
+            flow[fy, fx][a] = d.astype(np.float32)
+        return flow
+
+
+class SyntheticTruth(GroundTruth):
+    """A synthetic frame's ground truth whose flow field (5 MB on 800 x 800) is built on first
+    access: the live loop renders frames it may never score."""
+
+    flow_maker: _FlowTruth | None = None
+
+    @property  # type: ignore[override]
+    def flow(self) -> F32 | None:
+        if self._flow is None and self.flow_maker is not None:
+            self._flow = self.flow_maker()
+        return self._flow
+
+    @flow.setter
+    def flow(self, value: F32 | None) -> None:
+        self._flow = value
