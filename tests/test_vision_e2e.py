@@ -174,26 +174,6 @@ def _bench_middlebury(folder, explicit_gt):
     assert e["conventional"]["pa"] is None  # no masks in a Middlebury folder
 
 
-def test_real_cdnet_frames_with_their_motion_masks(fixture_data):
-    """Twelve real motorway frames (CDnet 2012 highway) against their hand-labelled masks: cars
-    that move must raise ROIs that hold them. The `groundtruth/` folder is read with CDnet's
-    rules (255 moving; 0 static, 50 shadow static; 85 outside the ROI and 170 unknown left
-    out)."""
-    cdnet = fixture_data / "cdnet_highway"
-    res = CliRunner().invoke(cli, ["bench", "--source", str(cdnet / "input"),
-                                   "--gt", str(cdnet / "groundtruth"),
-                                   "--flow", "farneback", "--json"])
-    assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
-    assert data["frames"] == 12 and data["frame"] == [240, 320]
-    e = data["engines"]["farneback"]
-    # 4x4 cells of 80x60 pixels over lanes full of cars: the ROIs hold well under the frame
-    assert 0 < e["roi_fraction"] < 0.8, "ROIs on the moving cars, not the whole road"
-    assert e["recall"] >= 0.99
-    for mode in ("conventional", "neuromorphic"):
-        assert 0.5 < e[mode]["pa"] <= 1 and e[mode]["iou"] is not None
-
-
 def test_image_folder_with_mask_truth(tmp_path):
     frames_dir, masks_dir = tmp_path / "frames", tmp_path / "masks"
     frames_dir.mkdir()

@@ -420,6 +420,8 @@ def test_bench_on_real_cdnet_groundtruth(fixture_data):
     data = json.loads(res.output)
     assert data["frames"] == 12 and data["frame"] == [240, 320]
     e = data["engines"]["farneback"]
+    # 4x4 cells of 80x60 pixels over lanes full of cars: ROIs on the moving cars, not the road
+    assert 0 < e["roi_fraction"] < 0.8 and e["recall"] >= 0.99
     assert 0.9 <= e["recall_min"] <= e["recall"] <= 1
     assert 0 < e["roi_precision"] <= 1
     # Frames 2..11 are measured and scored against the truth of frames 1..10. The PA of

@@ -422,21 +422,29 @@ class CueDetector:
         if not any(map(any, cells)):
             return [], []
         p = self.params
-        H, W = self.grid.frame_shape
         level = max(p.min_level, p.noise_factor * common_mode)
-        rois, cores = [], []
+        boxes: list[Roi] = []
         for r0, c0, r1, c1 in (self.components(active) if p.expand_cells
                                else _grid_components(cells, p.connectivity)):
             if p.tighten and change is not None:
-                boxes = self._tighten_grow((r0, c0, r1, c1), change, row_step, level, cells)
+                boxes += self._tighten_grow((r0, c0, r1, c1), change, row_step, level, cells)
             else:
-                boxes = [Roi(*self.grid.cell_rect(r0, c0, r1, c1))]
-            for box in boxes:
-                cores.append(box.padded(p.task_pad_px, W, H))
-                roi = box.padded(p.pad_px, W, H)
-                if p.min_side_px:
-                    roi = roi.at_least(p.min_side_px, W, H)
-                if p.min_long_side_px:
-                    roi = roi.long_side_at_least(p.min_long_side_px, W, H)
-                rois.append(roi)
-        return merge_rois(rois), merge_rois(cores)
+                boxes.append(Roi(*self.grid.cell_rect(r0, c0, r1, c1)))
+        return rois_of_boxes(boxes, p, self.grid.frame_shape)
+
+
+def rois_of_boxes(boxes: list[Roi], p: CueParams, shape: tuple[int, int]
+                  ) -> tuple[list[Roi], list[Roi]]:
+    """Boxes of change to (flow ROIs, cue boxes): each padded for the flow engine and grown to
+    its minimum sizes, and padded by the task margin; both merged where they overlap."""
+    H, W = shape
+    rois, cores = [], []
+    for box in boxes:
+        cores.append(box.padded(p.task_pad_px, W, H))
+        roi = box.padded(p.pad_px, W, H)
+        if p.min_side_px:
+            roi = roi.at_least(p.min_side_px, W, H)
+        if p.min_long_side_px:
+            roi = roi.long_side_at_least(p.min_long_side_px, W, H)
+        rois.append(roi)
+    return merge_rois(rois), merge_rois(cores)

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import metrics
-from neuroflow_hil.vision.cues import CueParams, Roi, merge_rois, roi_fraction
+from neuroflow_hil.vision.cues import CueParams, Roi, merge_rois, roi_fraction, rois_of_boxes
 from neuroflow_hil.vision.flow import FlowEngine
 from neuroflow_hil.vision.frames import Frame
 from neuroflow_hil.vision.groundtruth import roi_truth
@@ -103,22 +103,6 @@ def cue_params_for(engine: FlowEngine, shape: tuple[int, int],
         min_long_side_px=engine.min_long_side_for(shape),
     )
     return replace(cp, **dict(cue_settings or {}))
-
-
-def rois_of_boxes(boxes: list[Roi], cp: CueParams,
-                  shape: tuple[int, int]) -> tuple[list[Roi], list[Roi]]:
-    """Change boxes to (flow ROIs, task boxes) by the chip's cue rules (`CueDetector`)."""
-    H, W = shape
-    rois, cores = [], []
-    for box in boxes:
-        cores.append(box.padded(cp.task_pad_px, W, H))
-        roi = box.padded(cp.pad_px, W, H)
-        if cp.min_side_px:
-            roi = roi.at_least(cp.min_side_px, W, H)
-        if cp.min_long_side_px:
-            roi = roi.long_side_at_least(cp.min_long_side_px, W, H)
-        rois.append(roi)
-    return merge_rois(rois), merge_rois(cores)
 
 
 def join_close(boxes: list[Roi], gap: int) -> list[Roi]:
