@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 from neuroflow_hil.driver.errors import ChipError, ConfigError
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.live.loop import LiveOptions, LiveReport, run_live
+from neuroflow_hil.live.scoring import ScoreWorker
 from neuroflow_hil.live.step import Step, StepView
 from neuroflow_hil.live.timed_chip import TimedChip
 from neuroflow_hil.vision.colorwheel import flow_to_color
@@ -106,9 +108,10 @@ def _view(res: FrameResult, chip_ms: dict[str, float], tasks: tuple[str, ...]) -
 
 
 class PipelineStats:
-    """The pipeline's own figures over the run (as `neuroflow-hil bench` reports them)."""
+    """The pipeline's own figures over the run (as `neuroflow-hil bench` reports them). The
+    scores may arrive from the scoring thread (`add_scores`)."""
 
-    SCORES = ("recall", "epe_moving", "ssim", "pa", "iou")
+    SCORES = ("recall", "epe_moving", "ssim", "pa", "iou", "f_measure")
 
     def __init__(self) -> None:
         self.cue_ms: list[float] = []
@@ -116,6 +119,7 @@ class PipelineStats:
         self.processing_ms: list[float] = []
         self.frames_with_roi = 0
         self.scores: dict[str, list[float]] = {k: [] for k in self.SCORES}
+        self._lock = threading.Lock()
 
     def add(self, res: FrameResult) -> None:
         if not res.primed:
@@ -124,10 +128,14 @@ class PipelineStats:
         self.inference_ms.append(res.inference_ms)
         self.processing_ms.append(res.processing_ms)
         self.frames_with_roi += bool(res.rois)
-        for k in self.SCORES:
-            v = res.scores.get(k)
-            if v is not None:
-                self.scores[k].append(float(v))
+        self.add_scores(res)
+
+    def add_scores(self, res: FrameResult) -> None:
+        with self._lock:
+            for k in self.SCORES:
+                v = res.scores.get(k)
+                if v is not None:
+                    self.scores[k].append(float(v))
 
     def summary(self) -> dict[str, Any]:
         def med(xs: list[float]) -> float | None:
@@ -142,15 +150,23 @@ class PipelineStats:
         }
 
 
-def pipeline_step(pipe: Pipeline, chip: TimedChip, stats: PipelineStats | None = None) -> Step:
-    """Adapt `Pipeline.step` to what the loop consumes."""
+def pipeline_step(pipe: Pipeline, chip: TimedChip, stats: PipelineStats | None = None,
+                  scorer: ScoreWorker | None = None) -> Step:
+    """Adapt `Pipeline.step` to what the loop consumes; with `scorer`, each result is offered
+    to the scoring thread (the pipeline itself then does not score)."""
+    last: list[Frame] = []
 
     def step(frame: Frame) -> StepView:
         chip.take_timings()
         res = pipe.step(frame)
         if stats is not None:
             stats.add(res)
-        return _view(res, chip.take_timings(), pipe.tasks)
+        view = _view(res, chip.take_timings(), pipe.tasks)
+        if scorer is not None:
+            if last and res.primed:
+                scorer.offer(last[0], frame, res)
+            last[:] = [frame]
+        return view
 
     return step
 
@@ -180,9 +196,12 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
         chip = open_chip(cfg.chip_url)
         try:
             timed = TimedChip(chip)
-            pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score,
+            # In real time the loop never waits for scores: a thread scores what it can.
+            off_path = cfg.score and (cfg.realtime or live)
+            pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score and not off_path,
                             encoder_params=encoder_params, cue_settings=cue_settings)
             stats = PipelineStats()
+            scorer = ScoreWorker(pipe, stats.add_scores) if off_path else None
             frames = _frames(src, pipe, cfg.preload)
             fps = cfg.fps or src.fps or 25.0
             opts = LiveOptions(
@@ -197,13 +216,22 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
             )
 
             def info() -> dict[str, Any]:
+                if scorer is not None:  # the frame being scored is finished first
+                    scorer.close()
+                scoring = scorer.summary() if scorer is not None else {
+                    "scored": len(stats.cue_ms) if cfg.score else 0, "offered": len(stats.cue_ms)}
                 return {"source": cfg.source, "engine": cfg.engine, "tasks": list(tasks),
-                        **stats.summary()}
+                        "scoring": "off the loop (a sample)" if scorer is not None
+                        else "inline" if cfg.score else "off", **scoring, **stats.summary()}
 
-            report = run_live(
-                frames, pipeline_step(pipe, timed, stats), timed, cfg.out_dir, opts,
-                colour_code, say, run_info=info,
-            )
+            try:
+                report = run_live(
+                    frames, pipeline_step(pipe, timed, stats, scorer), timed, cfg.out_dir,
+                    opts, colour_code, say, run_info=info,
+                )
+            finally:
+                if scorer is not None:
+                    scorer.close()
         finally:
             with contextlib.suppress(ChipError):  # a lost link: the report already says so
                 chip.close()
