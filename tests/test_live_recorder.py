@@ -90,3 +90,54 @@ def test_snapshot_saves_exactly_the_requested_frame(tmp_path: Path) -> None:
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
     assert pngs == ["frame_00002.png"]
     assert np.array_equal(cv2.imread(str(tmp_path / pngs[0])), _frame(2))
+
+
+def test_a_stalled_recorder_counts_recording_drops_not_capture_drops(tmp_path: Path,
+                                                                     monkeypatch) -> None:
+    """In real time the loop never waits for the recording. A disk that stalls cannot be had
+    on demand here: the real recorder is slowed by a wait before each write (injected)."""
+    import time
+
+    from neuroflow_hil.driver.registry import open_chip
+    from neuroflow_hil.live import loop
+    from neuroflow_hil.live.runner import colour_code, pipeline_step
+    from neuroflow_hil.live.timed_chip import TimedChip
+    from neuroflow_hil.vision.flow import make_engine
+    from neuroflow_hil.vision.pipeline import Pipeline
+    from neuroflow_hil.vision.sources import open_source
+
+    class StalledRecorder(Recorder):
+        def write(self, image_bgr, record):  # noqa: ANN001 - Recorder.write's own
+            time.sleep(0.25)
+            super().write(image_bgr, record)
+
+    monkeypatch.setattr(loop, "Recorder", StalledRecorder)
+    frames = list(open_source("synthetic:uav?frames=40&seed=2"))
+    with open_chip("sim://?seed=1") as chip:
+        timed = TimedChip(chip)
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=timed, tasks=("tracking",),
+                        score=False)
+        pipe.prepare(frames[0].shape)
+        report = loop.run_live(frames, pipeline_step(pipe, timed), timed, tmp_path / "out",
+                               loop.LiveOptions(realtime=True, fps=25.0, progress=False),
+                               colour_code, say=lambda _m: None)
+    s = report.summary
+    assert s["drops"] == 0 and s["frames"] == 40  # the loop kept up with the source
+    assert s["recording_drops"] >= 20  # ... while the recording could not
+    assert s["video_frames"] == 40 - s["recording_drops"] == len(
+        (tmp_path / "out" / "frames.jsonl").read_text().splitlines())
+    assert s["chip_state"] == "safe" and s["latency_ms_p99"] < 200
+
+
+def test_record_every_and_scale_lighten_the_recording(tmp_path: Path) -> None:
+    from neuroflow_hil.live.runner import RunConfig, run_configured
+
+    cfg = RunConfig(source="synthetic:vehicle", out_dir=tmp_path / "out", progress=False,
+                    engine="dis-ultrafast", task="tracking", frames=12, record_every=3,
+                    record_scale=0.5)
+    s = run_configured(cfg, say=lambda _m: None).summary
+    assert s["frames"] == 12 and s["video_frames"] == 4 and s["recording_drops"] == 0
+    cap = cv2.VideoCapture(str(tmp_path / "out" / "demo.mp4"))
+    ok, img = cap.read()
+    assert ok and img.shape == (400, 400, 3)
+    assert count_video_frames(tmp_path / "out" / "demo.mp4") == 4

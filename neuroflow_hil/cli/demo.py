@@ -44,18 +44,25 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
 @cues_option
 @click.option("--snapshot", type=click.IntRange(0, None), default=None,
               help="Also save annotated frame N as frame_NNNNN.png in --out.")
+@click.option("--record-every", type=click.IntRange(1, None), default=1, show_default=True,
+              help="Draw and record every N-th frame only.")
+@click.option("--record-scale", type=click.FloatRange(0.05, 1.0), default=1.0,
+              show_default=True, help="Draw and record at this share of the frame's size.")
 def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
          realtime: bool, fps: float | None, show: bool, score: bool, encoder: str, cues: str,
-         snapshot: int | None) -> None:
+         snapshot: int | None, record_every: int, record_scale: float) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
-    log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly."""
+    log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly.
+    With --realtime the loop never waits for the scores (a thread scores a sample of the
+    frames) or for the recording (frames it has no room for are counted as recording drops)."""
     make_engine(engine).close()  # a bad engine name fails before any work
     if frames is None and not source.startswith("camera:"):
         frames = 20
     report = run_configured(
         RunConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
-                      score=score, snapshot=snapshot, encoder=encoder, cues=cues),
+                      score=score, snapshot=snapshot, encoder=encoder, cues=cues,
+                      record_every=record_every, record_scale=record_scale),
         say=lambda msg: click.echo(msg, err=True),
     )
     summary = report.summary
@@ -73,6 +80,11 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
     st = summary["stage_ms_median"]
     click.echo("stage medians (ms): " + ", ".join(
         f"{k} {v:.2f}" for k, v in st.items() if v is not None and not k.startswith("task_")))
+    if summary.get("scoring") == "off the loop (a sample)":
+        click.echo(f"scored {summary['scored']} of {summary['offered']} frames off the loop")
+    if summary.get("recording_drops"):
+        click.echo(f"{summary['recording_drops']} frames not recorded (the recording fell "
+                   "behind; --record-scale or --record-every lighten it)")
     click.echo(f"wrote {summary['video']} and {out_dir}/summary.json")
     if report.reason in _EXIT:
         click.echo(("error: " if report.failed else "") + report.message, err=True)

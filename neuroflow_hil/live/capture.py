@@ -61,6 +61,16 @@ class DropOldestQueue(Generic[T]):
             self._cond.notify_all()
             return dropped
 
+    def offer(self, item: T) -> bool:
+        """Queue `item` if there is room, never waiting and never dropping another; False
+        when full (or closed)."""
+        with self._cond:
+            if self._closed or len(self._items) >= self.maxsize:
+                return False
+            self._items.append(item)
+            self._cond.notify_all()
+            return True
+
     def wait_for_space(self) -> bool:
         """Block until a `put` would not wait (or drop); False once the queue is closed."""
         with self._cond:

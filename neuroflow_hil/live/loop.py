@@ -46,6 +46,8 @@ class LiveOptions:
     progress: bool = True
     total_hint: int | None = None  # frames the source has, for the progress bar
     snapshot: int | None = None  # also save this processed frame as a PNG
+    record_every: int = 1  # draw and record every N-th processed frame
+    record_scale: float = 1.0  # ... at this share of the frame's size
 
 
 @dataclass
@@ -129,7 +131,9 @@ def run_live(
     recorder = Recorder(out_dir, opts.fps, snapshot=opts.snapshot)
     display = Display(opts.show, say) if opts.show else None
     shown = display is not None and display.enabled
-    output = Output(recorder, display if shown else None, coloriser, threaded=not shown)
+    output = Output(recorder, display if shown else None, coloriser, threaded=not shown,
+                    never_wait=dropping, record_every=opts.record_every,
+                    record_scale=opts.record_scale)
     flag = _StopFlag()
     reason, detail = "end-of-source", ""
     total = opts.max_frames if opts.max_frames is not None else opts.total_hint
@@ -224,6 +228,10 @@ def _finish(
             "captured": capture.captured,
             "video": str(recorder.video_path),
             "video_frames": recorder.frames_written,
+            # frames the recording had no room for (real time), apart from capture `drops`
+            "recording_drops": output.recording_drops,
+            "record_every": opts.record_every,
+            "record_scale": opts.record_scale,
             "stages": list(STAGES),
         }
     )

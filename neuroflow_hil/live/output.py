@@ -3,6 +3,12 @@
 Headless runs do this in a thread of its own, so drawing and MP4 encoding (several ms per
 800×800 frame) overlap the next frame's chip step and flow instead of adding to it. With a
 window it runs inline, because GUI toolkits want to be driven from the main thread.
+
+In real time the loop never waits for the recording: a frame the output thread has no room for
+is counted (`recording_drops`, apart from the capture's `drops`) and left out of the video and
+the log, but still counted in the latency and rate figures. `record_every` records every N-th
+frame only and `record_scale` draws and records at a reduced size, for benches whose disk or
+CPU cannot keep up with full-size video.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -57,26 +64,40 @@ class Output:
         coloriser: FlowColoriser | None,
         threaded: bool,
         depth: int = 4,
+        never_wait: bool = False,
+        record_every: int = 1,
+        record_scale: float = 1.0,
     ) -> None:
         self.recorder = recorder
         self.display = display
         self.coloriser = coloriser
         self.acc = Accounting()
         self._rate = RateMeter()
+        self._acc_lock = threading.Lock()
         self.error: BaseException | None = None
+        self.never_wait = never_wait
+        self.record_every = max(int(record_every), 1)
+        self.record_scale = float(record_scale)
+        self.recording_drops = 0
         self._queue: DropOldestQueue[Processed] | None = None
         self._thread: threading.Thread | None = None
         if threaded:
-            # Never drop here: every processed frame belongs in the recording.
+            # Offline every processed frame belongs in the recording: the queue blocks. In
+            # real time (`never_wait`) a frame it has no room for is not recorded instead.
             self._queue = DropOldestQueue(depth, drop_oldest=False)
             self._thread = threading.Thread(target=self._run, name="output", daemon=True)
             self._thread.start()
 
     def submit(self, p: Processed) -> None:
-        if self._queue is None:
+        if p.number % self.record_every:
+            self._account(p, {"capture": p.item.capture_ms, **p.view.timings_ms})
+        elif self._queue is None:
             self._handle(p)
-        else:
+        elif not self.never_wait:
             self._queue.put(p)
+        elif not self._queue.offer(p):
+            self.recording_drops += 1
+            self._account(p, {"capture": p.item.capture_ms, **p.view.timings_ms})
 
     def finish(self) -> None:
         """Write out everything submitted so far and stop the worker."""
@@ -98,10 +119,21 @@ class Output:
             except BaseException as exc:  # noqa: BLE001 - the loop reports it and stops
                 self.error = exc
 
+    def _account(self, p: Processed, stages: dict[str, float],
+                 t_done_ns: int | None = None) -> None:
+        """A frame in the latency, stage and rate figures (recorded or not)."""
+        item = p.item
+        done = time.perf_counter_ns() if t_done_ns is None else t_done_ns
+        with self._acc_lock:
+            self.acc.add(stages, (p.t_result_ns - item.t_capture_ns) / 1e6,
+                         (done - item.t_capture_ns) / 1e6, p.view.roi_fraction, p.t_result_ns,
+                         item.t_capture_ns, p.link_ms)
+
     def _handle(self, p: Processed) -> None:
         view, item = p.view, p.item
         latency_ms = (p.t_result_ns - item.t_capture_ns) / 1e6
-        fps_now = self._rate.tick(p.t_result_ns)
+        with self._acc_lock:
+            fps_now = self._rate.tick(p.t_result_ns)
         lines = [
             f"frame {p.number}  {fps_now:5.1f} fps" if fps_now else f"frame {p.number}",
             f"latency {latency_ms:5.1f} ms  drops {p.drops}",
@@ -109,18 +141,12 @@ class Output:
             + (f"  link {p.link_ms:.1f} ms" if p.link_ms is not None else ""),
         ]
         t_draw = time.perf_counter_ns()
-        annotated = draw_overlay(
-            OverlayInputs(
-                frame=picture(item.frame),
-                rois=view.rois,
-                array_state=view.array_state,
-                flow=view.flow,
-                mask=view.mask,
-                boxes=view.boxes,
-                lines=lines,
-            ),
-            self.coloriser,
-        )
+        inputs = OverlayInputs(frame=picture(item.frame), rois=view.rois,
+                               array_state=view.array_state, flow=view.flow, mask=view.mask,
+                               boxes=view.boxes, lines=lines)
+        if self.record_scale < 1.0:
+            inputs = scaled(inputs, self.record_scale)
+        annotated = draw_overlay(inputs, self.coloriser)
         draw_ms = (time.perf_counter_ns() - t_draw) / 1e6
         stages = {"capture": item.capture_ms, **view.timings_ms, "draw": draw_ms}
         record = {
@@ -147,12 +173,24 @@ class Output:
             self.display.show(annotated)
         t_done = time.perf_counter_ns()
         stages["record"] = (t_done - t_rec) / 1e6
-        self.acc.add(
-            stages,
-            latency_ms,
-            (t_done - item.t_capture_ns) / 1e6,
-            view.roi_fraction,
-            p.t_result_ns,
-            item.t_capture_ns,
-            p.link_ms,
-        )
+        self._account(p, stages, t_done)
+
+
+def scaled(inputs: OverlayInputs, scale: float) -> OverlayInputs:
+    """The overlay's inputs at `scale` of their size: the picture, the flow and the mask
+    resized, the rectangles scaled (drawing and encoding then cost about scale² as much)."""
+    h, w = inputs.frame.shape[:2]
+    size = (max(int(round(w * scale)), 1), max(int(round(h * scale)), 1))
+
+    def rect(r: tuple[int, ...]) -> tuple[int, int, int, int]:
+        x, y, rw, rh = (int(round(v * scale)) for v in r)
+        return x, y, max(rw, 1), max(rh, 1)
+
+    flow = None if inputs.flow is None else cv2.resize(
+        inputs.flow, size, interpolation=cv2.INTER_NEAREST) * np.float32(scale)
+    mask = None if inputs.mask is None else cv2.resize(
+        inputs.mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    return OverlayInputs(frame=cv2.resize(inputs.frame, size, interpolation=cv2.INTER_AREA),
+                         rois=[rect(r) for r in inputs.rois], array_state=inputs.array_state,
+                         flow=flow, mask=mask, boxes=[rect(b) for b in inputs.boxes],
+                         lines=inputs.lines)

@@ -66,6 +66,8 @@ class RunConfig:
     score: bool = False  # accuracy against ground truth per frame (costs latency)
     snapshot: int | None = None  # also save this processed frame as a PNG
     progress: bool = True
+    record_every: int = 1  # draw and record every N-th frame
+    record_scale: float = 1.0  # ... at this share of its size
     encoder: str = ""  # Eq. 1-3 settings, KEY=VALUE,... (EncoderParams.parse)
     cues: str = ""  # cue settings over the engine's defaults (parse_cue_settings)
 
@@ -213,6 +215,8 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
                 progress=cfg.progress,
                 total_hint=len(src) or None,
                 snapshot=cfg.snapshot,
+                record_every=cfg.record_every,
+                record_scale=cfg.record_scale,
             )
 
             def info() -> dict[str, Any]:
