@@ -26,11 +26,14 @@ STAGES = {"capture", "grid", "pulses", "read", "cues", "flow", "task", "draw"}
 
 
 def _check_outputs(out: Path, frames: int) -> tuple[list[dict], dict]:
-    assert count_video_frames(out / "demo.mp4") == frames
+    """Every processed frame has its line in the log, in order; the video has every frame
+    but those the recording had no room for (real time: counted as recording drops)."""
     log = [json.loads(x) for x in (out / "frames.jsonl").read_text().splitlines()]
     assert [r["frame"] for r in log] == list(range(frames))
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) >= SUMMARY_KEYS and summary["frames"] == frames
+    assert count_video_frames(out / "demo.mp4") == frames - summary["recording_drops"] \
+        == summary["video_frames"]
     return log, summary
 
 

@@ -124,8 +124,9 @@ def test_a_stalled_recorder_counts_recording_drops_not_capture_drops(tmp_path: P
     s = report.summary
     assert s["drops"] == 0 and s["frames"] == 40  # the loop kept up with the source
     assert s["recording_drops"] >= 20  # ... while the recording could not
-    assert s["video_frames"] == 40 - s["recording_drops"] == len(
-        (tmp_path / "out" / "frames.jsonl").read_text().splitlines())
+    assert s["video_frames"] == 40 - s["recording_drops"]
+    log = [json.loads(x) for x in (tmp_path / "out" / "frames.jsonl").read_text().splitlines()]
+    assert [r["frame"] for r in log] == list(range(40))  # every frame logged, in order
     assert s["chip_state"] == "safe" and s["latency_ms_p99"] < 200
 
 
@@ -137,6 +138,7 @@ def test_record_every_and_scale_lighten_the_recording(tmp_path: Path) -> None:
                     record_scale=0.5)
     s = run_configured(cfg, say=lambda _m: None).summary
     assert s["frames"] == 12 and s["video_frames"] == 4 and s["recording_drops"] == 0
+    assert len((tmp_path / "out" / "frames.jsonl").read_text().splitlines()) == 12
     cap = cv2.VideoCapture(str(tmp_path / "out" / "demo.mp4"))
     ok, img = cap.read()
     assert ok and img.shape == (400, 400, 3)

@@ -71,6 +71,14 @@ class DropOldestQueue(Generic[T]):
             self._cond.notify_all()
             return True
 
+    def put_anyway(self, item: T) -> None:
+        """Queue `item` past the bound, never waiting (small items that must keep their
+        place in the order); no-op once closed."""
+        with self._cond:
+            if not self._closed:
+                self._items.append(item)
+                self._cond.notify_all()
+
     def wait_for_space(self) -> bool:
         """Block until a `put` would not wait (or drop); False once the queue is closed."""
         with self._cond:

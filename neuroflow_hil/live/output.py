@@ -5,10 +5,10 @@ Headless runs do this in a thread of its own, so drawing and MP4 encoding (sever
 window it runs inline, because GUI toolkits want to be driven from the main thread.
 
 In real time the loop never waits for the recording: a frame the output thread has no room for
-is counted (`recording_drops`, apart from the capture's `drops`) and left out of the video and
-the log, but still counted in the latency and rate figures. `record_every` records every N-th
-frame only and `record_scale` draws and records at a reduced size, for benches whose disk or
-CPU cannot keep up with full-size video.
+is counted (`recording_drops`, apart from the capture's `drops`) and left out of the video; it
+still gets its line in the log, in order, and its place in the latency and rate figures.
+`record_every` records every N-th frame only and `record_scale` draws and records at a reduced
+size, for benches whose disk or CPU cannot keep up with full-size video.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ class Processed:
     drops: int  # capture drops so far
     link_ms: float | None
     chip_label: str
+    drawn: bool = True  # False: logged and counted, not drawn nor recorded
 
 
 def picture(frame: Any) -> NDArray[np.uint8]:
@@ -79,6 +80,7 @@ class Output:
         self.record_every = max(int(record_every), 1)
         self.record_scale = float(record_scale)
         self.recording_drops = 0
+        self._canvas: NDArray[np.uint8] | None = None
         self._queue: DropOldestQueue[Processed] | None = None
         self._thread: threading.Thread | None = None
         if threaded:
@@ -90,14 +92,17 @@ class Output:
 
     def submit(self, p: Processed) -> None:
         if p.number % self.record_every:
-            self._account(p, {"capture": p.item.capture_ms, **p.view.timings_ms})
-        elif self._queue is None:
+            p.drawn = False
+        if self._queue is None:
             self._handle(p)
+        elif not p.drawn:
+            self._queue.put_anyway(p)  # a log line: cheap, and in its place
         elif not self.never_wait:
             self._queue.put(p)
         elif not self._queue.offer(p):
             self.recording_drops += 1
-            self._account(p, {"capture": p.item.capture_ms, **p.view.timings_ms})
+            p.drawn = False
+            self._queue.put_anyway(p)
 
     def finish(self) -> None:
         """Write out everything submitted so far and stop the worker."""
@@ -119,37 +124,12 @@ class Output:
             except BaseException as exc:  # noqa: BLE001 - the loop reports it and stops
                 self.error = exc
 
-    def _account(self, p: Processed, stages: dict[str, float],
-                 t_done_ns: int | None = None) -> None:
-        """A frame in the latency, stage and rate figures (recorded or not)."""
-        item = p.item
-        done = time.perf_counter_ns() if t_done_ns is None else t_done_ns
-        with self._acc_lock:
-            self.acc.add(stages, (p.t_result_ns - item.t_capture_ns) / 1e6,
-                         (done - item.t_capture_ns) / 1e6, p.view.roi_fraction, p.t_result_ns,
-                         item.t_capture_ns, p.link_ms)
-
-    def _handle(self, p: Processed) -> None:
+    @staticmethod
+    def _record(p: Processed, stages: dict[str, float], latency_ms: float,
+                fps_now: float | None) -> dict[str, Any]:
+        """The frame's line in the log."""
         view, item = p.view, p.item
-        latency_ms = (p.t_result_ns - item.t_capture_ns) / 1e6
-        with self._acc_lock:
-            fps_now = self._rate.tick(p.t_result_ns)
-        lines = [
-            f"frame {p.number}  {fps_now:5.1f} fps" if fps_now else f"frame {p.number}",
-            f"latency {latency_ms:5.1f} ms  drops {p.drops}",
-            f"ROI {100 * view.roi_fraction:4.1f}%  chip {p.chip_label}"
-            + (f"  link {p.link_ms:.1f} ms" if p.link_ms is not None else ""),
-        ]
-        t_draw = time.perf_counter_ns()
-        inputs = OverlayInputs(frame=picture(item.frame), rois=view.rois,
-                               array_state=view.array_state, flow=view.flow, mask=view.mask,
-                               boxes=view.boxes, lines=lines)
-        if self.record_scale < 1.0:
-            inputs = scaled(inputs, self.record_scale)
-        annotated = draw_overlay(inputs, self.coloriser)
-        draw_ms = (time.perf_counter_ns() - t_draw) / 1e6
-        stages = {"capture": item.capture_ms, **view.timings_ms, "draw": draw_ms}
-        record = {
+        return {
             "frame": p.number,
             "source_index": item.index,
             # perf_counter clock: capture done, taken by the loop, task result ready
@@ -167,6 +147,44 @@ class Output:
             **({"link_ms": p.link_ms} if p.link_ms is not None else {}),
             **view.extra,
         }
+
+    def _account(self, p: Processed, stages: dict[str, float],
+                 t_done_ns: int | None = None) -> None:
+        """A frame in the latency, stage and rate figures (recorded or not)."""
+        item = p.item
+        done = time.perf_counter_ns() if t_done_ns is None else t_done_ns
+        with self._acc_lock:
+            self.acc.add(stages, (p.t_result_ns - item.t_capture_ns) / 1e6,
+                         (done - item.t_capture_ns) / 1e6, p.view.roi_fraction, p.t_result_ns,
+                         item.t_capture_ns, p.link_ms)
+
+    def _handle(self, p: Processed) -> None:
+        view, item = p.view, p.item
+        latency_ms = (p.t_result_ns - item.t_capture_ns) / 1e6
+        with self._acc_lock:
+            fps_now = self._rate.tick(p.t_result_ns)
+        if not p.drawn:
+            stages = {"capture": item.capture_ms, **view.timings_ms}
+            self.recorder.log(self._record(p, stages, latency_ms, fps_now))
+            self._account(p, stages)
+            return
+        lines = [
+            f"frame {p.number}  {fps_now:5.1f} fps" if fps_now else f"frame {p.number}",
+            f"latency {latency_ms:5.1f} ms  drops {p.drops}",
+            f"ROI {100 * view.roi_fraction:4.1f}%  chip {p.chip_label}"
+            + (f"  link {p.link_ms:.1f} ms" if p.link_ms is not None else ""),
+        ]
+        t_draw = time.perf_counter_ns()
+        inputs = OverlayInputs(frame=picture(item.frame), rois=view.rois,
+                               array_state=view.array_state, flow=view.flow, mask=view.mask,
+                               boxes=view.boxes, lines=lines)
+        if self.record_scale < 1.0:
+            inputs = scaled(inputs, self.record_scale)
+        # one buffer, drawn again each frame: the recorder has encoded the last one by now
+        annotated = self._canvas = draw_overlay(inputs, self.coloriser, self._canvas)
+        draw_ms = (time.perf_counter_ns() - t_draw) / 1e6
+        stages = {"capture": item.capture_ms, **view.timings_ms, "draw": draw_ms}
+        record = self._record(p, stages, latency_ms, fps_now)
         t_rec = time.perf_counter_ns()
         self.recorder.write(annotated, record)
         if self.display is not None:

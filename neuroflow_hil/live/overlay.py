@@ -36,12 +36,18 @@ class OverlayInputs:
     lines: Sequence[str] = ()  # text lines, top left
 
 
-def _to_bgr(frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+def _to_bgr(frame: NDArray[np.uint8], out: NDArray[np.uint8] | None = None
+            ) -> NDArray[np.uint8]:
+    """The frame as BGR, into `out` when it has the frame's size (a buffer drawn on again)."""
+    h, w = frame.shape[:2]
+    if out is None or out.shape != (h, w, 3) or out.dtype != np.uint8:
+        out = np.empty((h, w, 3), np.uint8)
     if frame.ndim == 2:
-        return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+        return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR, dst=out)
     if frame.shape[2] == 4:
-        return cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR)
-    return frame.copy()
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR, dst=out)
+    np.copyto(out, frame)
+    return out
 
 
 def _clip_rect(rect: Rect, shape: tuple[int, ...]) -> Rect | None:
@@ -73,9 +79,11 @@ def _scale(frame_shape: tuple[int, ...]) -> float:
     return max(min(frame_shape[0], frame_shape[1]) / 480.0, 0.4)
 
 
-def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None) -> NDArray[np.uint8]:
-    """Return a new BGR image with every annotation drawn on `inputs.frame`."""
-    out = _to_bgr(inputs.frame)
+def draw_overlay(inputs: OverlayInputs, coloriser: FlowColoriser | None = None,
+                 out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """A BGR image with every annotation drawn on `inputs.frame`: drawn into `out` when it is
+    a buffer of the frame's size (the live loop's, reused frame after frame), else new."""
+    out = _to_bgr(inputs.frame, out)
     h, w = out.shape[:2]
     s = _scale(out.shape)
     thick = max(1, round(2 * s))

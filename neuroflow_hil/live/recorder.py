@@ -106,6 +106,12 @@ class Recorder:
             self.frames_written += 1
         if self.snapshot is not None and self.frames_logged == self.snapshot:
             cv2.imwrite(str(self.out_dir / f"frame_{self.snapshot:05d}.png"), image_bgr)
+        self.log(record)
+
+    def log(self, record: dict[str, Any]) -> None:
+        """Append a frame's record to the log (a frame that was not recorded has one too)."""
+        if self._log is None:
+            raise RuntimeError("recorder is closed")
         self._log.write(dumps(record) + "\n")
         self._log.flush()
         self.frames_logged += 1
