@@ -15,6 +15,9 @@ py_include="$("${PYTHON:-python3}" -c 'import sysconfig; print(sysconfig.get_pat
 if [ -n "$py_include" ] && [ ! -e "$py_include/Python.h" ]; then
     case "$py_include" in /usr/include/python3*) need+=("lib$(basename "$py_include")-dev") ;; esac
 fi
+# a headless browser and its driver for the live view's page tests
+command -v chromium >/dev/null 2>&1 || need+=(chromium)
+command -v chromedriver >/dev/null 2>&1 || need+=(chromium-driver)
 # libFuzzer's runtime is only a Recommends of clang: check that a fuzz target links.
 fuzz_probe="$(mktemp -d)"
 echo 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }' \

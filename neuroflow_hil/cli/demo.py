@@ -44,13 +44,17 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
 @cues_option
 @click.option("--snapshot", type=click.IntRange(0, None), default=None,
               help="Also save annotated frame N as frame_NNNNN.png in --out.")
+@click.option("--serve", metavar="[HOST:]PORT", default=None,
+              help="A live view in the browser on this port (127.0.0.1 unless a host is "
+                   "given; elsewhere its URL carries a token, printed at start).")
 @click.option("--record-every", type=click.IntRange(1, None), default=1, show_default=True,
               help="Draw and record every N-th frame only.")
 @click.option("--record-scale", type=click.FloatRange(0.05, 1.0), default=1.0,
               show_default=True, help="Draw and record at this share of the frame's size.")
 def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
          realtime: bool, fps: float | None, show: bool, score: bool, encoder: str, cues: str,
-         snapshot: int | None, record_every: int, record_scale: float) -> None:
+         snapshot: int | None, serve: str | None, record_every: int,
+         record_scale: float) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL
     log and summary.json in --out; per-stage latency, drops and fps. Ctrl-C stops cleanly.
     With --realtime the loop never waits for the scores (a thread scores a sample of the
@@ -62,7 +66,7 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
         RunConfig(source=source, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
                       score=score, snapshot=snapshot, encoder=encoder, cues=cues,
-                      record_every=record_every, record_scale=record_scale),
+                      record_every=record_every, record_scale=record_scale, serve=serve),
         say=lambda msg: click.echo(msg, err=True),
     )
     summary = report.summary

@@ -136,9 +136,20 @@ class CaptureThread(threading.Thread):
         self.captured = 0
         self.exhausted = False
         self._stop_event = threading.Event()
+        self._running = threading.Event()  # cleared while paused
+        self._running.set()
+
+    def pause(self) -> None:
+        """Read no more frames until `resume` (a paced source resumes its schedule from there,
+        with no burst of the frames that were due meanwhile)."""
+        self._running.clear()
+
+    def resume(self) -> None:
+        self._running.set()
 
     def stop(self) -> None:
         self._stop_event.set()
+        self._running.set()
         self.queue.close()
 
     def run(self) -> None:
@@ -156,6 +167,12 @@ class CaptureThread(threading.Thread):
         while not self._stop_event.is_set():
             if self.max_frames is not None and n >= self.max_frames:
                 return
+            if not self._running.is_set():
+                held = time.perf_counter()
+                while not self._running.wait(0.05):
+                    if self._stop_event.is_set():
+                        return
+                t0 += time.perf_counter() - held  # the schedule moves on by the pause
             if period:
                 delay = t0 + n * period - time.perf_counter()
                 if delay > 0 and self._stop_event.wait(delay):

@@ -28,6 +28,7 @@ from neuroflow_hil.live.overlay import FlowColoriser
 from neuroflow_hil.live.recorder import Recorder
 from neuroflow_hil.live.step import Step
 from neuroflow_hil.live.timed_chip import LINKLESS_SCHEMES
+from neuroflow_hil.live.web import LiveView
 
 # How often the loop wakes while waiting for a frame, to notice a stop request.
 _POLL_S = 0.05
@@ -53,7 +54,8 @@ class LiveOptions:
 @dataclass
 class LiveReport:
     summary: dict[str, Any]
-    # end-of-source | frame-limit | interrupted | terminated | source-failed | chip-failed | error
+    # end-of-source | frame-limit | interrupted | terminated | stopped (from the live view) |
+    # source-failed | chip-failed | error
     reason: str
     message: str  # one line for the user
 
@@ -115,12 +117,14 @@ def run_live(
     coloriser: FlowColoriser | None = None,
     say: Callable[[str], None] = print,
     run_info: Callable[[], dict[str, Any]] | None = None,
+    live_view: LiveView | None = None,
 ) -> LiveReport:
     """Stream `frames` through `step` and record the result in `out_dir`.
 
     The chip is not closed here (its owner does that) but always left in its safe state.
     `run_info()` is merged into the summary at the end (what the caller knows: source,
-    engine, its own statistics).
+    engine, its own statistics). `live_view` (a started `LiveView`) gets every frame and its
+    figures, and its page's pause and stop act on the loop.
     """
     opts = options or LiveOptions()
     dropping = opts.realtime or opts.live_source
@@ -133,7 +137,7 @@ def run_live(
     shown = display is not None and display.enabled
     output = Output(recorder, display if shown else None, coloriser, threaded=not shown,
                     never_wait=dropping, record_every=opts.record_every,
-                    record_scale=opts.record_scale)
+                    record_scale=opts.record_scale, view=live_view)
     flag = _StopFlag()
     reason, detail = "end-of-source", ""
     total = opts.max_frames if opts.max_frames is not None else opts.total_hint
@@ -141,6 +145,8 @@ def run_live(
     chip_label = f"{chip.scheme}://"
     processed = 0
     t_start = time.perf_counter_ns()
+    if live_view is not None:
+        live_view.publish(None, {"chip": chip_label, "frame": 0, "drops": 0, "state": "running"})
     with _Signals(flag):
         try:
             capture.start()
@@ -148,6 +154,12 @@ def run_live(
                 if flag.reason:
                     reason = flag.reason
                     break
+                if live_view is not None and live_view.control.stop.is_set():
+                    reason = "stopped"
+                    break
+                if live_view is not None and live_view.control.paused.is_set():
+                    _hold(capture, live_view, flag)
+                    continue
                 if output.error is not None:
                     reason = "error"
                     detail = f"recording failed: {output.error}"
@@ -195,6 +207,8 @@ def run_live(
                 }
             )
             recorder.close(summary)
+            if live_view is not None:
+                live_view.set_state(f"ended ({reason}); chip {summary['chip_state']}")
     message = _message(reason, detail, flag, summary, recorder.out_dir)
     return LiveReport(summary, reason, message)
 
@@ -240,6 +254,16 @@ def _finish(
     return summary
 
 
+def _hold(capture: CaptureThread, view: LiveView, flag: _StopFlag) -> None:
+    """Paused from the live view: read and process nothing until resumed or stopped."""
+    capture.pause()
+    view.set_state("paused")
+    while view.control.paused.is_set() and not view.control.stop.is_set() and not flag.reason:
+        time.sleep(_POLL_S)
+    view.set_state("running")
+    capture.resume()
+
+
 def _why_capture_ended(capture: CaptureThread, opts: LiveOptions) -> tuple[str, str]:
     if capture.error is not None:
         exc = capture.error
@@ -269,6 +293,7 @@ def _message(
         "end-of-source": "source finished",
         "frame-limit": "frame limit reached",
         "interrupted": f"interrupted by {flag.signal_name}",
+        "stopped": "stopped from the live view",
         "terminated": f"terminated by {flag.signal_name}",
     }.get(reason, detail)
     fps = summary.get("fps")

@@ -28,6 +28,7 @@ from neuroflow_hil.live.display import Display
 from neuroflow_hil.live.overlay import FlowColoriser, OverlayInputs, draw_overlay
 from neuroflow_hil.live.recorder import Recorder
 from neuroflow_hil.live.step import StepView
+from neuroflow_hil.live.web import LiveView
 
 
 @dataclass
@@ -68,6 +69,7 @@ class Output:
         never_wait: bool = False,
         record_every: int = 1,
         record_scale: float = 1.0,
+        view: LiveView | None = None,
     ) -> None:
         self.recorder = recorder
         self.display = display
@@ -81,6 +83,7 @@ class Output:
         self.record_scale = float(record_scale)
         self.recording_drops = 0
         self._canvas: NDArray[np.uint8] | None = None
+        self.view = view
         self._queue: DropOldestQueue[Processed] | None = None
         self._thread: threading.Thread | None = None
         if threaded:
@@ -167,6 +170,7 @@ class Output:
             stages = {"capture": item.capture_ms, **view.timings_ms}
             self.recorder.log(self._record(p, stages, latency_ms, fps_now))
             self._account(p, stages)
+            self._publish(None, p, latency_ms, fps_now)
             return
         lines = [
             f"frame {p.number}  {fps_now:5.1f} fps" if fps_now else f"frame {p.number}",
@@ -192,6 +196,20 @@ class Output:
         t_done = time.perf_counter_ns()
         stages["record"] = (t_done - t_rec) / 1e6
         self._account(p, stages, t_done)
+        self._publish(annotated, p, latency_ms, fps_now)
+
+    def _publish(self, annotated: NDArray[np.uint8] | None, p: Processed, latency_ms: float,
+                 fps_now: float | None) -> None:
+        """The frame and its figures to the live view, if one is open (its cost is the view's:
+        a JPEG only while a client watches)."""
+        if self.view is None:
+            return
+        state = p.view.array_state
+        self.view.publish(annotated, {
+            "frame": p.number, "fps": fps_now, "latency_ms": latency_ms, "drops": p.drops,
+            "recording_drops": self.recording_drops, "roi_fraction": p.view.roi_fraction,
+            "chip": p.chip_label, "state": "running",
+            "array": None if state is None else np.asarray(state).tolist()})
 
 
 def scaled(inputs: OverlayInputs, scale: float) -> OverlayInputs:

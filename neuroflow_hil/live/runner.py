@@ -23,6 +23,7 @@ from neuroflow_hil.live.loop import LiveOptions, LiveReport, run_live
 from neuroflow_hil.live.scoring import ScoreWorker
 from neuroflow_hil.live.step import Step, StepView
 from neuroflow_hil.live.timed_chip import TimedChip
+from neuroflow_hil.live.web import LiveView, parse_bind
 from neuroflow_hil.vision.colorwheel import flow_to_color
 from neuroflow_hil.vision.cues import parse_cue_settings
 from neuroflow_hil.vision.encoder import EncoderParams
@@ -66,6 +67,7 @@ class RunConfig:
     score: bool = False  # accuracy against ground truth per frame (costs latency)
     snapshot: int | None = None  # also save this processed frame as a PNG
     progress: bool = True
+    serve: str | None = None  # [HOST:]PORT of a live view in the browser (web.LiveView)
     record_every: int = 1  # draw and record every N-th frame
     record_scale: float = 1.0  # ... at this share of its size
     encoder: str = ""  # Eq. 1-3 settings, KEY=VALUE,... (EncoderParams.parse)
@@ -228,14 +230,22 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
                         "scoring": "off the loop (a sample)" if scorer is not None
                         else "inline" if cfg.score else "off", **scoring, **stats.summary()}
 
+            view = None
+            if cfg.serve is not None:
+                view = LiveView(*parse_bind(cfg.serve))
+                view.publish(None, {"chip": f"{timed.scheme}://", "source": cfg.source,
+                                    "engine": cfg.engine, "frame": 0, "state": "starting"})
+                say(f"live view: {view.start()}")
             try:
                 report = run_live(
                     frames, pipeline_step(pipe, timed, stats, scorer), timed, cfg.out_dir,
-                    opts, colour_code, say, run_info=info,
+                    opts, colour_code, say, run_info=info, live_view=view,
                 )
             finally:
                 if scorer is not None:
                     scorer.close()
+                if view is not None:
+                    view.close()
         finally:
             with contextlib.suppress(ChipError):  # a lost link: the report already says so
                 chip.close()
