@@ -17,12 +17,21 @@ def test_bench_live_prints_its_json() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
-    assert set(data["runs"]) == {"dis-fast_fast", "farneback_fast", "dis-fast_realtime25",
-                                 "farneback_realtime25", "dis-fast_realtime25_rendered"}
-    for run in data["runs"].values():
+    cases = {"farneback_rt30", "dis-fast_rt30", "dis-fast_free"}
+    assert set(data["runs"]) == cases | {f"{c}_view" for c in cases} | {"video_own_rate"}
+    for name, run in data["runs"].items():
+        if name == "video_own_rate":
+            continue
         # real-time runs on a busy machine may drop frames; every frame is one or the other
         assert run["frames"] + run["drops"] == 6 and run["stop_reason"] == "frame-limit"
-        assert {"fps", "latency_ms_median", "latency_ms_p99", "drops"} <= set(run)
+        assert {"fps", "latency_ms_median", "latency_ms_p99", "drops", "recording_drops",
+                "scored", "offered"} <= set(run)
         assert run["stage_ms_median"]["flow"] > 0
-    assert set(data["met"]) == {"fps_dis_fast", "fps_farneback", "latency_p99_realtime",
-                                "realtime_drops"}
+        if name.endswith("_view"):
+            assert run["view_client"]["stats_polls"] >= 0
+    assert data["runs"]["video_own_rate"]["frames"] > 0
+    assert set(data["met"]) == {
+        "farneback_rt30_drops", "farneback_rt30_p99", "dis_fast_rt30_drops", "dis_fast_rt30_p99",
+        "dis_fast_free_fps", "farneback_rt30_view_drops", "farneback_rt30_view_p99",
+        "dis_fast_rt30_view_drops", "dis_fast_rt30_view_p99", "dis_fast_free_view_fps",
+        "video_own_rate_drops"}
