@@ -77,7 +77,12 @@ def test_a_realtime_run_scores_off_the_loop(tmp_path):
     assert s["offered"] == 39 and 0 < s["scored"] <= 39
     assert s["drops"] == 0 and s["chip_state"] == "safe"
     assert s["recall"] >= 0.99 and 0.9 < s["pa"] <= 1.0  # the scores of the sampled frames
-    offline = RunConfig(source="synthetic:vehicle", out_dir=tmp_path / "off", progress=False,
-                        score=True, engine="dis-ultrafast", task="all", frames=10)
-    s = run_configured(offline, say=lambda _m: None).summary
-    assert s["scoring"] == "inline" and s["scored"] == s["offered"] == 9
+    # free-running too: the loop does not wait; without scoring, nothing is offered
+    free = RunConfig(source="synthetic:vehicle", out_dir=tmp_path / "free", progress=False,
+                     score=True, engine="dis-ultrafast", task="all", frames=10)
+    s = run_configured(free, say=lambda _m: None).summary
+    assert s["scoring"] == "off the loop (a sample)" and s["offered"] == 9
+    off = RunConfig(source="synthetic:vehicle", out_dir=tmp_path / "off", progress=False,
+                    score=False, engine="dis-ultrafast", task="all", frames=10)
+    s = run_configured(off, say=lambda _m: None).summary
+    assert s["scoring"] == "off" and s["scored"] == 0 and s["recall"] is None

@@ -200,8 +200,9 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
         chip = open_chip(cfg.chip_url)
         try:
             timed = TimedChip(chip)
-            # In real time the loop never waits for scores: a thread scores what it can.
-            off_path = cfg.score and (cfg.realtime or live)
+            # The loop never waits for scores: a thread scores what it can (`bench` scores
+            # every frame, after the timed ones).
+            off_path = cfg.score
             pipe = Pipeline(engine, chip=timed, tasks=tasks, score=cfg.score and not off_path,
                             encoder_params=encoder_params, cue_settings=cue_settings)
             stats = PipelineStats()

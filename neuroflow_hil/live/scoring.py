@@ -1,12 +1,12 @@
 """Scores of a real-time run, off the loop's path.
 
 Scoring a frame (SSIM of the prediction, EPE, masks and boxes against the ground truth) costs
-tens of milliseconds on an 800×800 frame, more than the loop's own work. In real time the loop
-never waits for it: each result is offered to one worker thread, which takes it when it is
-idle and is otherwise skipped, so the frames that are scored are a sample spread over the run
-(`scored` and `offered` in the summary say how large). The worker runs at the lowest CPU
-priority the system allows for a thread, so on a busy machine the loop's threads come first.
-Offline, `Pipeline.step` scores every frame inline as before.
+tens of milliseconds on an 800×800 frame, more than the loop's own work. The live loop never
+waits for it: each result is offered to one worker thread, which takes it when it is idle and
+is otherwise skipped, so the frames that are scored are a sample spread over the run (`scored`
+and `offered` in the summary say how large). The worker runs at the lowest CPU priority the
+system allows for a thread, so on a busy machine the loop's threads come first. `neuroflow-hil
+bench` scores every frame (after the timed ones, `vision/parked.py`).
 """
 
 from __future__ import annotations
