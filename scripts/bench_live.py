@@ -33,6 +33,9 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_real import default_data_root  # noqa: E402
 
 from neuroflow_hil.driver.errors import ChipError  # noqa: E402
 from neuroflow_hil.live.runner import RunConfig, run_configured  # noqa: E402
@@ -113,11 +116,12 @@ def _run(out: Path, view: bool = False, **kw: Any) -> dict[str, Any]:
 
 
 def _traffic() -> str:
-    data = os.environ.get("NEUROFLOW_DATA")
-    root = Path(data) if data else ROOT.parent / "shared" / "data"
-    clip = root / "videos" / "traffic_highway.avi"
-    return str(clip if clip.is_file() else ROOT / "tests" / "data" / "videos" /
-               "traffic_highway_cut.avi")
+    """The whole traffic clip of the data folder (as bench_real.py finds it), else the cut
+    committed with the tests."""
+    root = default_data_root(None)
+    clip = None if root is None else root / "videos" / "traffic_highway.avi"
+    return str(clip if clip is not None and clip.is_file() else
+               ROOT / "tests" / "data" / "videos" / "traffic_highway_cut.avi")
 
 
 def _qemu(out: Path, frames: int) -> dict[str, Any]:
