@@ -181,6 +181,11 @@ def bench_engine(
     neuro_engine = make_engine(engine_name, workers=roi_workers)
     conv_engine = make_engine(engine_name)
     warm = WARMUP if len(frames) > WARMUP + 1 else 1
+    # One untimed full-frame call of each engine first: the process's first call of an
+    # OpenCV method pays its lazy set-up, which a short sequence (a Middlebury pair: one
+    # measured frame) would charge to whichever mode ran first.
+    for engine in (neuro_engine, conv_engine):
+        engine.calc(frames[0].image, frames[1].image)
     neuro_all: list[FrameResult | None] = []
     conv_all: list[FrameResult | None] = []
     ovl_all: list[FrameResult | None] = []
