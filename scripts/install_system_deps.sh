@@ -18,6 +18,8 @@ fi
 # a headless browser and its driver for the live view's page tests
 command -v chromium >/dev/null 2>&1 || need+=(chromium)
 command -v chromedriver >/dev/null 2>&1 || need+=(chromium-driver)
+# pdftoppm, to rasterise the report's PDF in its tests
+command -v pdftoppm >/dev/null 2>&1 || need+=(poppler-utils)
 # libFuzzer's runtime is only a Recommends of clang: check that a fuzz target links.
 fuzz_probe="$(mktemp -d)"
 echo 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }' \

@@ -220,6 +220,7 @@ def test_beyond_limits_on_the_command_line_is_one_error_line(tmp_path: Path) -> 
     ],
 )
 def test_user_mistakes_are_one_error_line(tmp_path: Path, args: list[str], message: str) -> None:
+    RunStore(tmp_path / "r.db").close()  # an empty store: "no run 1" rather than "no database"
     code, out = _invoke(*args, "--db", str(tmp_path / "r.db"))
     assert code == 2, out
     assert out.startswith("error:") and message in out and "Traceback" not in out

@@ -249,30 +249,60 @@ class PointArrays:
 class RunStore:
     """One SQLite run database. Safe to open from several processes at once."""
 
-    def __init__(self, path: str | Path | None = None) -> None:
+    def __init__(self, path: str | Path | None = None, *, must_exist: bool = False) -> None:
+        """Open (and create, unless `must_exist`) the run database at `path`.
+
+        Read-only commands pass `must_exist=True`: a mistyped path is then an error naming
+        the file, instead of a new empty database left behind.
+        """
         self.path = Path(path).expanduser() if path else default_db_path()
         if self.path.is_dir():
             raise ConfigError(f"run database {self.path} is a directory")
+        if must_exist and not self.path.is_file():
+            raise ConfigError(
+                f"run database not found: {self.path} (give --db the file `characterize` wrote)"
+            )
         if not self.path.parent.is_dir():
             raise ConfigError(f"folder for the run database does not exist: {self.path.parent}")
         try:
-            # Autocommit mode: every transaction is an explicit BEGIN ... COMMIT below.
-            self._db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30.0)
-            self._db.execute("PRAGMA busy_timeout = 30000")
-            mode = self._db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            # FULL: each committed step survives power loss too, not only a killed process.
-            self._db.execute("PRAGMA synchronous = FULL")
-            self._db.execute("PRAGMA foreign_keys = ON")
-            self._db.executescript(_SCHEMA)
-            self._db.execute(
-                "INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)",
-                (str(SCHEMA_VERSION),),
-            )
+            if must_exist:
+                self._db = self._connect_existing()
+                mode = "wal"
+            else:
+                self._db = self._connect_creating()
+                mode = self._db.execute("PRAGMA journal_mode").fetchone()[0]
         except sqlite3.DatabaseError as exc:
             raise ConfigError(f"{self.path}: not a usable run database: {exc}") from None
         if mode.lower() != "wal":
             raise ConfigError(f"{self.path}: the file system does not support SQLite WAL mode")
         self._seq: dict[int, int] = {}
+
+    def _connect_creating(self) -> sqlite3.Connection:
+        # Autocommit mode: every transaction is an explicit BEGIN ... COMMIT below.
+        db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30.0)
+        db.execute("PRAGMA busy_timeout = 30000")
+        db.execute("PRAGMA journal_mode = WAL")
+        # FULL: each committed step survives power loss too, not only a killed process.
+        db.execute("PRAGMA synchronous = FULL")
+        db.execute("PRAGMA foreign_keys = ON")
+        db.executescript(_SCHEMA)
+        db.execute(
+            "INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)",
+            (str(SCHEMA_VERSION),),
+        )
+        return db
+
+    def _connect_existing(self) -> sqlite3.Connection:
+        # mode=rw: SQLite never creates the file; the schema is checked, not written.
+        uri = self.path.resolve().as_uri() + "?mode=rw"
+        db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=30.0)
+        db.execute("PRAGMA busy_timeout = 30000")
+        db.execute("PRAGMA foreign_keys = ON")
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not {"meta", "runs", "points", "events"} <= tables:
+            db.close()
+            raise ConfigError(f"{self.path}: not a run database (no runs table)")
+        return db
 
     # ----- writing ------------------------------------------------------------------------
     def create_run(

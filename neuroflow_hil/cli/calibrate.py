@@ -51,7 +51,7 @@ def calibrate(
     if not out_path.parent.is_dir():
         raise ConfigError(f"folder does not exist: {out_path.parent}")
     start = load_calibration(start_path)
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=True) as store:
         recs = list(iter_runs_arg(store, runs_spec))
         targets = [make_target(r, store.points(r.id)) for r in recs]
     if params_spec:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import shlex
 import signal
 import sys
 from collections.abc import Iterator
@@ -49,6 +50,16 @@ def _interrupts_deferred_during_writes() -> Iterator[None]:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def next_commands(db_path: str | None, runs: str, plot_name: str) -> list[str]:
+    """The commands that look at what was just measured, with the same `--db` (so following
+    them reads this run's database, not the default one)."""
+    db = f" --db {shlex.quote(db_path)}" if db_path else ""
+    return [
+        f"plot:   neuroflow-hil runs plot {runs}{db} -o {plot_name}",
+        f"report: neuroflow-hil report{db} -o report.html",
+    ]
 
 
 def _report(store: RunStore, run_id: int, as_json: bool) -> bool:
@@ -141,7 +152,7 @@ def _make_command(proc: Procedure) -> click.Command:
         given = {k: v for k, v in raw.items() if v is not None}
         if resume is not None and (given or cell_raw is not None):
             raise ConfigError("--resume continues a run with its stored parameters; give no others")
-        with RunStore(db_path) as store:
+        with RunStore(db_path, must_exist=resume is not None) as store:
             if resume is not None:
                 rec = store.get_run(resume)
                 chip_url = chip_url or rec.chip_url
@@ -151,6 +162,9 @@ def _make_command(proc: Procedure) -> click.Command:
             with open_chip(chip_url or "sim://") as chip, _interrupts_deferred_during_writes():
                 run_id = _run_one(chip, store, proc.name, given, cell, resume, None, not no_progress)
             _report(store, run_id, as_json)
+        if not as_json:
+            for line in next_commands(db_path, str(run_id), f"{proc.name}.png"):
+                click.echo(line)
 
     params = [
         click.Option(
@@ -192,7 +206,7 @@ def all_(
     """Every procedure in turn (the whole of Fig. 2), as one group of runs; exit 1 if a target fails."""
     cell = parse_cell(cell_raw) or (0, 0)
     ok = True
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=resume is not None) as store:
         if resume is None:
             group = store.new_group_id()
             existing: list = []
@@ -221,8 +235,8 @@ def all_(
                     )
                 ok &= _report(store, run_id, as_json)
     if not as_json:
-        click.echo(
-            f"all targets met: {'yes' if ok else 'NO'}; plot: neuroflow-hil runs plot g{group} -o fig2.png"
-        )
+        click.echo(f"all targets met: {'yes' if ok else 'NO'}")
+        for line in next_commands(db_path, f"g{group}", "fig2.png"):
+            click.echo(line)
     if not ok:
         sys.exit(1)

@@ -29,7 +29,7 @@ def runs() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def list_(db_path: str | None, procedure: str | None, as_json: bool) -> None:
     """One line per run: id, group, procedure, status, progress, start time, chip."""
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=True) as store:
         recs = store.list_runs(procedure)
     if as_json:
         click.echo(json.dumps([r.as_dict() for r in recs], indent=2, sort_keys=True))
@@ -54,7 +54,7 @@ def list_(db_path: str | None, procedure: str | None, as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print metadata and extracted figures as JSON.")
 def show(run: str, db_path: str | None, as_json: bool) -> None:
     """Metadata, extracted figures (e.g. memory_window_v) and Fig. 2 target checks of RUN."""
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=True) as store:
         out = []
         for rec in iter_runs_arg(store, run):
             fig = extract(rec, store.points(rec.id))
@@ -96,7 +96,7 @@ def export(run: str, db_path: str | None, out: str) -> None:
     """Write the points of RUN(S) to CSV (pandas) or NetCDF (xarray)."""
     from neuroflow_hil.characterization.export import export_runs
 
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=True) as store:
         data = [(rec, store.points(rec.id)) for rec in iter_runs_arg(store, run)]
     path = export_runs(data, out)
     click.echo(f"wrote {sum(len(p) for _, p in data)} points of {len(data)} run(s) to {path}")
@@ -110,7 +110,7 @@ def plot(run: str, db_path: str | None, out: str) -> None:
     """Draw RUN(S) as Fig. 2-style panels, one per run."""
     from neuroflow_hil.characterization.plots import save_plot
 
-    with RunStore(db_path) as store:
+    with RunStore(db_path, must_exist=True) as store:
         data = [(rec, store.points(rec.id)) for rec in iter_runs_arg(store, run)]
     if not data:
         raise ConfigError(f"no runs match {run!r}")
