@@ -267,10 +267,16 @@ _EXTRACTORS: dict[str, Callable[[RunRecord, PointArrays], dict[str, Any]]] = {
 # ----- the DESIGN.md calibration targets ---------------------------------------------------------
 @dataclass(frozen=True)
 class TargetCheck:
+    """One Fig. 2 target: what it asks, the seed's (paper's) value, the tolerance used, what
+    the run measured and whether that is within it. `runs show`, `characterize` and `report`
+    all print these, so the three agree."""
+
     figure: str
     what: str
     measured: str
     ok: bool
+    seed: str = ""
+    tolerance: str = ""
 
 
 def check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
@@ -295,11 +301,22 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                     "clockwise hysteresis, memory window 11.2 V ± 1 V (±10 V sweep)",
                     f"{w:.2f} V, {'clockwise' if fig['clockwise'] else 'counter-clockwise'}",
                     fig["clockwise"] and abs(w - 11.2) <= 1.0,
+                    seed="11.2 V at ±10 V, clockwise",
+                    tolerance="±1 V, clockwise",
                 )
             )
         if len(fig["memory_window_by_v_max_v"]) > 1:
             ws = ", ".join(f"{k} V: {v:.1f}" for k, v in fig["memory_window_by_v_max_v"].items())
-            out.append(TargetCheck("S4", "window grows with max V_gs", ws, fig["window_grows_with_v_max"]))
+            out.append(
+                TargetCheck(
+                    "S4",
+                    "window grows with max V_gs",
+                    ws,
+                    fig["window_grows_with_v_max"],
+                    seed="grows from ≈0.2 V at ±5 V to > 11 V at ±15 V",
+                    tolerance="strictly increasing",
+                )
+            )
     elif rec.procedure == "pulse-train" and p["n_pulses"] <= 32:
         out.append(
             TargetCheck(
@@ -310,6 +327,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 fig["potentiation_monotonic_fraction"] >= 0.9
                 and fig["depression_monotonic_fraction"] >= 0.9
                 and fig["saturating"],
+                seed="stepwise, saturating potentiation and depression",
+                tolerance="≥ 90 % of steps monotonic, saturating",
             )
         )
     elif rec.procedure == "pulse-train":
@@ -319,6 +338,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 "many distinguishable analog states (>= 32 of the pulses)",
                 f"{fig['distinguishable_states']} of {fig['pulses']}",
                 fig["distinguishable_states"] >= 32,
+                seed="many analog states over 2×100 pulses",
+                tolerance="≥ 32 states 3σ of read noise apart",
             )
         )
     elif rec.procedure in ("amplitude", "width"):
@@ -328,6 +349,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 f"|ΔG| grows with pulse {rec.procedure}",
                 f"span x{fig['delta_g_span']:.1f}, monotonic={fig['delta_g_grows']}",
                 fig["delta_g_grows"],
+                seed=f"|ΔG| grows with pulse {rec.procedure}",
+                tolerance="monotonic within read noise, span > 100×",
             )
         )
     elif rec.procedure == "switching":
@@ -338,6 +361,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 "one -15 V, 100 µs pulse: low -> high, ΔI ≈ 60 µA (±25 µA)",
                 f"{d * 1e6:.1f} µA at V_gs={fig['read_vgs_v']:g} V, V_ds={fig['read_vds_v']:g} V",
                 35e-6 <= d <= 85e-6,
+                seed="≈ 60 µA under −15 V / 100 µs",
+                tolerance="±25 µA",
             )
         )
     elif rec.procedure == "endurance":
@@ -348,6 +373,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 f"{int(fig['cycles_read'])} cycles: low ≈ 1e-9 A, high ≈ 1e-5 A kept (within 1 decade)",
                 f"high >= {hi:.2e} A, low <= {lo:.2e} A",
                 fig["cycles_read"] >= 8000 and hi >= 1e-6 and lo <= 1e-8,
+                seed="8,000 cycles; low ≈ 1e-9 A, high ≈ 1e-5 A at V_ds = 1 V",
+                tolerance="≥ 8,000 cycles, each state within a decade",
             )
         )
     elif rec.procedure == "retention":
@@ -359,6 +386,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 "both states retained for > 1e4 s (on/off >= 100 at the end)",
                 f"on/off {ratio:.2e} at {fig.get('t_max_s', 0):.0e} s",
                 ok,
+                seed="retention > 1e4 s",
+                tolerance="≥ 1e4 s with on/off ≥ 100",
             )
         )
     elif rec.procedure == "variation":
@@ -369,6 +398,8 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                 f"{fig['devices']} devices: mean curve with visible, moderate spread (CV 2-40 %)",
                 f"mean CV {cv * 100:.1f} %, mean monotonic {fig['mean_potentiation_monotonic_fraction']:.2f}",
                 0.02 <= cv <= 0.4 and fig["mean_potentiation_monotonic_fraction"] >= 0.9,
+                seed="several devices: a clear mean curve with moderate spread",
+                tolerance="CV 2–40 %, mean ≥ 90 % monotonic",
             )
         )
     return out

@@ -144,6 +144,28 @@ _PANELS = {
 }
 
 
+def draw_panel(ax: Axes, rec: RunRecord, pts: PointArrays) -> bool:
+    """Draw one run's Fig. 2 panel on `ax`; False (and a line saying why) when it has too
+    few points to draw."""
+    if len(pts) == 0:
+        ax.text(0.5, 0.5, f"run {rec.id}: no points", ha="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return False
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            _PANELS[rec.procedure](ax, rec, pts)
+    except (IndexError, ValueError, TypeError, KeyError, ZeroDivisionError):
+        ax.clear()
+        why = f"run {rec.id}: too few points to draw ({len(pts)})"
+        ax.text(0.5, 0.5, why, ha="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return False
+    ax.tick_params(labelsize=8)
+    ax.grid(True, which="major", alpha=0.25)
+    return True
+
+
 def draw(runs: Sequence[tuple[RunRecord, PointArrays]]) -> Figure:
     """One panel per run, in a grid of up to three columns."""
     if not runs:
@@ -153,27 +175,7 @@ def draw(runs: Sequence[tuple[RunRecord, PointArrays]]) -> Figure:
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False)
     for ax, (rec, pts) in zip(axes.flat, runs, strict=False):
-        if len(pts) == 0:
-            ax.text(0.5, 0.5, f"run {rec.id}: no points", ha="center", transform=ax.transAxes)
-            ax.set_axis_off()
-            continue
-        try:
-            with warnings.catch_warnings(), np.errstate(all="ignore"):
-                warnings.simplefilter("ignore", RuntimeWarning)
-                _PANELS[rec.procedure](ax, rec, pts)
-        except (IndexError, ValueError, TypeError, KeyError, ZeroDivisionError):
-            ax.clear()
-            ax.text(
-                0.5,
-                0.5,
-                f"run {rec.id}: too few points to draw ({len(pts)})",
-                ha="center",
-                transform=ax.transAxes,
-            )
-            ax.set_axis_off()
-            continue
-        ax.tick_params(labelsize=8)
-        ax.grid(True, which="major", alpha=0.25)
+        draw_panel(ax, rec, pts)
     for ax in list(axes.flat)[n:]:
         ax.set_axis_off()
     fig.tight_layout()

@@ -22,6 +22,7 @@ _COMMAND_MODULES: dict[str, tuple[str, ...]] = {
     "neuroflow_hil.cli.characterize": ("characterize",),
     "neuroflow_hil.cli.runs": ("runs",),
     "neuroflow_hil.cli.calibrate": ("calibrate",),
+    "neuroflow_hil.cli.report": ("report",),
     "neuroflow_hil.cli.instrument": ("instrument",),
     "neuroflow_hil.cli.firmware": ("firmware",),
 }
