@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 CLI    := $(VENV)/bin/neuroflow-hil
 STAMP  := $(VENV)/.installed
 
-.PHONY: install system-deps firmware demo test lint fuzz bench dist clean
+.PHONY: install system-deps firmware demo test lint fuzz bench report dist clean
 
 # The package build compiles the C kernels (hatch_build.py): an edit to them reinstalls.
 $(STAMP): pyproject.toml hatch_build.py $(wildcard neuroflow_hil/native/*.c neuroflow_hil/native/*.h)
@@ -58,6 +58,18 @@ bench: install
 	mkdir -p out/bench
 	$(PY) scripts/bench_sim.py > out/bench/sim.json
 	$(PY) scripts/bench_scenes.py --frames 30 --out out/bench/scenes.json
+
+# The whole product in one document: every Fig. 2 procedure on the simulated chip, the
+# four-scene benchmark (Farneback, the seed's engine, and DIS-fast), then the reproduction report
+# as a web page and a PDF (headless Chromium), all in out/report/.
+REPORT_FRAMES ?= 30
+report: install system-deps
+	rm -rf out/report && mkdir -p out/report
+	$(CLI) characterize all --chip sim:// --db out/report/runs.db --no-progress
+	$(PY) scripts/bench_scenes.py --frames $(REPORT_FRAMES) --flow farneback,dis-fast \
+	    --out out/report/scenes.json > out/report/scenes-summary.json
+	$(CLI) report --db out/report/runs.db --bench out/report/scenes.json \
+	    -o out/report/report.html --pdf out/report/report.pdf
 
 # libFuzzer on the firmware's frame decoder and dispatcher for FUZZ_SECONDS (default 60).
 FUZZ_SECONDS ?= 60

@@ -111,6 +111,7 @@ def test_the_built_wheel_works_installed_alone_outside_the_checkout(tmp_path):
         assert re.search(rf"neuroflow_hil/native/{kernel}\.cpython-.*\.so", names), kernel
     assert "neuroflow_hil/_boards/sim.toml" in names
     assert "neuroflow_hil/_firmware/core/src/" in names and "/build/" not in names
+    assert "neuroflow_hil/report/templates/report.html.j2" in names
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
@@ -138,6 +139,16 @@ def test_the_built_wheel_works_installed_alone_outside_the_checkout(tmp_path):
     result = json.loads(bench.stdout)
     assert result["kernels"] == {"cue_stage": "native", "simulator": "native"}
     assert result["engines"]["dis-ultrafast"]["recall"] >= 0.99
+    # the report: its template is package data
+    rep = tmp_path / "report"
+    rep.mkdir()
+    (rep / "bench.json").write_text(bench.stdout)
+    for args in (["characterize", "variation", "--db", "runs.db", "--no-progress"],
+                 ["report", "--db", "runs.db", "--bench", "bench.json", "-o", "r.html", "--no-progress"]):
+        done = subprocess.run([*cli, *args], env=env, cwd=rep, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stdout + done.stderr
+    page = (rep / "r.html").read_text()
+    assert page.count('data-kind="fig2"') == 1 and page.count("<img ") == 3
     # the B1500 bench: its pyvisa-sim grammar file is package data
     visa = subprocess.run([*cli, "info", "--chip", "visa://GPIB0::17::INSTR@sim", "--json"],
                           env=env, cwd=work, capture_output=True, text=True, timeout=300)

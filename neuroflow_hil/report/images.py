@@ -24,7 +24,7 @@ def png_uri(fig: Figure, dpi: int = 110) -> str:
     """The figure as a `data:image/png;base64,...` URI; the figure is closed."""
     buf = io.BytesIO()
     try:
-        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+        fig.savefig(buf, format="png", dpi=dpi)
     finally:
         plt.close(fig)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
