@@ -241,34 +241,36 @@ def test_the_page_in_a_headless_browser(
         widths = [driver.execute_script(loaded, i) for i in imgs]
         assert all(w and w > 0 for w in widths), widths
         cells = driver.find_elements(By.CSS_SELECTOR, "td.verdict")
-        shown = {
-            (c.get_attribute("data-kind"), c.get_attribute("data-run") or c.get_attribute("data-target")): (
-                c.get_attribute("data-met"),
-                c.text,
-                "notmet" in c.get_attribute("class").split(),
-            )
-            for c in cells
-        }
+        shown = {}
+        for c in cells:
+            kind = c.get_attribute("data-kind")
+            where = ("data-run", "data-figure") if kind == "fig2" else ("data-file", "data-target")
+            key = (kind, *map(c.get_attribute, where))
+            assert key not in shown, key  # one verdict cell per check
+            shown[key] = (c.get_attribute("data-met"), c.text, "notmet" in c.get_attribute("class").split())
         logs = driver.get_log("browser")
     finally:
         driver.quit()
     assert not [e for e in logs if e["level"] == "SEVERE"], logs
     # The met / not met cells match the data: the Fig. 2 checks recomputed from the store...
     with RunStore(full_db, must_exist=True) as store:
-        want = {}
-        for rec in store.list_runs():
-            for c in check_targets(rec, extract(rec, store.points(rec.id))):
-                want.setdefault(("fig2", str(rec.id)), []).append(c.ok)
-    for key, oks in want.items():
-        assert len(oks) == 1 or len(set(oks)) == 1  # one verdict cell per run and figure here
-        met = oks[0]
+        want = {
+            ("fig2", str(rec.id), c.figure): c.ok
+            for rec in store.list_runs()
+            for c in check_targets(rec, extract(rec, store.points(rec.id)))
+        }
+    assert {k for k in shown if k[0] == "fig2"} == set(want)
+    for key, met in want.items():
         assert shown[key] == ("true" if met else "false", "met" if met else "not met", not met), key
-    assert shown[("fig2", "10")][0] == "false"
+    assert shown[("fig2", "10", "2e")][0] == "false"
     # ... and the bench targets as the bench file states them.
+    scenes = bench_files["scenes"].name
     suite = json.loads(bench_files["scenes"].read_text())["summary"]["targets"]
+    assert {k[2] for k in shown if k[:2] == ("bench", scenes)} == set(suite)
     for name, t in suite.items():
         met = t.get("all_met", t["met"]) if isinstance(t["met"], dict) else t["met"]
-        assert shown[("bench", name)][0] == ("true" if met else "false"), name
+        want_cell = ("true" if met else "false", "met" if met else "not met", not met)
+        assert shown[("bench", scenes, name)] == want_cell, name
 
 
 @NEEDS_BROWSER

@@ -265,23 +265,19 @@ class RunStore:
         if not self.path.parent.is_dir():
             raise ConfigError(f"folder for the run database does not exist: {self.path.parent}")
         try:
-            if must_exist:
-                self._db = self._connect_existing()
-                mode = "wal"
-            else:
-                self._db = self._connect_creating()
-                mode = self._db.execute("PRAGMA journal_mode").fetchone()[0]
+            self._db = self._connect_existing() if must_exist else self._connect_creating()
         except sqlite3.DatabaseError as exc:
             raise ConfigError(f"{self.path}: not a usable run database: {exc}") from None
-        if mode.lower() != "wal":
-            raise ConfigError(f"{self.path}: the file system does not support SQLite WAL mode")
         self._seq: dict[int, int] = {}
 
     def _connect_creating(self) -> sqlite3.Connection:
         # Autocommit mode: every transaction is an explicit BEGIN ... COMMIT below.
         db = sqlite3.connect(str(self.path), isolation_level=None, timeout=30.0)
         db.execute("PRAGMA busy_timeout = 30000")
-        db.execute("PRAGMA journal_mode = WAL")
+        mode = db.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+        if mode.lower() != "wal":
+            db.close()
+            raise ConfigError(f"{self.path}: the file system does not support SQLite WAL mode")
         # FULL: each committed step survives power loss too, not only a killed process.
         db.execute("PRAGMA synchronous = FULL")
         db.execute("PRAGMA foreign_keys = ON")

@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from neuroflow_hil.characterization.device_fit import DEVICE_PARAMS, DeviceMap  # noqa: E402
+from neuroflow_hil.characterization.fit import ALL_PARAMS  # noqa: E402
 from neuroflow_hil.characterization.plots import draw_panel  # noqa: E402
 from neuroflow_hil.characterization.store import PointArrays, RunRecord  # noqa: E402
 
@@ -43,10 +44,11 @@ def fig2_panel(rec: RunRecord, pts: PointArrays) -> str | None:
 def device_heat_maps(dm: DeviceMap) -> str:
     """One heat map per fitted parameter over the array, each cell labelled with its value."""
     fig, axes = plt.subplots(1, len(DEVICE_PARAMS) + 1, figsize=(3.3 * (len(DEVICE_PARAMS) + 1), 3.0))
-    maps = [(dm.values[k], f"{label} ({unit})", "viridis") for k, label, unit in DEVICE_PARAMS]
-    maps.append((dm.rms_decades, "fit rms (decades)", "magma"))
-    for ax, (v, title, cmap) in zip(axes, maps, strict=True):
-        log = "1/s" in title
+    # parameters fitted in log space (they span decades) are drawn on a log scale too
+    log_scale = {p.key: p.log for p in ALL_PARAMS}
+    maps = [(dm.values[k], f"{label} ({unit})", "viridis", log_scale[k]) for k, label, unit in DEVICE_PARAMS]
+    maps.append((dm.rms_decades, "fit rms (decades)", "magma", False))
+    for ax, (v, title, cmap, log) in zip(axes, maps, strict=True):
         shown = np.log10(v) if log else v
         im = ax.imshow(shown, cmap=cmap)
         ax.set_title(("log10 " if log else "") + title, fontsize=9)

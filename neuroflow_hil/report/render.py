@@ -8,7 +8,7 @@ from pathlib import Path
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
 from neuroflow_hil.report import seed
-from neuroflow_hil.report.sections import Report, pct
+from neuroflow_hil.report.sections import Report
 
 
 def fmt_number(v: object) -> str:
@@ -30,7 +30,7 @@ def _environment() -> Environment:
         trim_blocks=True,
         lstrip_blocks=True,
     )
-    env.globals.update(g=fmt_number, pct=pct, seed_paper=seed.PAPER)
+    env.globals.update(g=fmt_number, pct=seed.pct, seed_paper=seed.PAPER)
     return env
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from statistics import fmean
+from statistics import fmean, median
 from typing import Any
 
 from neuroflow_hil import __version__
@@ -131,7 +131,6 @@ def identity(
                 "status": r.display_status,
                 "points": r.n_points,
                 "started": r.started_at,
-                "ended": r.ended_at or "",
                 "command": run_command(r, db_arg),
             }
             for r, _ in runs
@@ -150,8 +149,9 @@ def _group_chip(runs: Sequence[tuple[RunRecord, PointArrays]], group: int) -> st
 
 
 def _median(xs: Sequence[float]) -> float | None:
-    vals = sorted(x for x in xs if x == x)
-    return vals[len(vals) // 2] if vals else None
+    """The median of the finite values, None when there are none."""
+    vals = [x for x in xs if x == x]
+    return median(vals) if vals else None
 
 
 def fig2(runs: Sequence[tuple[RunRecord, PointArrays]], db: Path) -> tuple[dict[str, Any] | None, str]:
@@ -174,8 +174,7 @@ def fig2(runs: Sequence[tuple[RunRecord, PointArrays]], db: Path) -> tuple[dict[
         )
         checks += [(rec.id, c) for c in found]
     present = {r.procedure for r, _ in runs}
-    absent = [name for name, _ in ALL_SEQUENCE if name not in present]
-    absent = list(dict.fromkeys(absent))
+    absent = list(dict.fromkeys(name for name, _ in ALL_SEQUENCE if name not in present))
     hint = ""
     if absent:
         hint = "not measured: " + ", ".join(absent) + " — measure with " + "; ".join(
@@ -216,10 +215,6 @@ def array_map(
     }, ""
 
 
-def pct(x: float | None) -> str:
-    return "—" if x is None else f"{100 * x:.1f} %"
-
-
 def benchmark(docs: Sequence[BenchDoc]) -> tuple[dict[str, Any] | None, str]:
     """STable 2/3-style tables of every bench file; (None, what would fill it) if none."""
     if not docs:
@@ -227,7 +222,8 @@ def benchmark(docs: Sequence[BenchDoc]) -> tuple[dict[str, Any] | None, str]:
             "no benchmark given; add `--bench FILE.json` from `scripts/bench_scenes.py --out FILE.json` "
             "or `neuroflow-hil bench SOURCE --json > FILE.json`"
         )
-    tables, scatter, measured = [], [], {}
+    tables, scatter = [], []
+    by_case: dict[tuple[str, str], list[dict[str, Any]]] = {}  # (scene, engine) -> results
     for doc in docs:
         speed, accuracy = [], []
         for scene, result in doc.scenes.items():
@@ -251,7 +247,7 @@ def benchmark(docs: Sequence[BenchDoc]) -> tuple[dict[str, Any] | None, str]:
                 )
                 if e.get("processed_fraction") is not None and e.get("inference_ratio") is not None:
                     scatter.append((scene, engine, e["processed_fraction"], e["inference_ratio"]))
-                measured.setdefault(engine, []).append(e)
+                by_case.setdefault((scene, engine), []).append(e)
                 accuracy.append(
                     {
                         "scene": scene,
@@ -289,38 +285,31 @@ def benchmark(docs: Sequence[BenchDoc]) -> tuple[dict[str, Any] | None, str]:
     return {
         "tables": tables,
         "paper_overall": seed.OVERALL.text(),
-        "paper_vs_measured": _paper_vs_measured(docs),
+        "paper_vs_measured": _paper_vs_measured(by_case),
         "scatter": images.ratio_scatter(scatter) if scatter else None,
     }, ""
 
 
-def _paper_vs_measured(docs: Sequence[BenchDoc]) -> list[dict[str, str]]:
+def _paper_vs_measured(by_case: dict[tuple[str, str], list[dict[str, Any]]]) -> list[dict[str, str]]:
     """Each published ratio beside ours, for the same scene and engine where we ran it."""
-    by_case: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for doc in docs:
-        for scene, result in doc.scenes.items():
-            for engine, e in result["engines"].items():
-                by_case.setdefault((scene, engine), []).append(e)
     rows = []
     for s in seed.INFERENCE:
-        scene = "vehicle" if s.what.startswith("vehicle") else "uav"
-        engine = next(k for k, v in seed.ENGINE_TO_PAPER.items() if v == s.engine)
-        got = by_case.get((scene, engine))
+        got = by_case.get((str(s.scene), seed.PAPER_TO_ENGINE[s.engine]))
         rows.append(
             {
                 "what": f"{s.what}, {s.engine} ({s.where})",
                 "paper": s.text(),
-                "measured": pct(fmean(e["inference_ratio"] for e in got)) if got else "not run",
+                "measured": seed.pct(fmean(e["inference_ratio"] for e in got)) if got else "not run",
             }
         )
     for s in seed.WHOLE_PROCESSING:
-        engine = next(k for k, v in seed.ENGINE_TO_PAPER.items() if v == s.engine)
+        engine = seed.PAPER_TO_ENGINE[s.engine]
         got = [e for (_, en), es in by_case.items() if en == engine for e in es]
         rows.append(
             {
                 "what": f"{s.what}, {s.engine} ({s.where})",
                 "paper": s.text(),
-                "measured": pct(fmean(e["processing_ratio"] for e in got)) if got else "not run",
+                "measured": seed.pct(fmean(e["processing_ratio"] for e in got)) if got else "not run",
             }
         )
     every = [e for es in by_case.values() for e in es]
@@ -328,7 +317,7 @@ def _paper_vs_measured(docs: Sequence[BenchDoc]) -> list[dict[str, str]]:
         {
             "what": f"{seed.OVERALL.what} ({seed.OVERALL.where}); ours: every scene and engine given",
             "paper": seed.OVERALL.text(),
-            "measured": pct(fmean(e["processing_ratio"] for e in every)) if every else "not run",
+            "measured": seed.pct(fmean(e["processing_ratio"] for e in every)) if every else "not run",
         }
     )
     return rows
