@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import socket
 import threading
 import time
@@ -15,11 +14,10 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from browser import NEEDS_BROWSER, headless_chromium
 
 from neuroflow_hil.live.runner import RunConfig, run_configured
 from neuroflow_hil.live.web import LiveView, is_loopback, parse_bind
-
-CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
 
 class Run:
@@ -109,23 +107,12 @@ def test_a_client_reading_one_frame_a_second_does_not_slow_the_loop(tmp_path):
     assert s["chip_state"] == "safe"
 
 
-@pytest.mark.skipif(CHROMIUM is None or DRIVER is None,
-                    reason="Debian's chromium and chromium-driver (make system-deps installs them)")
+@NEEDS_BROWSER
 def test_the_page_in_a_headless_browser(tmp_path):
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
 
     run = Run(tmp_path, frames=1200, fps=20.0)
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                 "--no-first-run", "--disable-background-networking", "--disable-sync",
-                 "--disable-component-update", f"--user-data-dir={tmp_path / 'profile'}",
-                 "--window-size=1400,1000"):
-        opts.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
-    try:
+    with headless_chromium(tmp_path / "profile", (1400, 1000)) as driver:
         driver.set_page_load_timeout(30)
         driver.get(run.url)
         assert driver.title == "neuroflow-hil live view"
@@ -165,7 +152,5 @@ def test_the_page_in_a_headless_browser(tmp_path):
         # stop from the page ends the run, with the chip safe
         driver.find_element(By.ID, "stop").click()
         s = run.join()
-    finally:
-        driver.quit()
     assert s["stop_reason"] == "stopped" and s["chip_state"] == "safe"
     assert s["frames"] < 1200

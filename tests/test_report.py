@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import NEEDS_BROWSER, headless_chromium
 from click.testing import CliRunner
 from PIL import Image
 
@@ -29,12 +30,7 @@ from neuroflow_hil.report.render import render_html
 from neuroflow_hil.report.sections import build_report, run_command, select_runs
 
 REPO = Path(__file__).resolve().parent.parent
-CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 PDFTOPPM = shutil.which("pdftoppm")
-NEEDS_BROWSER = pytest.mark.skipif(
-    CHROMIUM is None or DRIVER is None,
-    reason="Debian's chromium and chromium-driver (make system-deps installs them)",
-)
 
 
 def _png_size(uri: str) -> tuple[int, int]:
@@ -216,20 +212,9 @@ def html_report(full_db: Path, bench_files: dict, tmp_path_factory: pytest.TempP
 def test_the_page_in_a_headless_browser(
     html_report: Path, full_db: Path, bench_files: dict, tmp_path: Path
 ) -> None:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
 
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                 "--no-first-run", "--disable-background-networking", "--disable-sync",
-                 "--disable-component-update", f"--user-data-dir={tmp_path / 'profile'}",
-                 "--window-size=1300,1000"):  # fmt: skip
-        opts.add_argument(flag)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
-    try:
+    with headless_chromium(tmp_path / "profile", (1300, 1000)) as driver:
         driver.set_page_load_timeout(60)
         driver.get(html_report.resolve().as_uri())
         assert driver.title == "neuroflow-hil reproduction report"
@@ -249,8 +234,6 @@ def test_the_page_in_a_headless_browser(
             assert key not in shown, key  # one verdict cell per check
             shown[key] = (c.get_attribute("data-met"), c.text, "notmet" in c.get_attribute("class").split())
         logs = driver.get_log("browser")
-    finally:
-        driver.quit()
     assert not [e for e in logs if e["level"] == "SEVERE"], logs
     # The met / not met cells match the data: the Fig. 2 checks recomputed from the store...
     with RunStore(full_db, must_exist=True) as store:
