@@ -18,6 +18,7 @@ from scipy.io import netcdf_file
 from neuroflow_hil.characterization.procedures import PROCEDURES
 from neuroflow_hil.characterization.store import PointArrays, RunRecord
 from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.outputs import output_path
 
 FORMATS = {".csv": "csv", ".nc": "netcdf"}
 COLUMNS = ("run_id", "procedure", "seq", "step", "series", "row", "col", "x", "x_name", "ids_a", "t_wall")
@@ -29,12 +30,8 @@ def _x_name(rec: RunRecord) -> str:
 
 
 def export_runs(runs: Sequence[tuple[RunRecord, PointArrays]], out: str | Path) -> Path:
-    path = Path(out)
-    kind = FORMATS.get(path.suffix.lower())
-    if kind is None:
-        raise ConfigError(f"export file must end in {', '.join(FORMATS)}, got {path.name!r}")
-    if not path.parent.is_dir():
-        raise ConfigError(f"folder does not exist: {path.parent}")
+    path = output_path(out, FORMATS, "export")
+    kind = FORMATS[path.suffix.lower()]
     if not runs:
         raise ConfigError("nothing to export: no runs given")
     tmp = path.with_name(path.name + ".part")

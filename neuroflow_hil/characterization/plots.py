@@ -24,6 +24,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from neuroflow_hil.characterization import figures as figs  # noqa: E402
 from neuroflow_hil.characterization.store import PointArrays, RunRecord  # noqa: E402
 from neuroflow_hil.driver.errors import ConfigError  # noqa: E402
+from neuroflow_hil.outputs import output_path  # noqa: E402
 
 FORMATS = (".png", ".svg", ".pdf")
 POT, DEP = "#c0392b", "#2c6fbb"  # potentiation red, depression blue, as in the paper
@@ -183,11 +184,7 @@ def draw(runs: Sequence[tuple[RunRecord, PointArrays]]) -> Figure:
 
 
 def save_plot(runs: Sequence[tuple[RunRecord, PointArrays]], out: str | Path) -> Path:
-    path = Path(out)
-    if path.suffix.lower() not in FORMATS:
-        raise ConfigError(f"plot file must end in {', '.join(FORMATS)}, got {path.name!r}")
-    if not path.parent.is_dir():
-        raise ConfigError(f"folder does not exist: {path.parent}")
+    path = output_path(out, FORMATS, "plot")
     fig = draw(runs)
     try:
         fig.savefig(path, dpi=130)

@@ -7,7 +7,6 @@ Fits the simulated chip's physical parameters to measured runs and writes a cali
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import click
 from tqdm import tqdm
@@ -16,6 +15,7 @@ from neuroflow_hil.characterization.fit import ALL_PARAMS, fit_calibration, make
 from neuroflow_hil.characterization.store import RunStore, iter_runs_arg
 from neuroflow_hil.cli.characterize import DB_HELP
 from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.outputs import output_path
 from neuroflow_hil.physics.calibration import load_calibration
 
 
@@ -45,11 +45,7 @@ def calibrate(
     as_json: bool,
 ) -> None:
     """Fit a simulated-chip calibration to measured runs; report the fit quality per run."""
-    out_path = Path(out)
-    if out_path.suffix.lower() != ".toml":
-        raise ConfigError(f"calibration file must end in .toml, got {out_path.name!r}")
-    if not out_path.parent.is_dir():
-        raise ConfigError(f"folder does not exist: {out_path.parent}")
+    out_path = output_path(out, (".toml",), "calibration")
     start = load_calibration(start_path)
     with RunStore(db_path, must_exist=True) as store:
         recs = list(iter_runs_arg(store, runs_spec))

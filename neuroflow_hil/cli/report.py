@@ -6,24 +6,13 @@ the seed's values, the per-device array map, and the benchmark tables of the ben
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 from tqdm import tqdm
 
 from neuroflow_hil.characterization.store import RunStore
 from neuroflow_hil.cli.characterize import DB_HELP
-from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.outputs import output_path, write_atomically
 from neuroflow_hil.physics.calibration import DEFAULT_CALIBRATION, load_calibration
-
-
-def _out_path(value: str, suffix: str, option: str) -> Path:
-    path = Path(value)
-    if path.suffix.lower() != suffix:
-        raise ConfigError(f"{option} file must end in {suffix}, got {path.name!r}")
-    if not path.parent.is_dir():
-        raise ConfigError(f"folder does not exist: {path.parent}")
-    return path
 
 
 @click.command()
@@ -61,11 +50,11 @@ def report(
     """Write the reproduction report: Fig. 2, the array map and the benchmark, as one page."""
     from neuroflow_hil.report.bench_inputs import load_bench
     from neuroflow_hil.report.pdf import print_pdf
-    from neuroflow_hil.report.render import render_html, write_atomically
+    from neuroflow_hil.report.render import render_html
     from neuroflow_hil.report.sections import build_report, select_runs
 
-    html_path = _out_path(out, ".html", "-o")
-    pdf_path = _out_path(pdf_out, ".pdf", "--pdf") if pdf_out else None
+    html_path = output_path(out, (".html",), "-o")
+    pdf_path = output_path(pdf_out, (".pdf",), "--pdf") if pdf_out else None
     bench = [load_bench(f) for f in bench_files]
     calibration = load_calibration(calibration_path)
     label = calibration_path or f"built-in ({DEFAULT_CALIBRATION.name})"

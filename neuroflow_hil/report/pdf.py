@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 
 from neuroflow_hil.driver.errors import ConfigError
-from neuroflow_hil.report.render import write_atomically
+from neuroflow_hil.outputs import write_atomically
 
 BROWSER_ENV = "NEUROFLOW_HIL_CHROMIUM"
 CANDIDATES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")

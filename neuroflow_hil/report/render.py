@@ -1,9 +1,6 @@
-"""The report page: the sections laid out by a Jinja2 template, written atomically."""
+"""The report page: the sections laid out by a Jinja2 template."""
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
@@ -37,16 +34,3 @@ def _environment() -> Environment:
 def render_html(report: Report) -> str:
     return _environment().get_template("report.html.j2").render(r=report)
 
-
-def write_atomically(path: Path, data: str | bytes) -> None:
-    """Write to a temporary file beside `path`, then rename: a crash leaves the old file or the
-    new one, never half of one."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    try:
-        if isinstance(data, str):
-            tmp.write_text(data, encoding="utf-8")
-        else:
-            tmp.write_bytes(data)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
