@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 CLI = [sys.executable, "-m", "neuroflow_hil.cli"]
-ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+# PYTHONFAULTHANDLER: a server that does not stop is sent SIGABRT and prints every thread's stack.
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
 
 
 def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -25,9 +26,12 @@ def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture()
 def served(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    # Started as a shell starts a background job (SIGINT ignored on entry), so Ctrl-C and
+    # `kill -INT` must still stop it: the served instrument installs its own handler.
     proc = subprocess.Popen(
         [*CLI, "instrument", "serve", "b1500", "--port", "0", "--chip", "sim://?rows=1&cols=1&seed=4"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         assert proc.stdout is not None
@@ -41,6 +45,19 @@ def served(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
         proc.wait(timeout=10)
 
 
+def _interrupt(proc: subprocess.Popen[str]) -> tuple[int, str]:
+    """Ctrl-C the server; its exit code and what it printed on stderr (with the stacks of its
+    threads if it did not stop within 20 s)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate(timeout=10)
+        pytest.fail(f"the server did not stop on SIGINT within 20 s:\n{err}")
+    return proc.returncode, err
+
+
 def test_serve_prints_resource_and_stops_cleanly(served):
     proc, resource = served
     import pyvisa
@@ -49,9 +66,8 @@ def test_serve_prints_resource_and_stops_cleanly(served):
         resource, read_termination="\r\n", write_termination="\r\n", timeout=5000)
     assert "B1500A" in res.query("*IDN?")
     res.close()
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=20) == 0
-    assert "stopped" in proc.stderr.read()
+    code, err = _interrupt(proc)
+    assert code == 0 and "stopped" in err
 
 
 def test_characterisation_run_through_the_simulated_instrument(served, tmp_path):
@@ -109,8 +125,7 @@ def test_serve_with_matrix_and_variation_run(tmp_path):
         assert rec["figures"]["devices"] == 16
         assert 0.02 < rec["figures"]["spread_cv_mean"] < 0.4  # Fig. 2l: moderate spread
     finally:
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert _interrupt(proc)[0] == 0
 
 
 def test_client_killed_mid_run_resumes_on_the_same_instrument(served, tmp_path):
@@ -169,6 +184,5 @@ def test_serve_log_shows_commands_and_replies(tmp_path):
         assert res.query("ERRX?") == '+0,"No Error."'
         res.close()
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = _interrupt(proc)[1]
     assert "B1500A << CN 2\nB1500A << ERRX?\nB1500A >> +0,\"No Error.\"" in err

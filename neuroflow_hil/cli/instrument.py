@@ -8,13 +8,12 @@ serves until stopped with Ctrl-C or SIGTERM.
 
 from __future__ import annotations
 
-import signal
 import sys
-from types import FrameType
 
 import click
 
 from neuroflow_hil.backends.sim import SimChip
+from neuroflow_hil.cli.signals import stop_on_signals
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 
@@ -80,10 +79,7 @@ def serve(
     except OSError as exc:
         raise ConfigError(f"cannot listen on {host}: {exc.strerror or exc}") from None
 
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _stop)
+    stop_on_signals()
     click.echo(server.resource)
     url = f"visa://{server.resource}"
     if mserver is not None:
