@@ -3,12 +3,15 @@ through it with the `characterize` and `runs` commands."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -68,6 +71,36 @@ def test_serve_prints_resource_and_stops_cleanly(served):
     res.close()
     code, err = _interrupt(proc)
     assert code == 0 and "stopped" in err
+
+
+def _connect_until(port: int, done: threading.Event) -> None:
+    while not done.is_set():
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 1):
+            pass
+
+
+def test_stops_while_clients_keep_connecting(tmp_path):
+    """SIGINT while connections are being accepted (each starts a handler thread) still stops
+    the server: a stop that lands inside a thread's start must not be lost."""
+    for _ in range(3):
+        proc = subprocess.Popen(
+            [*CLI, "instrument", "serve", "b1500", "--port", "0"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,
+        )
+        assert proc.stdout is not None
+        port = int(proc.stdout.readline().strip().split("::")[2])
+        done = threading.Event()
+
+        clients = [threading.Thread(target=_connect_until, args=(port, done), daemon=True)
+                   for _ in range(4)]
+        for c in clients:
+            c.start()
+        time.sleep(0.3)
+        try:
+            code, err = _interrupt(proc)
+        finally:
+            done.set()
+        assert code == 0 and "stopped" in err and "Traceback" not in err
 
 
 def test_characterisation_run_through_the_simulated_instrument(served, tmp_path):

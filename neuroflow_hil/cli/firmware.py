@@ -3,13 +3,13 @@ or from the sources the installed package carries."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import threading
 from pathlib import Path
 
 import click
 
-from neuroflow_hil.cli.signals import stop_on_signals
 from neuroflow_hil.driver.boards import find_board_file
 from neuroflow_hil.driver.errors import ChipError
 from neuroflow_hil.firmware import boardgen
@@ -93,13 +93,20 @@ def emulate_cmd(
     bridge_inproc: bool,
 ) -> None:
     """Run an emulated board until Ctrl-C and print the chip URL to connect to."""
-    stop_on_signals()
+    # Stop cleanly on Ctrl-C and on `kill`, also when started in the background (where the
+    # shell leaves SIGINT ignored).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     with emulation(kind, seed=seed, calibration=calibration, cpu=cpu, board=board,
                    link=link, bridge_inproc=bridge_inproc) as em:
         click.echo(em.url)
         click.echo(f"emulated board running ({kind}, seed {seed}); try: "
                    f"neuroflow-hil info --chip {em.url}   (Ctrl-C stops it)", err=True)
         threading.Event().wait()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 @firmware.command("header")

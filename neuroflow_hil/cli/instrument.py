@@ -8,12 +8,12 @@ serves until stopped with Ctrl-C or SIGTERM.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import click
 
 from neuroflow_hil.backends.sim import SimChip
-from neuroflow_hil.cli.signals import stop_on_signals
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 
@@ -79,20 +79,25 @@ def serve(
     except OSError as exc:
         raise ConfigError(f"cannot listen on {host}: {exc.strerror or exc}") from None
 
-    stop_on_signals()
+    # Ctrl-C and SIGTERM are taken by sigwait in this thread and by no other: blocked here
+    # before the serving threads start (they inherit the mask), so a stop never lands as an
+    # exception inside a thread start or a request, where socketserver would swallow it. On
+    # Linux a blocked signal is kept for sigwait even where it is ignored (a background job).
+    stop_signals = {signal.SIGINT, signal.SIGTERM}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stop_signals)
+    server.start()
     click.echo(server.resource)
     url = f"visa://{server.resource}"
     if mserver is not None:
-        click.echo(mserver.resource)
         mserver.start()
+        click.echo(mserver.resource)
         url += f"?matrix={mserver.resource}&rows={chip.shape[0]}&cols={chip.shape[1]}"
     click.echo(f"chip URL: {url}", err=True)
     sys.stdout.flush()
     try:
-        server.serve_forever()
-    except KeyboardInterrupt:
+        signal.sigwait(stop_signals)
         click.echo("stopped", err=True)
     finally:
-        server.stop_listening()
+        server.stop()
         if mserver is not None:
             mserver.stop()

@@ -106,13 +106,6 @@ class B1500Server:
         self._thread.start()
         return self
 
-    def serve_forever(self) -> None:
-        self._server.serve_forever()
-
-    def stop_listening(self) -> None:
-        """Close the listening socket (after `serve_forever` returned)."""
-        self._server.server_close()
-
     def stop(self) -> None:
         if self._thread is not None:  # shutdown() waits for a serve_forever that is running
             self._server.shutdown()
