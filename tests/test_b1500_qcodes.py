@@ -93,7 +93,9 @@ def test_qcodes_staircase_sweep(spa):
     np.testing.assert_allclose(setpoints, np.linspace(-5, 5, 11))
     drain = np.asarray(drain)
     assert drain.shape == (11,)
-    assert np.all(np.diff(drain) > 0)  # n-type channel turning on along the gate sweep
+    # n-type channel turning on along the gate sweep; off, at the leakage floor, only the
+    # read noise (1 %) moves it
+    assert np.all(np.diff(drain) > -0.03 * drain[1:])
     assert drain[-1] > 10 * drain[0]
     assert "*LRN? 33" in sim.commands and "XE" in sim.commands
     assert not sim.errors

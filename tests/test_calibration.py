@@ -11,6 +11,7 @@ import pytest
 
 from neuroflow_hil.backends.sim import SimChip
 from neuroflow_hil.characterization import protocols as proto
+from neuroflow_hil.physics.calibration import load_calibration
 
 READ_NOISE_REL = 0.01  # the default calibration's relative read noise (noise.read_sigma_rel)
 
@@ -28,8 +29,8 @@ def test_2b_clockwise_window_11p2_v_for_10_v_sweep(chip):
         fwd, bwd = proto.threshold_voltages(res)
         assert fwd < bwd, "clockwise loop: the backward branch turns off at a higher V_gs"
         windows.append(bwd - fwd)
-    # paper: 11.2 V; tolerance ±1.0 V on the mean of four devices, ±1.5 V on each
-    assert abs(np.mean(windows) - 11.2) <= 1.0, windows
+    # paper: 11.2 V; tolerance ±0.5 V on the mean of four devices, ±1.5 V on each
+    assert abs(np.mean(windows) - 11.2) <= 0.5, windows
     assert all(abs(w - 11.2) <= 1.5 for w in windows), windows
 
 
@@ -39,10 +40,39 @@ def test_2b_s4_window_grows_with_max_vgs(chip):
     assert all(b > a + 0.3 for a, b in zip(windows, windows[1:], strict=False)), windows
 
 
+@pytest.mark.parametrize("v_max", [5.0, 7.5, 10.0, 12.5, 15.0])
+def test_s4_every_sweep_branch_is_monotonic_within_read_noise(chip, v_max):
+    """No dip or bump: the forward branch never falls and the backward branch never rises by
+    more than three standard deviations of the difference of two reads."""
+    res = proto.transfer(chip, (0, 0), v_max=v_max)
+    t = res.turn
+    log_i = np.log(res.ids)
+    tol = 3 * np.sqrt(2) * READ_NOISE_REL
+    forward, backward = np.diff(log_i[: t + 1]), np.diff(log_i[t:])
+    assert forward.min() > -tol, (res.vgs[np.argmin(forward)], forward.min())
+    assert backward.max() < tol, (res.vgs[t + np.argmax(backward)], backward.max())
+    # and the loop is open: clockwise, the backward branch turns off at a higher V_gs
+    fwd, bwd = proto.threshold_voltages(res)
+    assert bwd > fwd
+
+
+@pytest.mark.parametrize("v_max", [5.0, 10.0, 15.0])
+def test_s4_branches_are_monotonic_in_the_physics_itself(v_max):
+    """Without read noise the branches never turn back at all (to float32 rounding): what
+    is left of a dip in the noisy test above is the reads' own noise."""
+    quiet = load_calibration().with_params(noise={"read_sigma_rel": 0.0, "read_floor_a": 0.0})
+    with SimChip(calibration=quiet, seed=11) as c:
+        res = proto.transfer(c, (0, 0), v_max=v_max)
+    t = res.turn
+    log_i = np.log(res.ids)
+    assert np.diff(log_i[: t + 1]).min() > -1e-3 and np.diff(log_i[t:]).max() < 1e-3
+
+
 def test_2b_transfer_spans_off_to_on(chip):
     res = proto.transfer(chip, (0, 0), v_max=10.0)
-    # n-type channel: off near the floor at -10 V on the backward branch, tens of µA at +10 V
-    assert res.ids.min() < 1e-10
+    # n-type channel: off at ≈ 1e-9 A (half a decade) where hole injection holds the backward
+    # branch, tens of µA at +10 V (the seed's on/off ≈ 1e-9 / 1e-5 A at V_ds = 1 V)
+    assert abs(np.log10(res.ids.min()) + 9) <= 0.5, res.ids.min()
     assert 1e-5 < res.ids.max() < 1e-4
 
 

@@ -22,8 +22,8 @@ from neuroflow_hil.physics.calibration import Variation, load_calibration
 # The device: every fitted parameter moved away from the default calibration. It has no
 # device-to-device spread (it is one device), but keeps the default noise.
 TRUE = {
-    "transfer": {"vt_neutral_v": -0.2, "k_a_per_v": 2.0e-7, "ss_v": 2.0},
-    "programming": {"window_max_v": 8.0, "rate_ref_per_s": 400.0, "fn_field_v": 55.0},
+    "transfer": {"vt_neutral_v": 0.35, "k_a_per_v": 8.0e-6, "ss_v": 0.55},
+    "programming": {"coupling_ratio": 0.55, "rate_ref_per_s": 30.0},
     "retention": {"loss_per_decade": 0.02},
 }
 # Stated tolerances (relative, except the threshold in volts). V_t and the current prefactor
@@ -33,9 +33,8 @@ TOLERANCE = {
     "transfer.vt_neutral_v": ("abs", 0.2),
     "transfer.k_a_per_v": ("rel", 0.15),
     "transfer.ss_v": ("rel", 0.05),
-    "programming.window_max_v": ("rel", 0.03),
+    "programming.coupling_ratio": ("rel", 0.03),
     "programming.rate_ref_per_s": ("rel", 0.15),
-    "programming.fn_field_v": ("rel", 0.10),
     "retention.loss_per_decade": ("rel", 0.15),
 }
 MEASURE = [
@@ -43,7 +42,10 @@ MEASURE = [
     ("pulse-train", {}),
     ("amplitude", {}),
     ("width", {}),
-    ("retention", {"per_decade": 2}),
+    # states inside the window (7.5 V pulses), where the current follows the stored charge:
+    # at ±15 V the high state sits at the series resistance's limit and the low one at the
+    # off-state floor, and neither shows the charge leaking
+    ("retention", {"per_decade": 2, "amplitude_v": 7.5}),
 ]
 
 
@@ -95,6 +97,10 @@ def test_fit_recovers_known_parameters_within_stated_tolerances(
         assert row["figure"] and row["measured"] is not None, row
         if row["figure"] == "memory_window_v":
             assert abs(row["model"] - row["measured"]) < 0.3, row
+        elif row["figure"] == "delta_g_max_s":
+            # one pulse's ΔG on the way to the on state, where V_t and the current prefactor
+            # trade off (see TOLERANCE): within 20 %
+            assert row["model"] == pytest.approx(row["measured"], rel=0.2), row
         else:
             assert row["model"] == pytest.approx(row["measured"], rel=0.1), row
 

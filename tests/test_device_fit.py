@@ -18,29 +18,34 @@ from neuroflow_hil.physics.calibration import load_calibration
 def test_each_device_is_recovered_from_a_variation_run(tmp_path: Path) -> None:
     # A chip with a wide, known spread in the three fitted parameters (and none in k, which the
     # per-device fit keeps at the calibration's value).
-    spread = {"vt_sigma_v": 0.6, "rate_sigma_log": 0.5, "window_sigma_rel": 0.1, "k_sigma_log": 0.0}
+    spread = {"vt_sigma_v": 0.6, "rate_sigma_log": 0.5, "coupling_sigma_rel": 0.1, "k_sigma_log": 0.0}
     cal = load_calibration().with_params(variation=spread)
     with RunStore(tmp_path / "r.db") as store, SimChip(calibration=cal, seed=3) as chip:
         run = run_procedure(chip, store, "variation", {}, progress=False)
         rec, pts = store.get_run(run.run_id), store.points(run.run_id)
         truth = {
             "transfer.vt_neutral_v": np.asarray(chip.model.vt0, float),
-            "programming.window_max_v": np.asarray(chip.model.window, float),
+            "programming.coupling_ratio": np.asarray(chip.model.coupling, float),
             "programming.rate_ref_per_s": np.log(np.asarray(chip.model.rate_ref, float)),
         }
     seen = []
     dm = fit_devices(rec, pts, load_calibration(), progress=lambda n, total: seen.append((n, total)))
     assert dm.shape == (4, 4) and seen[-1] == (16, 16)
+    # The coupling ratio and the rate both scale the injection; one pulse train tells them
+    # apart only through the two branches' different barriers, so they are recovered less
+    # closely than the threshold.
+    least_r = {"transfer.vt_neutral_v": 0.95, "programming.coupling_ratio": 0.85,
+               "programming.rate_ref_per_s": 0.85}
     for key, want in truth.items():
         got = dm.values[key].ravel()
         got = np.log(got) if key.endswith("rate_ref_per_s") else got
         r = np.corrcoef(got, want.ravel())[0, 1]
-        assert r > 0.95, (key, r)
+        assert r > least_r[key], (key, r)
     assert float(np.max(dm.rms_decades)) < 0.1
     by_key = {s["key"]: s for s in dm.spread()}
-    window = truth["programming.window_max_v"]
-    want_cv = np.std(window) / np.mean(window)
-    assert by_key["programming.window_max_v"]["cv"] == pytest.approx(want_cv, abs=0.04)
+    coupling = truth["programming.coupling_ratio"]
+    want_cv = np.std(coupling) / np.mean(coupling)
+    assert by_key["programming.coupling_ratio"]["cv"] == pytest.approx(want_cv, abs=0.04)
     assert np.isnan(by_key["transfer.vt_neutral_v"]["cv"])  # a signed threshold has no CV
 
 

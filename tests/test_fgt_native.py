@@ -175,9 +175,9 @@ def test_long_random_sequences_agree_with_numpy(noisy: bool) -> None:
     np.testing.assert_allclose(a._wear, b._wear, rtol=1e-5)
 
 
-def test_positive_pulse_rate_scale_and_other_shapes() -> None:
+def test_electron_barrier_and_rate_of_their_own_and_other_shapes() -> None:
     cal = load_calibration(None)
-    cal = cal.with_params(programming={"rate_pos_scale": 3.0})
+    cal = cal.with_params(programming={"rate_pos_scale": 3.0, "tunnel_scale_pos_v": 0.9})
     a, b = pair(rows=3, cols=5, seed=8, calibration=cal)
     random_steps(a, b, 300, seed=5)
     a1, b1 = pair(rows=1, cols=1, seed=2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -150,9 +151,9 @@ def test_calibration_round_trip_and_override(tmp_path):
     "mutate, match",
     [
         (lambda t: t.replace("ss_v = ", "ss_vv = "), "ss_v"),
-        (lambda t: t.replace("alpha = 2.2", 'alpha = "two"'), "transfer.alpha"),
+        (lambda t: re.sub(r"(?m)^alpha = .*$", 'alpha = "two"', t), "transfer.alpha"),
         (lambda t: t.replace("[noise]", "[noize]"), r"\[noise\]"),
-        (lambda t: t.replace("ss_v = 2.25", "ss_v = -1.0"), "positive"),
+        (lambda t: re.sub(r"(?m)^ss_v = .*$", "ss_v = -1.0", t), "positive"),
         (lambda t: t + "\n[[[", "TOML"),
     ],
 )

@@ -107,22 +107,23 @@ def relayed_board(kind: str) -> Iterator[tuple[str, BridgeServer, Relay]]:
 
 
 class Conversions:
-    """Keeps the currents of the bridge's last ADC conversion (the real one still runs)."""
+    """Keeps the currents of every ADC conversion of the bridge (the real one still runs)."""
 
     def __init__(self, bridge: BridgeServer) -> None:
         self.model = model = bridge.board_model
-        self.last: np.ndarray | None = None
+        self.history: list[np.ndarray] = []
         convert = model._convert
 
         def recorded(t_ns: int) -> None:
             convert(t_ns)
-            self.last = model.currents()
+            self.history.append(model.currents())
 
         model._convert = recorded
 
-    def cells(self, shape: tuple[int, int]) -> np.ndarray:
+    def cells(self, shape: tuple[int, int], k: int = -1) -> np.ndarray:
+        """The currents of conversion k (the last by default) on the chip's grid."""
         out = np.full(shape, np.nan)
-        out[self.model._cell_rows, self.model._cell_cols] = self.last
+        out[self.model._cell_rows, self.model._cell_cols] = self.history[k]
         return out
 
 
@@ -152,10 +153,17 @@ def test_lost_or_late_bridge_bytes_cost_a_resync_never_a_hang_or_a_wrong_current
         assert bridge.resyncs == len(offsets) + 1
         v = np.linspace(-5, 5, 42)
         relay.drop(5)  # in the middle of a sweep: the point is read again
+        first = len(bridge.conversions.history)
         sweep = chip.sweep_transfer((1, 2), v, dwell_s=1e-4)
         assert bridge.resyncs == len(offsets) + 2
-        clean = chip.sweep_transfer((1, 2), v, dwell_s=1e-4)
-        assert np.allclose(sweep, clean, rtol=0.05, atol=1e-11)
+        # every point is what one of the sweep's conversions measured, in order (the point
+        # whose reply was lost was converted again)
+        measured = [bridge.conversions.cells(chip.shape, k)[1, 2]
+                    for k in range(first, len(bridge.conversions.history))]
+        assert len(measured) > len(v)
+        it = iter(measured)
+        assert all(any(np.isclose(p, m, rtol=2e-3, atol=2e-12) for m in it) for p in sweep), (
+            sweep, measured)
         assert chip.status().frames_applied == chip.frames_applied
         assert not bridge.errors
 

@@ -87,7 +87,8 @@ def test_every_section_from_a_full_store_and_two_bench_files(full_db: Path, benc
     assert ident["chips"][0]["serial"] and ident["chips"][0]["limits"]["vgs_max_abs_v"] == 15.0
     assert [r["id"] for r in ident["runs"]] == [r.id for r, _ in runs] == list(range(1, 11))
     assert all(f"--db {full_db}" in r["command"] for r in ident["runs"])
-    assert len(ident["fit_quality"]) == 10 and all(q["rms_decades"] < 0.5 for q in ident["fit_quality"])
+    # (the replay is one typical device: a run over the whole array shows the spread too)
+    assert len(ident["fit_quality"]) == 10 and all(q["rms_decades"] < 1.0 for q in ident["fit_quality"])
     # Fig. 2: one drawn panel per run, and the checks as the store's own figures give them.
     fig2 = rep.fig2
     assert [p["run"] for p in fig2["panels"]] == [r.id for r, _ in runs]
@@ -102,7 +103,7 @@ def test_every_section_from_a_full_store_and_two_bench_files(full_db: Path, benc
     assert amap["run"] == 9 and amap["shape"] == "4×4" and _png_size(amap["image"])[0] > 400
     assert {s["key"] for s in amap["spread"]} == {
         "transfer.vt_neutral_v",
-        "programming.window_max_v",
+        "programming.coupling_ratio",
         "programming.rate_ref_per_s",
     }
     assert amap["rms_max"] < 0.5

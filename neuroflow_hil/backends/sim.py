@@ -22,6 +22,9 @@ MODEL_VERSION = "fgt-1"
 MAX_CELLS = 1024 * 1024
 
 
+#: A gate held at 0 V (not "no pulse"): float32 keeps it non-zero, and it is 0 V to any sum.
+_HELD_ZERO_V = 1e-30
+
 class SimChip(Chip):
     scheme = "sim"
 
@@ -108,8 +111,12 @@ class SimChip(Chip):
         widths = np.full(self.shape, dwell_s)
         out = np.empty(vgs.size)
         for n, v in enumerate(vgs):
-            amps[cell] = v
-            m.pulse(amps, widths)
+            # 0 V is "no pulse" to the model, but a staircase holds its gate at 0 V too, and the
+            # stored charge still drives the floating gate there (V_fg = -alpha * x).
+            amps[cell] = v if v != 0.0 else _HELD_ZERO_V
+            # A staircase is one held bias, not a train of separate programming events: its
+            # steps draw no pulse-to-pulse noise (the reads keep theirs).
+            m.pulse(amps, widths, noisy=False)
             out[n] = m.current(float(v), vds_v)[cell]
         return np.minimum(out, self._compliance)
 

@@ -2,9 +2,10 @@
 
 A variation run (Fig. 2l) drives the same pulse train on every device. Each device's points are
 fitted on their own, with the whole-array calibration as the start, for the three parameters
-that differ most from device to device: the neutral threshold voltage, the memory window and
-the programming rate. The report draws them as heat maps over the array and tabulates their
-spread, which is what device-to-device variation means for a user of the array.
+that differ most from device to device: the neutral threshold voltage, the gate coupling ratio
+(which sets the memory window) and the programming rate. The report draws them as heat maps
+over the array and tabulates their spread, which is what device-to-device variation means for
+a user of the array.
 """
 
 from __future__ import annotations
@@ -25,9 +26,11 @@ F64 = NDArray[np.float64]
 #: (parameter key, label, unit) of each per-device parameter.
 DEVICE_PARAMS: tuple[tuple[str, str, str], ...] = (
     ("transfer.vt_neutral_v", "threshold V_T0", "V"),
-    ("programming.window_max_v", "memory window", "V"),
+    ("programming.coupling_ratio", "coupling ratio α_G", ""),
     ("programming.rate_ref_per_s", "programming rate", "1/s"),
 )
+#: Parameters with no natural zero (a threshold voltage), whose spread has no CV.
+SIGNED_PARAMS = frozenset({"transfer.vt_neutral_v"})
 #: Procedures whose runs hold every cell of the array.
 ARRAY_PROCEDURES = ("variation",)
 
@@ -55,8 +58,8 @@ class DeviceMap:
                     "unit": unit,
                     "mean": mean,
                     "sd": sd,
-                    # CV only means something for a positive quantity (not a signed threshold).
-                    "cv": sd / mean if float(np.min(v)) > 0 else float("nan"),
+                    # CV only means something for a ratio-scale quantity, not for a threshold.
+                    "cv": float("nan") if key in SIGNED_PARAMS else sd / mean,
                     "min": float(np.min(v)),
                     "max": float(np.max(v)),
                 }

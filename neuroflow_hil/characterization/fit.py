@@ -60,13 +60,20 @@ CORE_PARAMS: tuple[FitParam, ...] = (
     FitParam("transfer", "vt_neutral_v", False, -5.0, 5.0),
     FitParam("transfer", "k_a_per_v", True, 1e-10, 1e-4),
     FitParam("transfer", "ss_v", False, 0.2, 10.0),
-    FitParam("programming", "window_max_v", False, 1.0, 30.0),
-    FitParam("programming", "rate_ref_per_s", True, 1e-2, 1e7),
-    FitParam("programming", "fn_field_v", False, 1.0, 300.0),
+    FitParam("programming", "coupling_ratio", False, 0.05, 1.0),
+    FitParam("programming", "rate_ref_per_s", True, 1e-2, 1e9),
 )
+#: The tunnelling rates depend on the coupling ratio alpha and the field scales V_s almost only
+#: through alpha / V_s, so they can hardly be told apart from currents: by default the field
+#: scales stay at the start calibration's values (they are the h-BN barriers') and the coupling
+#: ratio is fitted. `--params` can fit them too.
+TUNNEL_SCALE = FitParam("programming", "tunnel_scale_v", True, 0.05, 10.0)
+TUNNEL_SCALE_POS = FitParam("programming", "tunnel_scale_pos_v", True, 0.05, 10.0)
+RATE_POS_SCALE = FitParam("programming", "rate_pos_scale", True, 1e-4, 1e4)
 RETENTION_PARAMS = (FitParam("retention", "loss_per_decade", False, 0.0, 0.3),)
 ENDURANCE_PARAMS = (FitParam("endurance", "wear_per_decade", False, 0.0, 0.5),)
-ALL_PARAMS = CORE_PARAMS + RETENTION_PARAMS + ENDURANCE_PARAMS
+ALL_PARAMS = (CORE_PARAMS + (TUNNEL_SCALE, TUNNEL_SCALE_POS, RATE_POS_SCALE) + RETENTION_PARAMS
+              + ENDURANCE_PARAMS)
 FITTABLE = (
     "transfer",
     "pulse-train",

@@ -27,13 +27,14 @@ typedef struct {
     int32_t pulses_since_wear;
     int32_t t_uniform_valid;
     float log_width;       /* log term of width_key */
-    float inv_sat, fn, log_pos_scale, inv_ss, alpha, rs, floor_a_per_v, ret_loss;
+    float scale, scale_pos, inv_ss, alpha, rs, floor_a_per_v, ret_loss;  /* V_s: holes, electrons */
     float wear_per_decade, q0;
-    float pad_;
-    /* per-cell constants */
-    const float *window, *log_rate_ref, *vt0_minus, *k_ss_alpha;
-    /* per-cell state */
-    float *x_prog, *moved_v, *wear, *window_eff;
+    /* per-cell constants: coupling ratio, log of the rate at V_fg = 0 for holes and for
+     * electrons */
+    const float *coupling, *log_rate, *log_rate_pos, *vt0_minus, *k_ss_alpha;
+    /* per-cell state; c = coupling * wear / V_s and log(c * R) follow the wear, for holes and
+     * for electrons */
+    float *x_prog, *moved_v, *wear, *c, *log_ck, *c_pos, *log_ck_pos;
     double *t_prog;
     /* noise: the four pre-scaled pools interleaved, [pool length][4] (rate, target, read
      * gain, read offset: one step touches one short run of memory), and the window offsets */
@@ -46,6 +47,28 @@ typedef struct {
 
 /* np.maximum: the first operand when it is >= or NaN */
 static inline float np_maxf(float a, float b) { return (a >= b || isnan(a)) ? a : b; }
+/* np.minimum: the first operand when it is <= or NaN */
+static inline float np_minf(float a, float b) { return (a <= b || isnan(a)) ? a : b; }
+
+/* numpy's float32 logaddexp */
+static inline float np_logaddexpf(float x, float y) {
+    if (x == y) return x + FGT_LOGE2F;
+    const float d = x - y;
+    if (d > 0.0f) return x + log1pf(expf(-d));
+    if (d <= 0.0f) return y + log1pf(expf(d));
+    return d; /* NaN */
+}
+
+/* The injection constants of cell i with the coupling its wear leaves (FloatingGateArray
+ * ._apply_wear). */
+static inline void apply_wear(fgt_state *s, int i) {
+    const float alpha = s->coupling[i] * np_maxf(s->wear[i], 1e-3f);
+    const float log_alpha = logf(alpha);
+    s->c[i] = alpha / s->scale;
+    s->log_ck[i] = (log_alpha + s->log_rate[i]) - logf(s->scale);
+    s->c_pos[i] = alpha / s->scale_pos;
+    s->log_ck_pos[i] = (log_alpha + s->log_rate_pos[i]) - logf(s->scale_pos);
+}
 
 static int64_t next_offset(fgt_state *s) {
     int64_t off = s->offsets[s->noise_next];
@@ -81,7 +104,7 @@ static void fgt_refresh_wear(fgt_state *s) {
         m = 1.0f - m;
         m = np_maxf(m, 0.0f);
         s->wear[i] = m;
-        s->window_eff[i] = s->window[i] * m;
+        apply_wear(s, i);
     }
     s->pulses_since_wear = 0;
 }
@@ -135,31 +158,29 @@ static double pulse(fgt_state *s, double clock, const double *amps, int stride, 
             continue;
         }
         const float x = shift_at(s, i, clock, uniform, keep_u);
-        const float drive = copysignf(1.0f, a);
-        const float mag = np_maxf(fabsf(a), 1e-3f);
-        float reach = tanhf(mag * s->inv_sat);
-        reach *= s->window_eff[i];
-        float lograte = logf(mag);
-        lograte *= 2.0f;
-        lograte -= s->fn / mag;
-        lograte += s->log_rate_ref[i];
-        if (s->log_pos_scale != 0.0f && a > 0.0f) lograte += s->log_pos_scale;
-        lograte += cells ? logf(np_maxf((float)s->widths[i], 1e-12f)) : s->log_width;
+        const float u = a - x;
+        const float drive = copysignf(1.0f, u);
+        const float mag = np_maxf(fabsf(u), 1e-6f);
+        /* electrons (u > 0) and holes each through their own barrier */
+        const float c = u > 0.0f ? s->c_pos[i] : s->c[i];
+        float log_t = u > 0.0f ? s->log_ck_pos[i] : s->log_ck[i];
+        log_t += cells ? logf(np_maxf((float)s->widths[i], 1e-12f)) : s->log_width;
+        if (noisy) log_t += nrate[4 * i];
+        float inv = -(c * mag);
+        inv = np_logaddexpf(inv, log_t);
+        float moved = -(inv / c);
+        moved = mag - moved;
         if (noisy) {
-            lograte += nrate[4 * i];
-            reach += ntarget[4 * i];
+            float share = moved / mag;
+            share *= ntarget[4 * i];
+            moved += share;
         }
-        float decay = expf(lograte);
-        decay = -decay;
-        decay = expf(decay);
-        const float y = x * drive;
-        float y_new = y - reach;
-        y_new *= decay;
-        y_new += reach;
-        y_new = np_maxf(y_new, y);
-        const float x_new = y_new * drive;
+        moved = np_maxf(moved, 0.0f);
+        moved = np_minf(moved, mag);
+        float x_new = moved * drive;
+        x_new += x;
         if (all) {
-            s->moved_v[i] += fabsf(y_new - y);
+            s->moved_v[i] += moved;
         } else {  /* pulsed cells restart their retention clock */
             s->moved_v[i] += fabsf(x_new - x);
             s->t_prog[i] = clock;

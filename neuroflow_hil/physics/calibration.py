@@ -25,14 +25,15 @@ DEFAULT_CALIBRATION = Path(__file__).with_name("default_calibration.toml")
 
 @dataclass(frozen=True)
 class Programming:
-    """Charge moved onto the floating gate by a gate pulse (tunnelling through h-BN)."""
+    """Charge moved onto the floating gate by a gate pulse: tunnelling through the h-BN, driven
+    by the potential the floating gate is left at (physics/fgt.py)."""
 
-    window_max_v: float  # largest threshold shift the floating gate can hold, either sign
-    window_sat_v: float  # |V_gs| scale over which the reachable shift saturates (tanh)
-    rate_ref_per_s: float  # approach rate to the reachable shift at |V_gs| = rate_ref_v
-    rate_ref_v: float
-    fn_field_v: float  # Fowler-Nordheim exponent: rate ~ V^2 exp(-fn_field_v / |V|)
-    rate_pos_scale: float  # electron (positive pulse) rate relative to hole rate
+    coupling_ratio: float  # alpha_G = C_CG / C_T: the share of V_gs that reaches the floating gate
+    tunnel_scale_v: float  # holes: the rate grows e-fold per this many V of |V_fg|
+    tunnel_scale_pos_v: float  # electrons (V_fg > 0): the same, through their own barrier
+    rate_ref_per_s: float  # hole rate of the threshold shift (V/s per V) at |V_fg| = rate_ref_v
+    rate_ref_v: float  # reference floating-gate potential (V across the tunnel layer)
+    rate_pos_scale: float  # electron rate relative to the hole rate at |V_fg| = rate_ref_v
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class Retention:
 
 @dataclass(frozen=True)
 class Endurance:
-    wear_per_decade: float  # window fraction lost per decade of moved charge
+    wear_per_decade: float  # coupling fraction lost per decade of moved charge (trapped charge)
     q0_v: float  # cumulative |threshold shift| (V) at which wear starts to show
 
 
@@ -66,7 +67,7 @@ class Variation:
 
     vt_sigma_v: float
     rate_sigma_log: float
-    window_sigma_rel: float
+    coupling_sigma_rel: float
     k_sigma_log: float
 
 
@@ -139,14 +140,20 @@ def parse_calibration(data: dict[str, Any], where: str = "calibration") -> Calib
         ("transfer.ss_v", t.ss_v),
         ("transfer.alpha", t.alpha),
         ("transfer.k_a_per_v", t.k_a_per_v),
-        ("programming.window_max_v", p.window_max_v),
-        ("programming.window_sat_v", p.window_sat_v),
+        ("programming.coupling_ratio", p.coupling_ratio),
+        ("programming.tunnel_scale_v", p.tunnel_scale_v),
+        ("programming.tunnel_scale_pos_v", p.tunnel_scale_pos_v),
+        ("programming.rate_pos_scale", p.rate_pos_scale),
+        ("programming.rate_ref_per_s", p.rate_ref_per_s),
         ("programming.rate_ref_v", p.rate_ref_v),
         ("retention.t0_s", parsed["retention"].t0_s),
         ("endurance.q0_v", parsed["endurance"].q0_v),
     ):
         if not value > 0:
             raise ConfigError(f"{where}: field '{label}' must be positive, got {value}")
+    if not p.coupling_ratio <= 1.0:
+        raise ConfigError(f"{where}: field 'programming.coupling_ratio' must be at most 1, "
+                          f"got {p.coupling_ratio}")
     return Calibration(
         name=str(data.get("name", Path(where).stem)),
         description=str(data.get("description", "")),

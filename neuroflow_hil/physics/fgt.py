@@ -1,17 +1,35 @@
 """A vectorised physical model of an R x C array of floating-gate synaptic transistors.
 
-State per device is the threshold shift `x` (V) caused by the charge on the floating gate:
-negative gate pulses let holes tunnel in (x falls, I_ds rises), positive pulses electrons
-(x rises, I_ds falls). A pulse of amplitude V and width w moves x exponentially towards the
-shift the gate can reach at that amplitude (window * tanh(|V| / window_sat), so the window
-fills and saturates) at a Fowler-Nordheim rate ~ V^2 exp(-fn_field / |V|) that grows steeply
-with |V|; charge only ever moves the way the pulse drives it (self-limiting, no overshoot).
-The read current follows V_gs - V_t through a softplus transfer curve (exponential below
-threshold, power law above it) in series with the contact resistance. Stored charge leaks
-logarithmically in time after each programming event (retention), moved charge wears the
-window (endurance), every device draws its own parameters once (device-to-device variation),
-and each pulse and read draws fresh noise (cycle-to-cycle and read noise). Time is a simulated
-clock, so a 1e4 s retention run costs nothing.
+State per device is the threshold shift `x` (V) caused by the charge on the floating gate,
+x = -Q_fg / C_CG: holes tunnelling in lower it (I_ds rises), electrons raise it. The floating
+gate sits at V_fg = alpha_G * V_gs + Q_fg / C_T = alpha_G * (V_gs - x) (alpha_G = C_CG / C_T, the
+coupling ratio), and charge tunnels through the thin h-BN driven by the field that potential
+leaves across it. Below the barrier height (direct tunnelling through a trapezoidal barrier)
+the WKB exponent falls about linearly with the voltage across the barrier, so the rate grows
+exponentially with |V_fg|; electrons (V_fg > 0) and holes (V_fg < 0) each tunnel through their
+own barrier, with their own field scale V_s and rate r:
+
+    dx/dt = sign(u) * r * V_ref * exp((|V_fg| - V_ref) / V_s),   u = V_gs - x.
+
+The injected charge lowers the very field that drives it, so charging is self-limiting: x
+approaches V_gs ever more slowly and never passes it. In u the equation integrates in closed
+form over a pulse of width w (with c = alpha_G / V_s and R the rate at u = 0):
+
+    exp(-c |u(w)|) = exp(-c |u(0)|) + c * R * w,
+
+evaluated in logs (`logaddexp`), so one pulse is one exact step at any width. The window
+therefore fills and saturates with |V_gs| and with the pulse width, with no separate
+saturation law: after a time t at one bias, |u| has fallen to where c * R * exp(c |u|) * t is
+about 1, so a pulse train steps the state by about 1 / (c n) at its n-th pulse (many analog
+states) while one short pulse from far off that point moves it by volts (switching),
+and a transfer sweep's branches stay monotonic: once tunnelling sets in, the threshold follows
+V_gs instead of jumping. The read current follows V_gs - V_t through a softplus transfer
+curve (exponential below threshold, power law above it) in series with the contact
+resistance. Stored charge leaks logarithmically in time after each programming event
+(retention), moved charge wears the coupling (charge trapped in the tunnel layer screens the
+field; endurance), every device draws its own parameters once (device-to-device variation),
+and each pulse and read draws fresh noise (cycle-to-cycle and read noise). Time is a
+simulated clock, so a 1e4 s retention run costs nothing.
 
 Arrays are float32 internally (the model's own spread dwarfs float32 rounding) so that a
 256 x 256 array steps in about a millisecond; the API returns float64.
@@ -136,21 +154,25 @@ class FloatingGateArray:
         self.rate_ref = (
             c.programming.rate_ref_per_s * np.exp(v.rate_sigma_log * rng.standard_normal(n))
         ).astype(f32)
-        self.window = (
-            c.programming.window_max_v * (1.0 + v.window_sigma_rel * rng.standard_normal(n))
+        self.coupling = np.clip(
+            c.programming.coupling_ratio * (1.0 + v.coupling_sigma_rel * rng.standard_normal(n)),
+            0.05, 1.0,
         ).astype(f32)
         self.k = (c.transfer.k_a_per_v * np.exp(v.k_sigma_log * rng.standard_normal(n))).astype(f32)
 
     def _constants(self) -> None:
         p, t, nz = self.cal.programming, self.cal.transfer, self.cal.noise
         f32 = np.float32
-        self._inv_sat = f32(1.0 / p.window_sat_v)
-        self._fn = f32(p.fn_field_v)
-        self._log_rate_ref = (
-            np.log(self.rate_ref) + p.fn_field_v / p.rate_ref_v - 2.0 * np.log(p.rate_ref_v)
+        self._scale = f32(p.tunnel_scale_v)
+        self._scale_pos = f32(p.tunnel_scale_pos_v)
+        # log of the rate at V_fg = 0, r * exp(-V_ref / V_s), r = rate_ref * V_ref: for holes
+        # and (scaled, with its own field scale) for electrons
+        log_ref = np.log(self.rate_ref) + np.log(p.rate_ref_v)
+        self._log_rate = (log_ref - p.rate_ref_v / p.tunnel_scale_v).astype(f32)
+        self._log_rate_pos = (
+            log_ref + np.log(p.rate_pos_scale) - p.rate_ref_v / p.tunnel_scale_pos_v
         ).astype(f32)
         self._vt0_minus = -self.vt0
-        self._log_pos_scale = f32(np.log(p.rate_pos_scale))
         self._ss = f32(t.ss_v)
         self._inv_ss = f32(1.0 / t.ss_v)
         self._alpha = f32(t.alpha)
@@ -208,7 +230,7 @@ class FloatingGateArray:
             self._t_prog.fill(0.0)
             self.moved_v.fill(0.0)
             self._wear.fill(1.0)
-            np.multiply(self.window, self._wear, out=self._window_eff)
+            self._x_wear(self._sp)
             st.t_uniform, st.t_uniform_valid, st.pulses_since_wear = 0.0, 1, 0
             return
         self._x_prog = np.full(self.shape, shift_v, dtype=np.float32)  # shift when last programmed
@@ -216,8 +238,19 @@ class FloatingGateArray:
         self._t_uniform: float | None = 0.0  # set while every cell shares one programming time
         self.moved_v = np.zeros(self.shape, dtype=np.float32)  # cumulative |shift| moved
         self._wear = np.ones(self.shape, dtype=np.float32)
-        self._window_eff = self.window * self._wear
         self._pulses_since_wear = 0
+        self._apply_wear()
+
+    def _apply_wear(self) -> None:
+        """The per-cell injection constants with the coupling the wear leaves, for holes and
+        for electrons: c = alpha / V_s (the e-fold rate per volt of u) and log(c * R), R the
+        rate at u = 0."""
+        alpha = self.coupling * np.maximum(self._wear, np.float32(1e-3))
+        log_alpha = np.log(alpha)
+        self._c = alpha / self._scale
+        self._log_ck = (log_alpha + self._log_rate) - np.log(self._scale)
+        self._c_pos = alpha / self._scale_pos
+        self._log_ck_pos = (log_alpha + self._log_rate_pos) - np.log(self._scale_pos)
 
     # ----- state --------------------------------------------------------------------------
     def _shift32(self) -> F32:
@@ -246,10 +279,13 @@ class FloatingGateArray:
 
     def _refresh_wear(self) -> None:
         e = self.cal.endurance
-        self._wear = np.maximum(
-            1.0 - e.wear_per_decade * np.log10(1.0 + self.moved_v / e.q0_v), 0.0
-        ).astype(np.float32)
-        self._window_eff = self.window * self._wear
+        m = self.moved_v / np.float32(e.q0_v)
+        m += 1.0
+        m = np.log10(m)
+        m *= np.float32(e.wear_per_decade)
+        np.subtract(np.float32(1.0), m, out=m)
+        self._wear = np.maximum(m, np.float32(0.0))
+        self._apply_wear()
         self._pulses_since_wear = 0
 
     # ----- programming --------------------------------------------------------------------
@@ -272,46 +308,44 @@ class FloatingGateArray:
             self._refresh_wear()
         self._pulses_since_wear += 1
         x = self._shift32()
-        # +1 for positive pulses, -1 for negative ones (and +1 for "no pulse", whose rate is 0)
-        drive = np.copysign(np.float32(1.0), a)
-        mag = np.abs(a)
-        np.maximum(mag, np.float32(1e-3), out=mag)
-        # reachable shift along the driven direction: window * wear * tanh(|V| / sat)
-        reach = np.tanh(mag * self._inv_sat)
-        reach *= self._window_eff
-        # log rate = log(rate_ref) + 2 log|V| - fn/|V| + const (+ electron/hole asymmetry)
-        lograte = np.log(mag)
-        lograte *= 2.0
-        lograte -= self._fn / mag
-        lograte += self._log_rate_ref
-        if self._log_pos_scale != 0.0:
-            # += (a > 0) * scale: the same sums where a > 0, and x + 0 = x elsewhere
-            np.add(lograte, self._log_pos_scale, out=lograte, where=a > 0.0)
-        if uniform is None:
-            lograte += np.log(np.maximum(w, np.float32(1e-12)) if w.ndim else w)
-        else:
-            lograte += log_w
+        # u = V_gs - x: the floating gate sits at alpha * u; +1 where electrons tunnel in
+        u = a - x
+        drive = np.copysign(np.float32(1.0), u)
+        mag = np.abs(u)
+        np.maximum(mag, np.float32(1e-6), out=mag)
+        # exp(-c |u_new|) = exp(-c |u|) + c R w (+ noise), in logs; electrons (u > 0) and
+        # holes each through their own barrier
+        pos = u > 0.0
+        c = np.where(pos, self._c_pos, self._c)
+        log_t = np.where(pos, self._log_ck_pos, self._log_ck)
+        log_t += np.log(np.maximum(w, np.float32(1e-12))) if uniform is None else log_w
+        target = None
         if noisy:
             if self._pre is None:
                 n = self._noise.draw((2, *self.shape))
-                lograte += self._rate_sigma * n[0]
-                reach += self._target_sigma * n[1]
+                log_t += self._rate_sigma * n[0]
+                target = self._target_sigma * n[1]
             else:  # the same numbers from the pre-scaled pools
                 off, k = self._noise.offset(), self._cells
-                lograte += self._pre[0][off : off + k].reshape(self.shape)
-                reach += self._pre[1][off + k : off + 2 * k].reshape(self.shape)
-        decay = np.exp(lograte, out=lograte)
-        np.negative(decay, out=decay)
-        np.exp(decay, out=decay)  # exp(-rate * width)
-        # y = shift measured along the driven direction; it only ever grows (no overshoot back)
-        y = x * drive
-        y_new = y - reach
-        y_new *= decay
-        y_new += reach
-        np.maximum(y_new, y, out=y_new)
-        x_new = y_new * drive
+                log_t += self._pre[0][off : off + k].reshape(self.shape)
+                target = self._pre[1][off + k : off + 2 * k].reshape(self.shape)
+        inv = c * mag
+        np.negative(inv, out=inv)
+        inv = np.logaddexp(inv, log_t, out=inv)
+        mag_new = np.divide(inv, c, out=inv)
+        np.negative(mag_new, out=mag_new)
+        moved = np.subtract(mag, mag_new, out=mag_new)
+        if target is not None:  # cycle-to-cycle spread, in proportion to the share moved
+            share = moved / mag
+            share *= target
+            moved += share
+        # only the way the field drives, and never past V_gs (no overshoot)
+        np.maximum(moved, np.float32(0.0), out=moved)
+        np.minimum(moved, mag, out=moved)
+        x_new = moved * drive
+        x_new += x
         if all_active:
-            self.moved_v += np.abs(y_new - y)
+            self.moved_v += moved
             self._x_prog = x_new
             self._t_uniform = self.clock_s
         else:
@@ -391,17 +425,18 @@ class FloatingGateArray:
         # interleaved: after other work has had the caches, a step then touches a few pages
         # instead of one per array.
         n = self._cells
-        f32 = np.empty((9, n), dtype=np.float32)
+        names = ("coupling", "_log_rate", "_log_rate_pos", "_vt0_minus", "_k_ss_alpha",
+                 "_x_prog", "moved_v", "_wear", "_c", "_log_ck", "_c_pos", "_log_ck_pos")
+        f32 = np.empty((len(names) + 1, n), dtype=np.float32)
         f64 = np.zeros((4, n))
         views = [row.reshape(self.shape) for row in f32] + [row.reshape(self.shape) for row in f64]
-        for view, arr in zip(views[:8], (self.window, self._log_rate_ref, self._vt0_minus,
-                                     self._k_ss_alpha, self._x_prog, self.moved_v, self._wear,
-                                     self._window_eff), strict=True):
-            view[...] = arr
-        (self.window, self._log_rate_ref, self._vt0_minus, self._k_ss_alpha, self._x_prog,
-         self.moved_v, self._wear, self._window_eff, self._shift_out) = views[:9]
-        views[9][...] = self._t_prog
-        self._t_prog, self._amps_in, self._widths_in, self._vgs_in = views[9:]
+        for view, name in zip(views, names, strict=False):
+            view[...] = getattr(self, name)
+            setattr(self, name, view)
+        self._shift_out = views[len(names)]
+        views = views[len(names) + 1:]
+        views[0][...] = self._t_prog
+        self._t_prog, self._amps_in, self._widths_in, self._vgs_in = views
         self._noise4 = np.ascontiguousarray(np.stack(self._pre, axis=1))
         self._offsets = np.asarray(self._noise._offsets, dtype=np.int64)
         self._out_views: list[F64] = []
@@ -413,16 +448,14 @@ class FloatingGateArray:
             n=self._cells, noise_next=self._noise._next,
             pulses_since_wear=self._pulses_since_wear,
             t_uniform_valid=self._t_uniform is not None,
-            inv_sat=self._inv_sat, fn=self._fn, log_pos_scale=self._log_pos_scale,
+            scale=self._scale, scale_pos=self._scale_pos,
             inv_ss=self._inv_ss, alpha=self._alpha, rs=self._rs, floor_a_per_v=self._floor,
             ret_loss=self._ret_loss, wear_per_decade=np.float32(cal.endurance.wear_per_decade),
             q0=np.float32(cal.endurance.q0_v),
         )
         arrays = {
-            "window": self.window, "log_rate_ref": self._log_rate_ref,
-            "vt0_minus": self._vt0_minus, "k_ss_alpha": self._k_ss_alpha,
-            "x_prog": self._x_prog, "moved_v": self.moved_v, "wear": self._wear,
-            "window_eff": self._window_eff, "t_prog": self._t_prog,
+            **{name.lstrip("_"): getattr(self, name) for name in names},
+            "t_prog": self._t_prog,
             "noise": self._noise4, "offsets": self._offsets, "amps": self._amps_in,
             "widths": self._widths_in, "vgs": self._vgs_in, "shift": self._shift_out,
         }

@@ -46,7 +46,8 @@ def device_heat_maps(dm: DeviceMap) -> str:
     fig, axes = plt.subplots(1, len(DEVICE_PARAMS) + 1, figsize=(3.3 * (len(DEVICE_PARAMS) + 1), 3.0))
     # parameters fitted in log space (they span decades) are drawn on a log scale too
     log_scale = {p.key: p.log for p in ALL_PARAMS}
-    maps = [(dm.values[k], f"{label} ({unit})", "viridis", log_scale[k]) for k, label, unit in DEVICE_PARAMS]
+    maps = [(dm.values[k], f"{label} ({unit})" if unit else label, "viridis", log_scale[k])
+            for k, label, unit in DEVICE_PARAMS]
     maps.append((dm.rms_decades, "fit rms (decades)", "magma", False))
     for ax, (v, title, cmap, log) in zip(axes, maps, strict=True):
         shown = np.log10(v) if log else v
