@@ -16,6 +16,7 @@ from neuroflow_hil import open_chip
 from neuroflow_hil.backends.mcu import McuChip
 from neuroflow_hil.driver.errors import LimitError
 from neuroflow_hil.firmware.emulate import emulation
+from neuroflow_hil.physics.calibration import load_calibration
 from neuroflow_hil.protocol import codec
 from neuroflow_hil.protocol.codec import STREAM_BIT, MsgType
 from neuroflow_hil.protocol.errors import DutyCycleError
@@ -45,12 +46,18 @@ def test_sim_many_equals_single_calls(width):
 
 
 @pytest.mark.parametrize("width", [1e-5, "per_cell"])
-def test_firmware_many_equals_single_calls(width):
+def test_firmware_many_equals_single_calls(width, tmp_path):
     """Same seed, same frames: the pipelined stream moves the same physics as one frame at a
-    time (widths per cell go as PULSE_READ, one width as PULSE_READ_UNIFORM)."""
+    time (widths per cell go as PULSE_READ, one width as PULSE_READ_UNIFORM).
+
+    The emulated board runs on the firmware's real-time clock, so the two runs leave other gaps
+    between frames; the device here keeps its charge exactly (no retention loss), so those gaps
+    cannot move the last bit of a reading and the two must agree bit for bit."""
+    keeps = tmp_path / "no-retention-loss.toml"
+    load_calibration().with_params(retention={"loss_per_decade": 0.0}).save(keeps)
     results = []
     for pipelined in (True, False):
-        with emulation(kind="host", seed=5) as em, McuChip.from_url(
+        with emulation(kind="host", seed=5, calibration=keeps) as em, McuChip.from_url(
             f"serial://{em.url}?heartbeat=0"
         ) as chip:
             w = np.tile([1e-5, 2e-5, 3e-5, 4e-5], (chip.shape[0], 1)) if width == "per_cell" else width
