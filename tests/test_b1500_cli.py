@@ -30,7 +30,7 @@ def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 @pytest.fixture()
 def served(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
     # Started as a shell starts a background job (SIGINT ignored on entry), so Ctrl-C and
-    # `kill -INT` must still stop it: the served instrument installs its own handler.
+    # `kill -INT` must still stop it: the server blocks the stop signals and waits for them.
     proc = subprocess.Popen(
         [*CLI, "instrument", "serve", "b1500", "--port", "0", "--chip", "sim://?rows=1&cols=1&seed=4"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=ENV,

@@ -40,17 +40,21 @@ def test_2b_s4_window_grows_with_max_vgs(chip):
     assert all(b > a + 0.3 for a, b in zip(windows, windows[1:], strict=False)), windows
 
 
+def _branch_steps(res: proto.TransferResult) -> tuple[np.ndarray, np.ndarray]:
+    """The steps of ln I_ds along the forward and along the backward branch of a sweep."""
+    log_i = np.log(res.ids)
+    return np.diff(log_i[: res.turn + 1]), np.diff(log_i[res.turn :])
+
+
 @pytest.mark.parametrize("v_max", [5.0, 7.5, 10.0, 12.5, 15.0])
 def test_s4_every_sweep_branch_is_monotonic_within_read_noise(chip, v_max):
     """No dip or bump: the forward branch never falls and the backward branch never rises by
     more than three standard deviations of the difference of two reads."""
     res = proto.transfer(chip, (0, 0), v_max=v_max)
-    t = res.turn
-    log_i = np.log(res.ids)
     tol = 3 * np.sqrt(2) * READ_NOISE_REL
-    forward, backward = np.diff(log_i[: t + 1]), np.diff(log_i[t:])
+    forward, backward = _branch_steps(res)
     assert forward.min() > -tol, (res.vgs[np.argmin(forward)], forward.min())
-    assert backward.max() < tol, (res.vgs[t + np.argmax(backward)], backward.max())
+    assert backward.max() < tol, (res.vgs[res.turn + np.argmax(backward)], backward.max())
     # and the loop is open: clockwise, the backward branch turns off at a higher V_gs
     fwd, bwd = proto.threshold_voltages(res)
     assert bwd > fwd
@@ -63,15 +67,14 @@ def test_s4_branches_are_monotonic_in_the_physics_itself(v_max):
     quiet = load_calibration().with_params(noise={"read_sigma_rel": 0.0, "read_floor_a": 0.0})
     with SimChip(calibration=quiet, seed=11) as c:
         res = proto.transfer(c, (0, 0), v_max=v_max)
-    t = res.turn
-    log_i = np.log(res.ids)
-    assert np.diff(log_i[: t + 1]).min() > -1e-3 and np.diff(log_i[t:]).max() < 1e-3
+    forward, backward = _branch_steps(res)
+    assert forward.min() > -1e-3 and backward.max() < 1e-3
 
 
 def test_2b_transfer_spans_off_to_on(chip):
     res = proto.transfer(chip, (0, 0), v_max=10.0)
-    # n-type channel: off at ≈ 1e-9 A (half a decade) where hole injection holds the backward
-    # branch, tens of µA at +10 V (the seed's on/off ≈ 1e-9 / 1e-5 A at V_ds = 1 V)
+    # n-type channel: off at the ≈ 1e-9 A leakage floor (within half a decade), tens of µA at
+    # +10 V (the seed's on/off ≈ 1e-9 / 1e-5 A at V_ds = 1 V)
     assert abs(np.log10(res.ids.min()) + 9) <= 0.5, res.ids.min()
     assert 1e-5 < res.ids.max() < 1e-4
 

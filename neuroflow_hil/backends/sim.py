@@ -25,6 +25,7 @@ MAX_CELLS = 1024 * 1024
 #: A gate held at 0 V (not "no pulse"): float32 keeps it non-zero, and it is 0 V to any sum.
 _HELD_ZERO_V = 1e-30
 
+
 class SimChip(Chip):
     scheme = "sim"
 
