@@ -313,7 +313,7 @@ def _check_targets(rec: RunRecord, fig: dict[str, Any]) -> list[TargetCheck]:
                     "window grows with max V_gs",
                     ws,
                     fig["window_grows_with_v_max"],
-                    seed="grows from ≈0.2 V at ±5 V to > 11 V at ±15 V",
+                    seed="grows with the maximum V_gs (Fig. S4; no value given at ±5 V)",
                     tolerance="strictly increasing",
                 )
             )
