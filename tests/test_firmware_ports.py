@@ -590,19 +590,44 @@ def test_emulated_board_answers_like_sim_with_the_same_seed(kind: str) -> None:
             # stall of a few seconds.
             # The same for the time between the pulse and the read: the firmware reads some
             # milliseconds after the pulse (more when the machine is busy), while a weak cell
-            # just programmed still relaxes.
+            # just programmed still relaxes. The time is that of the sample the readings
+            # come from: the autoranging reads that follow reuse it.
             board = em.bridge.board_model
             idle = board.pulses[-1].t_s - sim.model.clock_s
             if idle > 0:
                 sim.wait(idle)
             sim.apply_pulses(amps, 1e-3)
-            gap = board.last_conversion_s - sim.model.clock_s
+            gap = board.sampled_at_s - sim.model.clock_s
             if gap > 0:
                 sim.wait(gap)
             want = sim.read_currents(vds_v=1.0)
             # 16-bit ADC on the autoranged TIA gain: a reading is >= 1 % of its range
             np.testing.assert_allclose(got, want, rtol=0.01)
         assert not np.allclose(got[0, 0], mcu.read_currents(1.0)[1, 1])  # cells differ
+
+
+@pytest.mark.parametrize("kind", ["qemu", "host"])
+def test_repeated_frames_pulse_for_exactly_their_width(kind: str) -> None:
+    """A frame whose amplitudes equal the last one's writes no DAC code before its edge; its
+    pulses still last their width to the nanosecond on the emulated clock (they once came out
+    2-4 us short of 1 ms, the time the switches took to latch)."""
+    from neuroflow_hil.driver.registry import open_chip
+
+    amps = np.zeros((4, 4))
+    amps[0, 0], amps[1, 1], amps[3, 2] = -7.5, 7.5, 5.0
+    with emulation(kind, seed=2) as em, \
+            open_chip(em.url if "://" in em.url else f"serial://{em.url}") as mcu:
+        assert em.bridge is not None
+        board = em.bridge.board_model
+        for width_s in (1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-4, 1e-3):
+            count = board.pulse_count
+            mcu.pulse_and_read(amps, width_s, vds_v=1.0)
+            assert board.pulse_count == count + 1
+            applied = board.pulses[-1]
+            on = amps != 0
+            assert not applied.widths_s[~on].any()
+            assert (np.rint(applied.widths_s[on] * 1e9) == round(width_s * 1e9)).all(), \
+                applied.widths_s[on]
 
 
 def test_a_tighter_board_file_makes_the_firmware_refuse_the_pulse(tmp_path: Path) -> None:

@@ -193,8 +193,10 @@ class AnalogBoard:
         self.pulses: deque[AppliedPulse] = deque(maxlen=history)
         self.pulse_count = 0
         self.conversions = 0
-        #: chip clock (s) at the latest conversion: when the board last read the array
-        self.last_conversion_s = 0.0
+        #: chip clock (s) when the array was last sampled. Conversions that follow with
+        #: nothing changed (an autoranging firmware's second and third reads) return that
+        #: same sample, so this is the time the readings describe, not the latest CONVST.
+        self.sampled_at_s = 0.0
         self.max_abs_gate_v = 0.0
         #: (chip clock s, volts) at every change of the drain bias, for tests and safety checks
         self.bias_log: deque[tuple[float, float]] = deque(maxlen=history)
@@ -489,6 +491,7 @@ class AnalogBoard:
             vgs = self.gate_voltages() if self.switch_word else 0.0
             cells = self.model.current(vgs, vds).ravel()
             self._currents = cells if self._flat_idx is None else cells.take(self._flat_idx)
+            self.sampled_at_s = self.model.clock_s
         v = self._currents * self._gain_of_channel
         top = self._tia_max_v
         np.minimum(np.maximum(v, -top, out=v), top, out=v)
@@ -498,7 +501,6 @@ class AnalogBoard:
         np.minimum(np.maximum(v, -self._adc_full, out=v), self._adc_full - 1, out=v)
         self._adc_bytes = v.astype(">i2").tobytes()
         self.conversions += 1
-        self.last_conversion_s = self.model.clock_s
 
     def _adc_read(self, index: int, nbytes: int) -> bytes:
         per2 = 2 * self._adc_per

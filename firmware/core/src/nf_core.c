@@ -430,9 +430,12 @@ static void start_pulse(enum op_kind kind, uint8_t type, uint16_t seq, uint32_t 
             nf_analog_stage_switch(i, true);
         }
     }
+    nf_analog_latch(); /* every pulse edge at once */
+    /* The widths count from the edge, so the start time is taken once the switches have
+     * latched: a frame whose DAC codes are all unchanged writes nothing before the edge, and
+     * a start taken before it lost the latch's time from every pulse. */
     core.op.t0_ns = hal_time_ns();
     core.op.end_ns = core.op.t0_ns + (uint64_t)core.op.longest_us * NS_PER_US;
-    nf_analog_latch(); /* every pulse edge at once */
     pulse_advance();
 }
 

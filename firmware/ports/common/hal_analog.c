@@ -24,7 +24,7 @@ void hal_gate_set_mv(uint16_t channel, int32_t mv)
 {
     ready();
     if (mv != 0) {
-        nf_port_hold_clock(); /* the core takes the pulse start time after staging the DACs */
+        nf_port_hold_clock(); /* the staged codes and the edge that follows share one instant */
     }
     /* A pulse amplitude behind an open switch matters only once the switch closes, and the
      * core always latches the switches after staging amplitudes: it is staged, and the whole

@@ -62,7 +62,7 @@ static uint64_t mono_ns(void)
 /* Held still from the moment a gate is about to be driven until the core's operation is
  * over (as on qemu-mps2): a pulse then lasts exactly its width in virtual time, however long
  * the process takes between the switch edges (without it a loaded machine made 100 us pulses
- * 0.5-2.5 us short: the core takes the deadline before the edge is stamped). */
+ * 0.5-2.5 us short). */
 static int clock_held;
 static uint64_t held_ns;
 
