@@ -102,6 +102,10 @@ class BridgeRecorder:
         return pulses[self.pulses_seen :]
 
 
+#: The sequence numbers of the whole and the corrupted frames in the fuzzed byte streams.
+FUZZ_SEQS = (77, 78)
+
+
 class Rig:
     def __init__(self, em) -> None:
         self.em = em
@@ -113,7 +117,10 @@ class Rig:
         self.tally: dict[str, int] = {}
 
     def next_seq(self) -> int:
+        # never a sequence number the fuzzed frames carry: their replies would pass for ours
         self.seq = codec.next_seq(self.seq)
+        while self.seq in FUZZ_SEQS:
+            self.seq = codec.next_seq(self.seq)
         return self.seq
 
     def exchange(self, type_: int, seq: int, payload: bytes, timeout_s: float = 2.0):
@@ -282,10 +289,10 @@ def test_well_formed_frames_never_exceed_limits(rig, stream):
         st.one_of(
             st.binary(min_size=1, max_size=300),
             st.builds(lambda b: b + b"\x00", st.binary(min_size=0, max_size=200)),
-            frames().map(lambda f: encode_frame(codec.encode(f[0], 77, f[1]))),
+            frames().map(lambda f: encode_frame(codec.encode(f[0], FUZZ_SEQS[0], f[1]))),
             # a valid frame with one byte flipped
             st.tuples(frames(), st.integers(0, 10_000), st.integers(1, 255)).map(
-                lambda t: _flip(encode_frame(codec.encode(t[0][0], 78, t[0][1])), t[1], t[2])
+                lambda t: _flip(encode_frame(codec.encode(t[0][0], FUZZ_SEQS[1], t[0][1])), t[1], t[2])
             ),
         ),
         min_size=1, max_size=6,
