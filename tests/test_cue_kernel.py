@@ -50,6 +50,7 @@ def _same_encoding(a, b) -> None:
     assert a.common_mode == b.common_mode
     assert np.array_equal(a.pulses, b.pulses) and a.pulses.shape == b.pulses.shape
     assert np.array_equal(a.absdiff, b.absdiff)
+    assert a.speck_boxes == b.speck_boxes
 
 
 def _compare_loop(frames, chip_url: str, params: CueParams | None = None) -> int:

@@ -57,6 +57,47 @@ static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int 
     return acc;
 }
 
+/* absdiff_sum, and the pixels of |a - b| greater than `lim` (0..255) added to *over. */
+static uint64_t absdiff_sum_over(const uint8_t *a, const uint8_t *b, uint8_t *d, int n,
+                                 uint8_t lim, int32_t *over) {
+    uint64_t acc = 0;
+    int32_t above = 0;
+    int x = 0;
+#ifdef __SSE2__
+    __m128i total = _mm_setzero_si128();
+    const __m128i vlim = _mm_set1_epi8((char)lim), zero = _mm_setzero_si128();
+    int64_t within = 0, blocks = 0;
+    while (x + 16 <= n) {
+        /* per byte lane, how many of up to 255 blocks of 16 pixels were within the limit */
+        __m128i lanes = zero;
+        int k = 0;
+        for (; k < 255 && x + 16 <= n; k++, x += 16) {
+            __m128i va = _mm_loadu_si128((const __m128i *)(a + x));
+            __m128i vb = _mm_loadu_si128((const __m128i *)(b + x));
+            __m128i vd = _mm_or_si128(_mm_subs_epu8(va, vb), _mm_subs_epu8(vb, va));
+            _mm_storeu_si128((__m128i *)(d + x), vd);
+            total = _mm_add_epi64(total, _mm_sad_epu8(va, vb));
+            /* 0xFF (-1) where d <= lim: subtracting it counts one */
+            lanes = _mm_sub_epi8(lanes, _mm_cmpeq_epi8(_mm_subs_epu8(vd, vlim), zero));
+        }
+        __m128i t = _mm_sad_epu8(lanes, zero);
+        within += _mm_cvtsi128_si64(t) + _mm_cvtsi128_si64(_mm_unpackhi_epi64(t, t));
+        blocks += k;
+    }
+    above += (int32_t)(16 * blocks - within);
+    acc = (uint64_t)_mm_cvtsi128_si64(total) +
+          (uint64_t)_mm_cvtsi128_si64(_mm_unpackhi_epi64(total, total));
+#endif
+    for (; x < n; x++) {
+        uint8_t v = (uint8_t)(b[x] > a[x] ? b[x] - a[x] : a[x] - b[x]);
+        d[x] = v;
+        acc += v;
+        above += v > lim;
+    }
+    *over += above;
+    return acc;
+}
+
 /* The histogram of cur - prev over every HIST_COL_STEP-th pixel of a row: hist[d + 255]. */
 #define HIST_COL_STEP 4
 static void signed_hist(const uint8_t *prev, const uint8_t *cur, int n, int64_t *hist) {
@@ -113,15 +154,20 @@ static change_stats nf_change_stats(const int64_t *hist) {
  * hist (511 counts, or NULL): adds the histogram of cur - prev over every hist_rows-th
  * sampled row and every HIST_COL_STEP-th pixel of it (the noise and brightness statistics of
  * vision/encoder.py); with `stats` (and hist) the floor under Eq. 1 is floor_per_s times the
- * noise scale read from it (the camera reference), and `stats` receives what it says. */
+ * noise scale read from it (the camera reference), and `stats` receives what it says.
+ * speck_counts (R * C, or NULL): per cell, the pixels of the change image greater than
+ * speck_lim (0..255; vision/specks.py). */
 double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
                           ptrdiff_t cur_stride, int rows_s, int w, int step, uint8_t *diff,
                           int R, int C, int m, int n, int cm_rank, const double *eq,
                           double *cells, double *pulses, int hist_rows, int64_t *hist,
-                          double floor_per_s, change_stats *stats) {
+                          double floor_per_s, change_stats *stats, int speck_lim,
+                          int32_t *speck_counts) {
     const int K = R * C;
     int64_t sums[K];
     memset(sums, 0, sizeof sums);
+    if (speck_counts != NULL) memset(speck_counts, 0, sizeof(int32_t) * (size_t)K);
+    const uint8_t lim = (uint8_t)(speck_lim < 0 ? 0 : speck_lim > 255 ? 255 : speck_lim);
     for (int s = 0; s < rows_s; s++) {
         const uint8_t *a = prev + (ptrdiff_t)s * step * prev_stride;
         const uint8_t *b = cur + (ptrdiff_t)s * step * cur_stride;
@@ -143,7 +189,14 @@ double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint
             continue;
         }
         int64_t *row = sums + r * C;
-        for (int c = 0; c < C; c++) row[c] += absdiff_sum(a + c * n, b + c * n, d + c * n, n);
+        if (speck_counts != NULL) {
+            int32_t *over = speck_counts + r * C;
+            for (int c = 0; c < C; c++)
+                row[c] += absdiff_sum_over(a + c * n, b + c * n, d + c * n, n, lim, over + c);
+        } else {
+            for (int c = 0; c < C; c++)
+                row[c] += absdiff_sum(a + c * n, b + c * n, d + c * n, n);
+        }
         if (C * n < w) absdiff_sum(a + C * n, b + C * n, d + C * n, w - C * n);
     }
     const double inv = 1.0 / (double)(m * n);
@@ -592,4 +645,209 @@ int nf_cues(const double *currents, const double *threshold, uint8_t *active_out
     free(scratch);
     free(bin);
     return status;
+}
+
+/* Specks against an older frame (vision/specks.py, SpeckDetector._beyond_range): in sampled
+ * rows s0..s1 and columns x0..x1 (exclusive ends), among the pixels near one whose change
+ * against the previous frame (`change`, the sampled change image) is over the limit
+ * (SPECK_NEAR_PX along the row, SPECK_NEAR_ROWS sampled rows), those of `old` (a
+ * whole frame like `cur`, row pitch old_stride, read on its sampled rows) further than `level` grey levels from the range of `cur` (the whole
+ * H x W frame, row pitch cur_stride) within a pixel of them: rows s * step - 1 .. s * step + 1
+ * and columns x - 1 .. x + 1, clamped to the frame. The range is moved by `offset` = old - cur
+ * (saturating at 0 and 255). "Further than" is cv2.threshold's test on uint8: d > floor(level). */
+/* near a pixel changed over the limit now: along the row, and in sampled rows (the window
+ * clipped to the rect) */
+#define SPECK_NEAR_PX 4
+#define SPECK_NEAR_ROWS 1
+int nf_specks_beyond(const uint8_t *old, ptrdiff_t old_stride, const uint8_t *cur,
+                     ptrdiff_t cur_stride, const uint8_t *change, ptrdiff_t change_stride, int H,
+                     int W, int step, int s0, int s1, int x0, int x1, double level, int offset) {
+    if (x1 <= x0 || s1 <= s0) return 0;
+    if (level < 0.0) return (s1 - s0) * (x1 - x0); /* every distance is > -1 */
+    const uint8_t lim = level >= 255.0 ? 255 : (uint8_t)floor(level);
+    const uint8_t up = offset > 0 ? (uint8_t)(offset > 255 ? 255 : offset) : 0;
+    const uint8_t down = offset < 0 ? (uint8_t)(offset < -255 ? 255 : -offset) : 0;
+    /* The three rows' minimum and maximum over columns xa..xb, at p[1..n], the edge columns
+     * repeated at p[0] and p[n + 1] (a neighbour beyond the frame is none: the pixel's own
+     * value stands in); then the 3-wide range of column x is p[x - xa .. x - xa + 2]. */
+    const int xa = x0 > 0 ? x0 - 1 : 0, xb = x1 < W ? x1 + 1 : W, n = xb - xa;
+    const int w = x1 - x0;
+    uint8_t *buf = malloc(2 * ((size_t)n + 2) + (size_t)w + 2 * SPECK_NEAR_PX + 16);
+    if (!buf) return -1;
+    uint8_t *pmin = buf, *pmax = buf + n + 2;
+    /* the change rows s - NEAR_ROWS .. s + NEAR_ROWS in the rect, their maximum per column,
+     * with SPECK_NEAR_PX zeros (never over the limit) either side */
+    uint8_t *gpad = pmax + n + 2;
+    memset(gpad, 0, (size_t)w + 2 * SPECK_NEAR_PX + 16);
+    const int skip = x0 - xa; /* 1 where the column left of x0 is in the frame */
+#ifdef __SSE2__
+    const __m128i vlim = _mm_set1_epi8((char)lim), vup = _mm_set1_epi8((char)up),
+                  vdown = _mm_set1_epi8((char)down), zero = _mm_setzero_si128();
+#endif
+    int count = 0;
+    int64_t within = 0, blocks = 0; /* blocks of 16 pixels, and their pixels within */
+    for (int s = s0; s < s1; s++) {
+        int y = s * step;
+        const uint8_t *ra = cur + (ptrdiff_t)(y > 0 ? y - 1 : 0) * cur_stride + xa;
+        const uint8_t *rb = cur + (ptrdiff_t)y * cur_stride + xa;
+        const uint8_t *rc = cur + (ptrdiff_t)(y + 1 < H ? y + 1 : H - 1) * cur_stride + xa;
+        if (AHEAD && s + AHEAD < s1 && (s + AHEAD) * step + 1 < H) {
+            /* rows far apart, the older frame long out of the caches: fetch ahead */
+            const ptrdiff_t ahead = (ptrdiff_t)AHEAD * step;
+            for (int x = 0; x < n; x += 64) {
+                __builtin_prefetch(ra + ahead * cur_stride + x);
+                __builtin_prefetch(rb + ahead * cur_stride + x);
+                __builtin_prefetch(rc + ahead * cur_stride + x);
+                __builtin_prefetch(old + (ptrdiff_t)(y + ahead) * old_stride + xa + x);
+            }
+        }
+        int i = 0;
+#ifdef __SSE2__
+        for (; i + 16 <= n; i += 16) {
+            __m128i a = _mm_loadu_si128((const __m128i *)(ra + i));
+            __m128i b = _mm_loadu_si128((const __m128i *)(rb + i));
+            __m128i c = _mm_loadu_si128((const __m128i *)(rc + i));
+            _mm_storeu_si128((__m128i *)(pmin + 1 + i), _mm_min_epu8(_mm_min_epu8(a, b), c));
+            _mm_storeu_si128((__m128i *)(pmax + 1 + i), _mm_max_epu8(_mm_max_epu8(a, b), c));
+        }
+#endif
+        for (; i < n; i++) {
+            uint8_t a = ra[i], b = rb[i], c = rc[i];
+            uint8_t mn = a < b ? a : b, mx = a > b ? a : b;
+            pmin[1 + i] = mn < c ? mn : c;
+            pmax[1 + i] = mx > c ? mx : c;
+        }
+        pmin[0] = pmin[1];
+        pmax[0] = pmax[1];
+        pmin[n + 1] = pmin[n];
+        pmax[n + 1] = pmax[n];
+        const uint8_t *o = old + (ptrdiff_t)y * old_stride + x0;
+        {
+            const int ga = s - SPECK_NEAR_ROWS > s0 ? s - SPECK_NEAR_ROWS : s0;
+            const int gb = s + SPECK_NEAR_ROWS < s1 - 1 ? s + SPECK_NEAR_ROWS : s1 - 1;
+            uint8_t *gm = gpad + SPECK_NEAR_PX;
+            memcpy(gm, change + (ptrdiff_t)ga * change_stride + x0, (size_t)w);
+            for (int t = ga + 1; t <= gb; t++) {
+                const uint8_t *gr = change + (ptrdiff_t)t * change_stride + x0;
+                for (int i2 = 0; i2 < w; i2++) gm[i2] = gm[i2] > gr[i2] ? gm[i2] : gr[i2];
+            }
+        }
+        const uint8_t *qn = pmin + skip, *qx = pmax + skip; /* column x0 - 1 (or x0) */
+        int j = 0;
+#ifdef __SSE2__
+        __m128i lanes = zero; /* per byte lane, the blocks within the limit */
+        int blocks_in_lanes = 0;
+        for (; j + 16 <= w; j += 16) {
+            __m128i lo = _mm_min_epu8(_mm_min_epu8(_mm_loadu_si128((const __m128i *)(qn + j)),
+                                                   _mm_loadu_si128((const __m128i *)(qn + j + 1))),
+                                      _mm_loadu_si128((const __m128i *)(qn + j + 2)));
+            __m128i hi = _mm_max_epu8(_mm_max_epu8(_mm_loadu_si128((const __m128i *)(qx + j)),
+                                                   _mm_loadu_si128((const __m128i *)(qx + j + 1))),
+                                      _mm_loadu_si128((const __m128i *)(qx + j + 2)));
+            lo = _mm_subs_epu8(_mm_adds_epu8(lo, vup), vdown);
+            hi = _mm_subs_epu8(_mm_adds_epu8(hi, vup), vdown);
+            __m128i v = _mm_loadu_si128((const __m128i *)(o + j));
+            __m128i d = _mm_max_epu8(_mm_subs_epu8(v, hi), _mm_subs_epu8(lo, v));
+            /* only near a pixel changed over the limit against the previous frame */
+            __m128i gmax = _mm_loadu_si128((const __m128i *)(gpad + j));
+            for (int k = 1; k <= 2 * SPECK_NEAR_PX; k++)
+                gmax = _mm_max_epu8(gmax, _mm_loadu_si128((const __m128i *)(gpad + j + k)));
+            __m128i moved = _mm_subs_epu8(gmax, vlim);
+            d = _mm_andnot_si128(_mm_cmpeq_epi8(moved, zero), d);
+            lanes = _mm_sub_epi8(lanes, _mm_cmpeq_epi8(_mm_subs_epu8(d, vlim), zero));
+            if (++blocks_in_lanes == 255) {
+                __m128i t = _mm_sad_epu8(lanes, zero);
+                within += _mm_cvtsi128_si64(t) + _mm_cvtsi128_si64(_mm_unpackhi_epi64(t, t));
+                blocks += blocks_in_lanes;
+                blocks_in_lanes = 0;
+                lanes = zero;
+            }
+        }
+        {
+            __m128i t = _mm_sad_epu8(lanes, zero);
+            within += _mm_cvtsi128_si64(t) + _mm_cvtsi128_si64(_mm_unpackhi_epi64(t, t));
+            blocks += blocks_in_lanes;
+        }
+#endif
+        for (; j < w; j++) {
+            int lo = qn[j] < qn[j + 1] ? qn[j] : qn[j + 1];
+            int hi = qx[j] > qx[j + 1] ? qx[j] : qx[j + 1];
+            lo = lo < qn[j + 2] ? lo : qn[j + 2];
+            hi = hi > qx[j + 2] ? hi : qx[j + 2];
+            lo = lo + up > 255 ? 255 : lo + up;
+            lo = lo < down ? 0 : lo - down;
+            hi = hi + up > 255 ? 255 : hi + up;
+            hi = hi < down ? 0 : hi - down;
+            int v = o[j];
+            int d = v > hi ? v - hi : v < lo ? lo - v : 0;
+            int gmax = 0;
+            for (int k = 0; k <= 2 * SPECK_NEAR_PX; k++)
+                gmax = gpad[j + k] > gmax ? gpad[j + k] : gmax;
+            count += d > lim && gmax > lim;
+        }
+    }
+    free(buf);
+    return count + (int)(16 * blocks - within);
+}
+
+/* The bounding box (x, y, w, h, as cv2.boundingRect) of the pixels greater than `level` in
+ * rows s0..s1 and columns x0..x1 of the change image `change` (row pitch `stride`),
+ * relative to (x0, s0); all zero where there is none. */
+void nf_over_box(const uint8_t *change, ptrdiff_t stride, int s0, int s1, int x0, int x1,
+                 double level, int box[4]) {
+    const uint8_t lim = level >= 255.0 ? 255 : level < 0.0 ? 0 : (uint8_t)floor(level);
+    const int any_value = level < 0.0; /* every pixel is greater than a negative level */
+    int left = x1, right = -1, top = -1, bottom = -1;
+    for (int s = s0; s < s1; s++) {
+        const uint8_t *row = change + (ptrdiff_t)s * stride;
+        int first = -1, last = -1;
+        for (int x = x0; x < x1; x++) {
+            if (any_value || row[x] > lim) {
+                if (first < 0) first = x;
+                last = x;
+            }
+        }
+        if (first < 0) continue;
+        if (top < 0) top = s;
+        bottom = s;
+        left = first < left ? first : left;
+        right = last > right ? last : right;
+    }
+    if (top < 0) {
+        box[0] = box[1] = box[2] = box[3] = 0;
+        return;
+    }
+    box[0] = left - x0;
+    box[1] = top - s0;
+    box[2] = right - left + 1;
+    box[3] = bottom - top + 1;
+}
+
+/* One cell of vision/specks.py (SpeckDetector._cell): q = {s0, s1, x0, x1, y0, y1, sides}, its
+ * sampled rows, columns and pixel rows (exclusive ends) and the sides (1 top, 2 bottom, 4 left,
+ * 8 right) it shares with a strong cell. box receives the frame box (x0, y0, x1, y1) of the
+ * change over `level`; returns -1 where there is none or it reaches within SPECK_EDGE_PX of a
+ * strong side, else the count of nf_specks_beyond (< -1: out of memory). */
+#define SPECK_EDGE_PX 2
+int nf_speck_cell(const uint8_t *old, ptrdiff_t old_stride, const uint8_t *cur,
+                  ptrdiff_t cur_stride, const uint8_t *change, ptrdiff_t change_stride, int H,
+                  int W, int step, const int32_t *q, double level, int offset, int box[4]) {
+    int rel[4];
+    nf_over_box(change, change_stride, q[0], q[1], q[2], q[3], level, rel);
+    box[0] = box[1] = box[2] = box[3] = 0;
+    if (rel[2] == 0) return -1;
+    /* a sampled row stands for the rows up to the next sampled one either side */
+    int y0 = (q[0] + rel[1]) * step - step + 1, y1 = (q[0] + rel[1] + rel[3]) * step;
+    box[0] = q[2] + rel[0];
+    box[1] = y0 > q[4] ? y0 : q[4];
+    box[2] = q[2] + rel[0] + rel[2];
+    box[3] = y1 < q[5] ? y1 : q[5];
+    const int e = SPECK_EDGE_PX, sides = q[6];
+    if (box[3] <= box[1] || ((sides & 1) && box[1] - q[4] < e) ||
+        ((sides & 2) && q[5] - box[3] < e) || ((sides & 4) && box[0] - q[2] < e) ||
+        ((sides & 8) && q[3] - box[2] < e))
+        return -1;
+    int count = nf_specks_beyond(old, old_stride, cur, cur_stride, change, change_stride, H, W,
+                                 step, q[0], q[1], q[2], q[3], level, offset);
+    return count < 0 ? -2 : count;
 }

@@ -9,14 +9,21 @@
  * Arrays of another type or layout raise TypeError, of another shape ValueError (the callers
  * then run the Python code).
  *
- *   encode(ctx, prev, cur, diff, cells, pulses[, hist, hist_rows[, floor_per_s]])
+ *   encode(ctx, prev, cur, diff, cells, pulses[, hist, hist_rows[, floor_per_s[, speck_lim,
+ *          counts]]])
  *       -> common mode (float); with floor_per_s -> (changed share, offset, noise scale),
- *       the pulses taken over the floor floor_per_s * noise scale
+ *       the pulses taken over the floor floor_per_s * noise scale; counts: int32[R * C], per
+ *       cell the pixels of the change image greater than speck_lim
  *       ctx: bytes, the packed `encode_ctx` (vision/cue_kernel.py builds it once)
  *       hist: int64[511], zeroed by the caller: the histogram of cur - prev + 255 over every
  *       hist_rows-th sampled row, every 4th pixel
  *   cues(ctx, currents, threshold, active, change | None, step, common_mode)
  *       -> (rois, cores) as lists of (x0, y0, x1, y1), or None if the kernel gave up
+ *   specks(ctx, old, cur, change, step, level, offset, cells, strong, counts, px)
+ *       -> [(cell, x0, y0, x1, y1)] (vision/specks.py SpeckDetector.find): the cells with
+ *       counts >= px and change under `strong`, through nf_speck_cell. ctx: int32 R, C, the
+ *       R + 1 pixel row edges, C + 1 column edges, R + 1 sampled row edges; old, cur: the
+ *       older and the current frame, whole; change: the sampled change image
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -63,14 +70,19 @@ static int check(int ok, const char *what) {
 
 static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 6 && nargs != 8 && nargs != 9) {
+    if (nargs != 6 && nargs != 8 && nargs != 9 && nargs != 11) {
         PyErr_SetString(PyExc_TypeError, "encode(ctx, prev, cur, diff, cells, pulses[, hist, "
-                                         "hist_rows[, floor_per_s]])");
+                                         "hist_rows[, floor_per_s[, speck_lim, counts]]])");
         return NULL;
     }
     long hist_rows = 1;
     double floor_per_s = 0.0;
-    if (nargs == 9) {
+    long speck_lim = 0;
+    if (nargs == 11) {
+        speck_lim = PyLong_AsLong(args[9]);
+        if (speck_lim == -1 && PyErr_Occurred()) return NULL;
+    }
+    if (nargs >= 9) {
         floor_per_s = PyFloat_AsDouble(args[8]);
         if (floor_per_s == -1.0 && PyErr_Occurred()) return NULL;
     }
@@ -91,13 +103,19 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
         PyErr_SetString(PyExc_ValueError, "encode: bad context");
         return NULL;
     }
-    Py_buffer prev, cur, diff, cells, pulses, hist = {0};
+    Py_buffer prev, cur, diff, cells, pulses, hist = {0}, counts = {0};
     if (get(args[1], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
     if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
     if (get(args[3], &diff, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "B", "diff")) goto fail_cur;
     if (get(args[4], &cells, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "cells")) goto fail_diff;
     if (get(args[5], &pulses, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "d", "pulses")) goto fail_cells;
     if (nargs >= 8 && get(args[6], &hist, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "q", "hist")) {
+        PyBuffer_Release(&pulses);
+        goto fail_cells;
+    }
+    if (nargs == 11 &&
+        get(args[10], &counts, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, "i", "counts")) {
+        PyBuffer_Release(&hist);
         PyBuffer_Release(&pulses);
         goto fail_cells;
     }
@@ -112,7 +130,8 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
              check(diff.len == (Py_ssize_t)c->rows * c->width, "diff") &&
              check(cells.len == (Py_ssize_t)sizeof(double) * K, "cells") &&
              check(pulses.len == (Py_ssize_t)sizeof(double) * K, "pulses") &&
-             check(nargs == 6 || hist.len == (Py_ssize_t)sizeof(int64_t) * 511, "hist");
+             check(nargs == 6 || hist.len == (Py_ssize_t)sizeof(int64_t) * 511, "hist") &&
+             check(nargs != 11 || counts.len == (Py_ssize_t)sizeof(int32_t) * K, "counts");
     double cm = 0.0;
     change_stats stats = {0.0, 0.0, 0.0};
     if (ok) {
@@ -121,9 +140,11 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
                                 c->width, c->step, diff.buf, c->R, c->C, c->m, c->n,
                                 c->cm_rank, c->eq, cells.buf, pulses.buf, (int)hist_rows,
                                 nargs >= 8 ? (int64_t *)hist.buf : NULL, floor_per_s,
-                                nargs == 9 ? &stats : NULL);
+                                nargs >= 9 ? &stats : NULL, (int)speck_lim,
+                                nargs == 11 ? (int32_t *)counts.buf : NULL);
         }
     }
+    if (nargs == 11) PyBuffer_Release(&counts);
     if (nargs >= 8) PyBuffer_Release(&hist);
     PyBuffer_Release(&pulses);
     PyBuffer_Release(&cells);
@@ -131,7 +152,7 @@ static PyObject *py_encode(PyObject *self, PyObject *const *args, Py_ssize_t nar
     PyBuffer_Release(&cur);
     PyBuffer_Release(&prev);
     if (!ok) return NULL;
-    if (nargs == 9)
+    if (nargs >= 9)
         return Py_BuildValue("(ddd)", stats.changed_share, stats.offset, stats.noise_s);
     return PyFloat_FromDouble(cm);
 fail_cells:
@@ -235,6 +256,108 @@ fail_cur:
     return NULL;
 }
 
+/* A Python sequence of numbers as `n` doubles; -1 with an exception set where it is not. */
+static int doubles_of(PyObject *seq, double *out, int n, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, what);
+    if (!fast) return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != n) {
+        Py_DECREF(fast);
+        PyErr_Format(PyExc_ValueError, "%s: wrong length", what);
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(fast);
+    for (int i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(items[i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(fast);
+            return -1;
+        }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+static PyObject *py_specks(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "specks(ctx, old, cur, change, step, level, offset, "
+                                         "cells, strong, counts, px)");
+        return NULL;
+    }
+    if (!PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) < 2 * (Py_ssize_t)sizeof(int32_t)) {
+        PyErr_SetString(PyExc_TypeError, "specks: bad context");
+        return NULL;
+    }
+    const int32_t *ctx = (const int32_t *)PyBytes_AS_STRING(args[0]);
+    const int R = ctx[0], C = ctx[1], K = R * C;
+    if (R < 1 || C < 1 || K > MAX_CELLS ||
+        PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)sizeof(int32_t) * (2 + 2 * (R + 1) + C + 1)) {
+        PyErr_SetString(PyExc_TypeError, "specks: bad context");
+        return NULL;
+    }
+    /* pixel row edges, column edges, sampled row edges */
+    const int32_t *ye = ctx + 2, *xe = ye + R + 1, *se = xe + C + 1;
+    int step = (int)PyLong_AsLong(args[4]);
+    double level = PyFloat_AsDouble(args[5]);
+    int offset = (int)PyLong_AsLong(args[6]);
+    double strong = PyFloat_AsDouble(args[8]);
+    long px = PyLong_AsLong(args[10]);
+    if (PyErr_Occurred()) return NULL;
+    double cells[K], counts[K];
+    if (doubles_of(args[7], cells, K, "cells") || doubles_of(args[9], counts, K, "counts"))
+        return NULL;
+    Py_buffer old, cur, chg;
+    if (get(args[1], &old, PyBUF_STRIDED_RO, "B", "old")) return NULL;
+    if (get(args[2], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_old;
+    if (get(args[3], &chg, PyBUF_STRIDED_RO, "B", "change")) goto fail_cur;
+    const int H = cur.ndim == 2 ? (int)cur.shape[0] : 0, W = cur.ndim == 2 ? (int)cur.shape[1] : 0;
+    const int rows = step >= 1 ? (H + step - 1) / step : 0;
+    int ok = check(cur.ndim == 2 && cur.itemsize == 1 && cur.strides[1] == 1 && cur.strides[0] > 0,
+                   "cur") &&
+             check(step >= 1 && old.ndim == 2 && old.itemsize == 1 && old.strides[1] == 1 &&
+                       old.strides[0] > 0 && old.shape[0] == H && old.shape[1] == W,
+                   "old") &&
+             check(chg.ndim == 2 && chg.itemsize == 1 && chg.strides[1] == 1 &&
+                       chg.strides[0] > 0 && chg.shape[0] >= rows && chg.shape[1] == W,
+                   "change") &&
+             check(ye[R] <= H && xe[C] <= W && se[R] <= rows, "context");
+    PyObject *result = ok ? PyList_New(0) : NULL;
+    for (int k = 0; result && k < K; k++) {
+        if (counts[k] < (double)px || !(cells[k] < strong)) continue;
+        const int r = k / C, c = k % C;
+        const int sides = (r > 0 && cells[k - C] >= strong) |
+                          (r < R - 1 && cells[k + C] >= strong) << 1 |
+                          (c > 0 && cells[k - 1] >= strong) << 2 |
+                          (c < C - 1 && cells[k + 1] >= strong) << 3;
+        const int32_t q[7] = {se[r], se[r + 1], xe[c], xe[c + 1], ye[r], ye[r + 1], sides};
+        int box[4];
+        int count = nf_speck_cell(old.buf, old.strides[0], cur.buf, cur.strides[0], chg.buf,
+                                  chg.strides[0], H, W, step, q, level, offset, box);
+        if (count < -1) {
+            Py_CLEAR(result);
+            PyErr_NoMemory();
+            break;
+        }
+        if (count < px) continue;
+        PyObject *v = Py_BuildValue("(iiiii)", k, box[0], box[1], box[2], box[3]);
+        if (!v || PyList_Append(result, v) != 0) {
+            Py_XDECREF(v);
+            Py_CLEAR(result);
+            break;
+        }
+        Py_DECREF(v);
+    }
+    PyBuffer_Release(&chg);
+    PyBuffer_Release(&cur);
+    PyBuffer_Release(&old);
+    return result;
+fail_cur:
+    PyBuffer_Release(&cur);
+fail_old:
+    PyBuffer_Release(&old);
+    return NULL;
+}
+
 static PyObject *py_layout(PyObject *self, PyObject *unused) {
     (void)self;
     (void)unused;
@@ -249,6 +372,8 @@ static PyMethodDef methods[] = {
      "Eq. 1-3 of a frame pair into diff and out"},
     {"cues", (PyCFunction)(void (*)(void))py_cues, METH_FASTCALL,
      "threshold the currents and find the ROIs"},
+    {"specks", (PyCFunction)(void (*)(void))py_specks, METH_FASTCALL,
+     "per rectangle, the box of the specks and those of an older frame beyond the range"},
     {"layout", py_layout, METH_NOARGS, "struct sizes and offsets"},
     {NULL, NULL, 0, NULL},
 };

@@ -37,6 +37,11 @@ def available(cells: int = 16) -> bool:
     return mod is not None and cells <= mod.layout()["max_cells"]
 
 
+def module() -> ModuleType | None:
+    """The compiled module itself, for its small functions (None: the Python code)."""
+    return _kernel()
+
+
 def status() -> str:
     """"native" or "python (<why not>)"."""
     _kernel()
@@ -71,16 +76,24 @@ class EncodeKernel:
 
     def with_floor(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
                    diff: NDArray[np.uint8], hist: NDArray[np.longlong], hist_rows: int,
-                   floor_per_s: float
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float]]:
+                   floor_per_s: float, speck_lim: int | None = None,
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float],
+                              list[int] | None]:
         """The camera reference's pass: as `__call__`, and `hist` (511 counts, zeroed) gets
         the histogram of cur - prev + 255 over every `hist_rows`-th sampled row and every 4th
-        pixel; the pulses are taken over floor_per_s times the noise scale it gives. -> (cells,
-        pulses, (changed share, offset, noise scale)), as `camera.ChangeStats`."""
+        pixel; the pulses are taken over floor_per_s times the noise scale it gives. With
+        `speck_lim`, per cell the pixels of the change image greater than it. -> (cells,
+        pulses, (changed share, offset, noise scale) as `camera.ChangeStats`, counts)."""
         cells = np.empty(self.cells)
         pulses = np.empty(self.shape)
-        stats = self._fn(self._ctx, prev, cur, diff, cells, pulses, hist, hist_rows, floor_per_s)
-        return cells, pulses, stats
+        if speck_lim is None:
+            stats = self._fn(self._ctx, prev, cur, diff, cells, pulses, hist, hist_rows,
+                             floor_per_s)
+            return cells, pulses, stats, None
+        counts = np.empty(self.cells, np.int32)
+        stats = self._fn(self._ctx, prev, cur, diff, cells, pulses, hist, hist_rows, floor_per_s,
+                         speck_lim, counts)
+        return cells, pulses, stats, counts.tolist()
 
 
 class CueKernel:

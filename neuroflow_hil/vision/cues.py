@@ -16,7 +16,7 @@ afterwards gives the flow engine the context it needs at the ROI border (>= 16 p
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -298,6 +298,17 @@ class CueDetector:
                 return out
         active = currents > threshold_a
         return (active, *self.detect_with_cores(active, change, row_step, common_mode))
+
+    def with_boxes(self, rois: list[Roi], cores: list[Roi], active: NDArray[np.bool_],
+                   boxes: Sequence[tuple[int, int, int, int, int]]) -> tuple[list[Roi], list[Roi]]:
+        """`rois` and `cores` with the change boxes (cell, x0, y0, x1, y1) of the cells the
+        chip flagged added, padded and grown as any other, and merged where they overlap."""
+        flagged = active.ravel()
+        extra = [Roi(x0, y0, x1, y1) for cell, x0, y0, x1, y1 in boxes if flagged[cell]]
+        if not extra:
+            return rois, cores
+        more_rois, more_cores = rois_of_boxes(extra, self.params, self.grid.frame_shape)
+        return merge_rois(rois + more_rois), merge_rois(cores + more_cores)
 
     def components(self, active: NDArray[np.bool_]) -> list[tuple[int, int, int, int]]:
         """Cell rectangles (r0, c0, r1, c1), inclusive, of the connected active regions."""

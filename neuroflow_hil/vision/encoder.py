@@ -54,6 +54,7 @@ from neuroflow_hil.vision.camera import (
 )
 from neuroflow_hil.vision.cue_kernel import EncodeKernel
 from neuroflow_hil.vision.settings import check_range, parse_settings
+from neuroflow_hil.vision.specks import SpeckBox, SpeckDetector, SpeckParams
 
 F64 = NDArray[np.float64]
 #: `row_step=0`: every DEFAULT_ROW_STEP-th row, or every SPARSE_ROW_STEP-th where a cell then
@@ -108,6 +109,14 @@ class EncoderParams:
     # ... and the change image the cue stage tightens on is opened along its rows over this
     # many pixels: the residual texture the model leaves is specks, moving edges are runs
     open_px: int = 5
+    # reference "camera", a still camera: specks (vision/specks.py), small things whose
+    # cell's mean hardly changes. A cell with speck_px sampled pixels changed by more than
+    # speck_z noise scales and speck_level grey levels, against the previous frame and
+    # against the frame speck_frames back, is a strong change. speck_z=0: the mean alone.
+    speck_z: float = 8.0
+    speck_level: float = 16.0
+    speck_px: int = 2
+    speck_frames: int = 8
 
     def __post_init__(self) -> None:
         if self.change not in CHANGE_KINDS:
@@ -122,6 +131,10 @@ class EncoderParams:
         check_range("encoder", "noise_z", self.noise_z, lo=0)
         check_range("encoder", "tolerance_px", self.tolerance_px, lo=0, hi=3)
         check_range("encoder", "open_px", self.open_px, lo=0, hi=31)
+        check_range("encoder", "speck_z", self.speck_z, lo=0)
+        check_range("encoder", "speck_level", self.speck_level, lo=0, hi=255)
+        check_range("encoder", "speck_px", self.speck_px, lo=1)
+        check_range("encoder", "speck_frames", self.speck_frames, lo=1, hi=64)
         check_range("encoder", "a", self.a, lo=0, lo_open=True)
         check_range("encoder", "width_s", self.width_s, lo=0, lo_open=True)
         check_range("encoder", "row_step", self.row_step, lo=0)
@@ -156,7 +169,7 @@ class BlockGrid:
         self._runs = np.empty((R * self.m * C, 1), np.int32)
         self._sums = np.empty((R, C), np.int32)
 
-    def _sums_of(self, img: NDArray) -> NDArray:
+    def sums(self, img: NDArray) -> NDArray:
         """Sum of each m x n block (the remainder rows/columns are left out)."""
         R, C = self.grid_shape
         m, n = self.m, self.n
@@ -174,12 +187,12 @@ class BlockGrid:
 
     def mean(self, img: NDArray) -> NDArray[np.float64]:
         """Mean of each m x n block (the remainder rows/columns are left out of the mean)."""
-        return self._sums_of(img) * self._inv_area
+        return self.sums(img) * self._inv_area
 
     def mean_list(self, img: NDArray) -> list[float]:
         """`mean` as a row-major list of Python floats (what the per-frame path works on)."""
         inv = self._inv_area
-        return [s * inv for s in self._sums_of(img).ravel().tolist()]
+        return [s * inv for s in self.sums(img).ravel().tolist()]
 
     def cell_rect(self, r0: int, c0: int, r1: int, c1: int) -> tuple[int, int, int, int]:
         """Pixel rectangle (x0, y0, x1, y1), exclusive ends, of cells r0..r1 x c0..c1."""
@@ -207,6 +220,8 @@ class Encoded:
     offset: float = 0.0  # the global brightness offset taken out (grey levels)
     # the camera reference: the share of the sampled pixels changed far beyond noise
     changed_share: float | None = None
+    # cells made strong by specks alone, each with the box of its specks
+    speck_boxes: tuple[SpeckBox, ...] = ()
 
     @cached_property
     def change(self) -> F64:
@@ -290,6 +305,13 @@ class Encoder:
         # Two change buffers, alternating, so a frame's change image is not overwritten by the
         # next frame's while someone still holds it, and nothing is allocated per frame.
         self._diff = [np.empty((rows, frame_shape[1]), np.uint8) for _ in range(2)]
+        p = self.params
+        self._specks = SpeckDetector(
+            self.grid, self._sampled if step > 1 else self.grid, step,
+            SpeckParams(p.speck_z, p.speck_level, p.speck_px, p.speck_frames),
+            native=False if native is False else None,
+        ) if camera and p.speck_z > 0 else None
+        self._pass_specks: list[int] = []  # the last camera pass's speck count per cell
         self._flip = 0
         self._eq3_x, self._eq3_v = self._eq3_table()
         self._native: EncodeKernel | None = None
@@ -393,24 +415,31 @@ class Encoder:
     def _camera_pass(self, ref: NDArray[np.uint8], cur: NDArray[np.uint8]
                      ) -> tuple[Sequence[float], NDArray[np.uint8], F64, ChangeStats]:
         """The change against `ref` with the camera reference's statistics (its histogram of
-        the signed change) and the pulses over the noise floor they give."""
+        the signed change) and the pulses over the noise floor they give. With specks, their
+        count per cell goes to `_pass_specks`."""
         st = self._step
         hist = self._hist
         hist.fill(0)
         kernel = self._native
+        lim = None if self._specks is None else self._specks.lim
         if kernel is not None and ref.shape == cur.shape == self.grid.frame_shape:
             absdiff = self._diff[self._flip ^ 1]
             try:
-                cells, pulses, got = kernel.with_floor(ref, cur, absdiff, hist, self._hist_rows,
-                                                       self._floor_per_s)
+                cells, pulses, got, specks = kernel.with_floor(
+                    ref, cur, absdiff, hist, self._hist_rows, self._floor_per_s, lim)
             except (TypeError, ValueError):  # not uint8, or a layout it cannot read
                 hist.fill(0)
             else:
                 self._flip ^= 1
+                self._pass_specks = specks
                 return cells, absdiff, pulses, ChangeStats(*got)
         self._flip ^= 1
         absdiff = cv2.absdiff(cur[::st], ref[::st], dst=self._diff[self._flip])
-        cells = (self._sampled if st > 1 else self.grid).mean_list(absdiff)
+        grid = self._sampled if st > 1 else self.grid
+        cells = grid.mean_list(absdiff)
+        if lim is not None:
+            over = cv2.threshold(absdiff, lim, 1, cv2.THRESH_BINARY)[1]
+            self._pass_specks = grid.sums(over).ravel().tolist()
         a = ref[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
         b = cur[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
         hist += np.bincount((b - a + 255).ravel(), minlength=511)
@@ -429,6 +458,8 @@ class Encoder:
         # says whether the camera moved and by how much the light changed; again against the
         # previous frame moved and brightness-corrected where it has to be.
         cells, absdiff, pulses, stats = self._camera_pass(prev, cur)
+        counted: NDArray[np.uint8] | None = None  # the change image the cells came from
+        speck_boxes: tuple[SpeckBox, ...] = ()
         motion = CameraMotion.still(self.grid.frame_shape)
         rows = self._ref_rows
         tolerated = self._tolerated
@@ -458,7 +489,7 @@ class Encoder:
                 # pixel too; the cue stage still tightens on the plain change image.
                 plain = absdiff
                 tolerated.write(motion, prev, cur, st, rows, shift)
-                cells, _, pulses, stats = self._camera_pass(self._ref_view, cur)
+                cells, counted, pulses, stats = self._camera_pass(self._ref_view, cur)
                 absdiff = plain
         if motion.moving and self._open is not None:
             cv2.morphologyEx(absdiff, cv2.MORPH_OPEN, self._open, dst=absdiff)
@@ -472,8 +503,23 @@ class Encoder:
             if median > floor:
                 floor = median
                 pulses = self._pulses_of(cells, floor, over_floor=True)
+        specks = self._specks
+        if specks is not None and motion.moving:
+            specks.forget()
+        elif specks is not None and full:
+            # just into Eq. 3's strong branch (a margin above float rounding)
+            strong = floor + p.vth / p.a + 1e-6 * (1.0 + abs(floor))
+            pair_offset = shift + stats.offset  # the offset taken out and what it left
+            speck_boxes = specks.find(self._pass_specks, absdiff if counted is None else counted,
+                                      cur, pair_offset, cells, strong)
+            if speck_boxes:
+                cells = list(cells)
+                for box in speck_boxes:
+                    cells[box[0]] = strong
+                pulses = self._pulses_of(cells, floor, over_floor=True)
+            specks.remember(cur, pair_offset, stats.noise_s)
         return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
-                       floor, motion, float(shift), stats.changed_share)
+                       floor, motion, float(shift), stats.changed_share, speck_boxes)
 
 
 def _offset(stats: ChangeStats) -> int:
