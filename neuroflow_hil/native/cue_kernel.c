@@ -33,32 +33,8 @@ static int cmp_double(const void *a, const void *b) {
 #define AHEAD 8
 #endif
 
-/* d[0..n) = |a - b|; returns their sum. */
-static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int n) {
-    uint64_t acc = 0;
-    int x = 0;
-#ifdef __SSE2__
-    __m128i total = _mm_setzero_si128();
-    for (; x + 16 <= n; x += 16) {
-        __m128i va = _mm_loadu_si128((const __m128i *)(a + x));
-        __m128i vb = _mm_loadu_si128((const __m128i *)(b + x));
-        _mm_storeu_si128((__m128i *)(d + x), _mm_or_si128(_mm_subs_epu8(va, vb),
-                                                           _mm_subs_epu8(vb, va)));
-        total = _mm_add_epi64(total, _mm_sad_epu8(va, vb)); /* sums of |a - b| */
-    }
-    acc = (uint64_t)_mm_cvtsi128_si64(total) +
-          (uint64_t)_mm_cvtsi128_si64(_mm_unpackhi_epi64(total, total));
-#endif
-    for (; x < n; x++) {
-        uint8_t v = (uint8_t)(b[x] > a[x] ? b[x] - a[x] : a[x] - b[x]);
-        d[x] = v;
-        acc += v;
-    }
-    return acc;
-}
-
-/* absdiff_sum, and the pixels of |a - b| greater than `lim` (0..255) added to *over. */
-static uint64_t absdiff_sum_over(const uint8_t *a, const uint8_t *b, uint8_t *d, int n,
+/* d[0..n) = |a - b|; returns their sum, and adds to *over how many are greater than `lim`. */
+static uint64_t absdiff_sum(const uint8_t *a, const uint8_t *b, uint8_t *d, int n,
                                  uint8_t lim, int32_t *over) {
     uint64_t acc = 0;
     int32_t above = 0;
@@ -184,20 +160,16 @@ double nf_encode_mean_abs(const uint8_t *prev, ptrdiff_t prev_stride, const uint
         }
         if (hist != NULL && s % hist_rows == 0) signed_hist(a, b, w, hist);
         int r = s / m;
+        int32_t unused = 0;
         if (r >= R) { /* remainder rows: in the change image, not in a cell */
-            absdiff_sum(a, b, d, w);
+            absdiff_sum(a, b, d, w, 255, &unused);
             continue;
         }
         int64_t *row = sums + r * C;
-        if (speck_counts != NULL) {
-            int32_t *over = speck_counts + r * C;
-            for (int c = 0; c < C; c++)
-                row[c] += absdiff_sum_over(a + c * n, b + c * n, d + c * n, n, lim, over + c);
-        } else {
-            for (int c = 0; c < C; c++)
-                row[c] += absdiff_sum(a + c * n, b + c * n, d + c * n, n);
-        }
-        if (C * n < w) absdiff_sum(a + C * n, b + C * n, d + C * n, w - C * n);
+        for (int c = 0; c < C; c++)
+            row[c] += absdiff_sum(a + c * n, b + c * n, d + c * n, n, lim,
+                                  speck_counts != NULL ? speck_counts + r * C + c : &unused);
+        if (C * n < w) absdiff_sum(a + C * n, b + C * n, d + C * n, w - C * n, 255, &unused);
     }
     const double inv = 1.0 / (double)(m * n);
     for (int k = 0; k < K; k++) cells[k] = (double)sums[k] * inv;
