@@ -256,8 +256,17 @@ fail_cur:
     return NULL;
 }
 
-/* A Python sequence of numbers as `n` doubles; -1 with an exception set where it is not. */
+/* A float64 array or a Python sequence of numbers as `n` doubles; -1 with an exception set
+ * where it is neither. */
 static int doubles_of(PyObject *seq, double *out, int n, const char *what) {
+    if (PyObject_CheckBuffer(seq)) {
+        Py_buffer view;
+        if (get(seq, &view, PyBUF_C_CONTIGUOUS, "d", what)) return -1;
+        int ok = check(view.len == (Py_ssize_t)sizeof(double) * n, what);
+        if (ok) memcpy(out, view.buf, sizeof(double) * (size_t)n);
+        PyBuffer_Release(&view);
+        return ok ? 0 : -1;
+    }
     PyObject *fast = PySequence_Fast(seq, what);
     if (!fast) return -1;
     if (PySequence_Fast_GET_SIZE(fast) != n) {

@@ -112,10 +112,7 @@ class SpeckDetector:
         sampled |cur - previous frame|, `pair_offset` the brightness offset between the two).
         Nothing before `frames` frames are held."""
         p = self.params
-        if max(counts) < p.px or len(self._held) < p.frames:
-            return ()
-        weak = [i for i, k in enumerate(counts) if k >= p.px and cells[i] < strong]
-        if not weak:
+        if len(self._held) < p.frames or max(counts) < p.px:
             return ()
         old = self._held[0]
         # the brightness offset old - cur: that of every pair since, the current one's too
@@ -127,6 +124,7 @@ class SpeckDetector:
                                           p.px))
             except (TypeError, ValueError):  # frames of another type or layout
                 pass
+        weak = [i for i, k in enumerate(counts) if k >= p.px and cells[i] < strong]
         C = self._grid.grid_shape[1]
         R = len(cells) // C
         spec = []
