@@ -51,8 +51,10 @@ def test_a_distant_car_makes_its_cell_strong_and_its_box_holds_it():
     for t, (e, p) in enumerate(zip(out, plain, strict=True), start=1):
         # its mean alone: the car moves the cell's mean by far less than the noise floor
         assert p.pulses.ravel()[CELL] > 0 and (p.pulses < 0).sum() == 0, t
-        if t < 9:  # eight frames are held from the ninth pair on: before, nothing tells sway
+        if t < 3:  # the frame two back is held from the third pair on: before, nothing
+            # tells sway from motion
             assert e.speck_boxes == ()
+        if t < 4:  # two frames back the 1 px/frame car has left one sampled row by 2 px
             continue
         assert e.pulses.ravel()[CELL] < 0 and (e.pulses < 0).sum() == 1, t
         (cell, x0, y0, x1, y1), = e.speck_boxes
@@ -71,7 +73,7 @@ def test_a_swaying_thin_edge_and_the_noise_make_no_speck():
 
 def test_the_car_beside_the_swaying_edge_still_counts():
     out = _encode(_scene(16, line=True))
-    assert all([b[0] for b in e.speck_boxes] == [CELL] for e in out[8:])
+    assert all([b[0] for b in e.speck_boxes] == [CELL] for e in out[3:])
 
 
 def test_the_compiled_speck_test_answers_as_the_python_code():
@@ -114,7 +116,7 @@ def test_the_flow_roi_holds_the_distant_car():
         pipe = Pipeline(make_engine("dis-fast"), chip=chip, tasks=(), score=False)
         for t, img in enumerate(frames):
             res = pipe.step(Frame(index=t, image=img))
-            if t < 9:
+            if t < 4:
                 continue
             cx, cy = 100 + t, 20 + t // 3
             assert any(r.x0 <= cx and r.x1 >= cx + CAR[0] and r.y0 <= cy and r.y1 >= cy + CAR[1]

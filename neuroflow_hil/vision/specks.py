@@ -14,6 +14,7 @@ on. A distant car moving under a pixel per frame has moved several pixels over e
 
 The detector holds the last `frames` frames (references: the frames of a stream are not
 written again); a moving camera drops them (they no longer line up with the current frame).
+Until it holds that many, the oldest it holds counts, from two frames back (MIN_HELD).
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ EDGE_PX = 2
 #: not where another one passed since.
 NEAR_PX = 4
 NEAR_ROWS = 1
+#: Until `frames` frames are held (a stream's first frames, or after the camera moved), the
+#: oldest one held counts if it is at least this many back: sway stays within the pixel of
+#: tolerance against any frame, a thing that moves a pixel a frame has left it after two.
+MIN_HELD = 2
 
 
 @dataclass(frozen=True)
@@ -109,10 +114,11 @@ class SpeckDetector:
              ) -> tuple[SpeckBox, ...]:
         """The cells (row-major) whose change is under `strong` and which hold specks, each
         with the box of its specks: `counts` are their pixels above `lim` in `change` (the
-        sampled |cur - previous frame|, `pair_offset` the brightness offset between the two).
-        Nothing before `frames` frames are held."""
+        sampled |cur - previous frame|, `pair_offset` the brightness offset between the two),
+        against the oldest frame held (`frames` back once as many are held, at least
+        MIN_HELD back before)."""
         p = self.params
-        if len(self._held) < p.frames or max(counts) < p.px:
+        if len(self._held) < MIN_HELD or max(counts) < p.px:
             return ()
         old = self._held[0]
         # the brightness offset old - cur: that of every pair since, the current one's too
