@@ -10,7 +10,7 @@ the arrays as they are plus the conversion of its few results.
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import TYPE_CHECKING
 
@@ -35,11 +35,6 @@ def available(cells: int = 16) -> bool:
     Python code: the kernel sizes its per-cell scratch on the stack)."""
     mod = _kernel()
     return mod is not None and cells <= mod.layout()["max_cells"]
-
-
-def module() -> ModuleType | None:
-    """The compiled module itself, for its small functions (None: the Python code)."""
-    return _kernel()
 
 
 def status() -> str:
@@ -135,3 +130,25 @@ class CueKernel:
     @staticmethod
     def covers(params: CueParams) -> bool:
         return params.expand_cells == 0
+
+
+class SpeckKernel:
+    """`SpeckDetector.find`'s cells and their comparison with the older frame in one call
+    (`specks` of cue_module.c)."""
+
+    def __init__(self, grid: BlockGrid, sampled: BlockGrid, step: int) -> None:
+        mod = _kernel()
+        assert mod is not None
+        self._fn = mod.specks
+        self._step = step
+        R, C = grid.grid_shape
+        edges = (R, C, *grid.y_edges, *grid.x_edges, *sampled.y_edges)
+        self._ctx = struct.pack(f"={len(edges)}i", *edges)
+
+    def __call__(self, old: NDArray[np.uint8], cur: NDArray[np.uint8],
+                 change: NDArray[np.uint8], lim: int, offset: int, cells: Sequence[float],
+                 strong: float, counts: list[int], px: int) -> list[tuple[int, int, int, int, int]]:
+        """[(cell, x0, y0, x1, y1)]. TypeError or ValueError: frames it cannot read as they
+        are."""
+        return self._fn(self._ctx, old, cur, change, self._step, float(lim), offset, cells,
+                        strong, counts, px)

@@ -20,7 +20,6 @@ Until it holds that many, the oldest it holds counts, from two frames back (MIN_
 from __future__ import annotations
 
 import math
-import struct
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from numpy.typing import NDArray
 
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.cue_kernel import SpeckKernel
 
 if TYPE_CHECKING:
     from neuroflow_hil.vision.encoder import BlockGrid
@@ -70,22 +70,19 @@ class SpeckDetector:
         the comparison with the older frame through the compiled kernel (None: where it is
         available; False: the Python code, e.g. to compare the two)."""
         self.params = params
-        mod = cue_kernel.module() if native is not False else None
-        if native and mod is None:
+        compiled = native is not False and cue_kernel.available(grid.grid_shape[0]
+                                                                * grid.grid_shape[1])
+        if native and not compiled:
             raise ConfigError("the compiled speck test is not available here "
                               f"({cue_kernel.status()})")
-        self._kernel = None if mod is None else mod.specks
+        self._kernel = SpeckKernel(grid, sampled, step) if compiled else None
         self._grid, self._sampled, self._step = grid, sampled, step
-        R, C = grid.grid_shape
-        self._ctx = struct.pack(f"={2 + 2 * (R + 1) + C + 1}i", R, C, *grid.y_edges,
-                                *grid.x_edges, *sampled.y_edges)
         #: the speck level of this frame's pass (grey levels, integer: a change counts when
         #: it is greater), from the previous frame's noise
         self.lim = self._lim(0.0)
         # the frames, oldest first, and each one's brightness offset from the frame before
         self._held: deque[NDArray[np.uint8]] = deque(maxlen=params.frames)
         self._offsets: deque[float] = deque(maxlen=params.frames)
-        self._offset_sum = 0.0
         self._across = np.ones((1, 3), np.uint8)
         self._near_window = np.ones((2 * NEAR_ROWS + 1, 2 * NEAR_PX + 1), np.uint8)
 
@@ -97,16 +94,12 @@ class SpeckDetector:
         """Drop the older frames (the camera moved: they no longer line up)."""
         self._held.clear()
         self._offsets.clear()
-        self._offset_sum = 0.0
 
     def remember(self, cur: NDArray[np.uint8], pair_offset: float, noise_s: float) -> None:
         """Hold `cur` (its brightness offset from the frame before, grey levels), and take the
         next frame's speck level from its noise scale."""
-        if len(self._offsets) == self.params.frames:
-            self._offset_sum -= self._offsets[0]
         self._held.append(cur)
         self._offsets.append(pair_offset)
-        self._offset_sum += pair_offset
         self.lim = self._lim(noise_s)
 
     def find(self, counts: list[int], change: NDArray[np.uint8], cur: NDArray[np.uint8],
@@ -122,12 +115,11 @@ class SpeckDetector:
             return ()
         old = self._held[0]
         # the brightness offset old - cur: that of every pair since, the current one's too
-        offset = -int(round(self._offset_sum - self._offsets[0] + pair_offset))
+        offset = -int(round(sum(self._offsets) - self._offsets[0] + pair_offset))
         if self._kernel is not None:
             try:
-                return tuple(self._kernel(self._ctx, old, cur, change, self._step,
-                                          float(self.lim), offset, cells, strong, counts,
-                                          p.px))
+                return tuple(self._kernel(old, cur, change, self.lim, offset, cells, strong,
+                                          counts, p.px))
             except (TypeError, ValueError):  # frames of another type or layout
                 pass
         weak = [i for i, k in enumerate(counts) if k >= p.px and cells[i] < strong]
