@@ -84,7 +84,7 @@ def main() -> None:
                 currents = arr.read(e.pulses)
                 t2 = perf_counter()
                 _, rois, _ = det.detect_currents(currents, arr.threshold_a, e.absdiff, e.row_step,
-                                                 e.common_mode)
+                                                 e.common_mode, e.speck_boxes)
                 t3 = perf_counter()
                 t_enc.append(t1 - t0)
                 t_chip.append(t2 - t1)

@@ -285,22 +285,28 @@ class CueDetector:
         change: NDArray[np.uint8] | None = None,
         row_step: int = 1,
         common_mode: float = 0.0,
+        speck_boxes: Sequence[tuple[int, int, int, int, int]] = (),
     ) -> tuple[NDArray[np.bool_], list[Roi], list[Roi]]:
         """The chip's read currents to (active cells, flow ROIs, cue boxes): the threshold
-        (a cell is active above `threshold_a`), then `detect_with_cores`."""
+        (a cell is active above `threshold_a`), then `detect_with_cores`, then the encoder's
+        speck boxes (cell, x0, y0, x1, y1) of the cells the chip flagged."""
         kernel = self._native
+        out = None
         if kernel is not None:
             try:
                 out = kernel(currents, threshold_a, change, row_step, common_mode)
             except (TypeError, ValueError):  # arrays of another type, layout or shape
                 out = None
-            if out is not None:
-                return out
-        active = currents > threshold_a
-        return (active, *self.detect_with_cores(active, change, row_step, common_mode))
+        if out is None:
+            active = currents > threshold_a
+            out = (active, *self.detect_with_cores(active, change, row_step, common_mode))
+        if speck_boxes:
+            active, rois, cores = out
+            return (active, *self._with_boxes(rois, cores, active, speck_boxes))
+        return out
 
-    def with_boxes(self, rois: list[Roi], cores: list[Roi], active: NDArray[np.bool_],
-                   boxes: Sequence[tuple[int, int, int, int, int]]) -> tuple[list[Roi], list[Roi]]:
+    def _with_boxes(self, rois: list[Roi], cores: list[Roi], active: NDArray[np.bool_],
+                    boxes: Sequence[tuple[int, int, int, int, int]]) -> tuple[list[Roi], list[Roi]]:
         """`rois` and `cores` with the change boxes (cell, x0, y0, x1, y1) of the cells the
         chip flagged added, padded and grown as any other, and merged where they overlap."""
         flagged = active.ravel()

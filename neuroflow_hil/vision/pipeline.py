@@ -203,9 +203,8 @@ class Pipeline:
         currents = self._array.read(enc.pulses)
         t2 = perf_counter()
         active, rois, cores = self._cues.detect_currents(
-            currents, self._array.threshold_a, enc.absdiff, enc.row_step, enc.common_mode)
-        if enc.speck_boxes:
-            rois, cores = self._cues.with_boxes(rois, cores, active, enc.speck_boxes)
+            currents, self._array.threshold_a, enc.absdiff, enc.row_step, enc.common_mode,
+            enc.speck_boxes)
         t3 = perf_counter()
         step = ChipStep(currents, active)
         timings = {"grid_encode": (t1 - t0) * 1e3, "chip": (t2 - t1) * 1e3,
