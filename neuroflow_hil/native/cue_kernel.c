@@ -621,22 +621,21 @@ int nf_cues(const double *currents, const double *threshold, uint8_t *active_out
 
 /* Specks against an older frame (vision/specks.py, SpeckDetector._beyond_range): in sampled
  * rows s0..s1 and columns x0..x1 (exclusive ends), among the pixels near one whose change
- * against the previous frame (`change`, the sampled change image) is over the limit
- * (SPECK_NEAR_PX along the row, SPECK_NEAR_ROWS sampled rows), those of `old` (a
- * whole frame like `cur`, row pitch old_stride, read on its sampled rows) further than `level` grey levels from the range of `cur` (the whole
- * H x W frame, row pitch cur_stride) within a pixel of them: rows s * step - 1 .. s * step + 1
- * and columns x - 1 .. x + 1, clamped to the frame. The range is moved by `offset` = old - cur
- * (saturating at 0 and 255). "Further than" is cv2.threshold's test on uint8: d > floor(level). */
-/* near a pixel changed over the limit now: along the row, and in sampled rows (the window
- * clipped to the rect) */
+ * against the previous frame (`change`, the sampled change image) is over the limit, those
+ * of `old` (a whole frame like `cur`, row pitch old_stride, read on its sampled rows) further
+ * than `level` (>= 0) grey levels from the range of `cur` (the whole H x W frame, row pitch
+ * cur_stride) within a pixel of them: rows s * step - 1 .. s * step + 1 and columns
+ * x - 1 .. x + 1, clamped to the frame. The range is moved by `offset` = old - cur
+ * (saturating at 0 and 255). "Further than" is cv2.threshold's test on uint8: d > floor(level).
+ * "Near": within SPECK_NEAR_PX along the row and SPECK_NEAR_ROWS sampled rows, the window
+ * clipped to the rect. */
 #define SPECK_NEAR_PX 4
 #define SPECK_NEAR_ROWS 1
 int nf_specks_beyond(const uint8_t *old, ptrdiff_t old_stride, const uint8_t *cur,
                      ptrdiff_t cur_stride, const uint8_t *change, ptrdiff_t change_stride, int H,
                      int W, int step, int s0, int s1, int x0, int x1, double level, int offset) {
     if (x1 <= x0 || s1 <= s0) return 0;
-    if (level < 0.0) return (s1 - s0) * (x1 - x0); /* every distance is > -1 */
-    const uint8_t lim = level >= 255.0 ? 255 : (uint8_t)floor(level);
+    const uint8_t lim = level >= 255.0 ? 255 : level <= 0.0 ? 0 : (uint8_t)floor(level);
     const uint8_t up = offset > 0 ? (uint8_t)(offset > 255 ? 255 : offset) : 0;
     const uint8_t down = offset < 0 ? (uint8_t)(offset < -255 ? 255 : -offset) : 0;
     /* The three rows' minimum and maximum over columns xa..xb, at p[1..n], the edge columns
@@ -762,19 +761,18 @@ int nf_specks_beyond(const uint8_t *old, ptrdiff_t old_stride, const uint8_t *cu
     return count + (int)(16 * blocks - within);
 }
 
-/* The bounding box (x, y, w, h, as cv2.boundingRect) of the pixels greater than `level` in
- * rows s0..s1 and columns x0..x1 of the change image `change` (row pitch `stride`),
- * relative to (x0, s0); all zero where there is none. */
+/* The bounding box (x, y, w, h, as cv2.boundingRect) of the pixels greater than `level`
+ * (>= 0) in rows s0..s1 and columns x0..x1 of the change image `change` (row pitch
+ * `stride`), relative to (x0, s0); all zero where there is none. */
 void nf_over_box(const uint8_t *change, ptrdiff_t stride, int s0, int s1, int x0, int x1,
                  double level, int box[4]) {
-    const uint8_t lim = level >= 255.0 ? 255 : level < 0.0 ? 0 : (uint8_t)floor(level);
-    const int any_value = level < 0.0; /* every pixel is greater than a negative level */
+    const uint8_t lim = level >= 255.0 ? 255 : level <= 0.0 ? 0 : (uint8_t)floor(level);
     int left = x1, right = -1, top = -1, bottom = -1;
     for (int s = s0; s < s1; s++) {
         const uint8_t *row = change + (ptrdiff_t)s * stride;
         int first = -1, last = -1;
         for (int x = x0; x < x1; x++) {
-            if (any_value || row[x] > lim) {
+            if (row[x] > lim) {
                 if (first < 0) first = x;
                 last = x;
             }
