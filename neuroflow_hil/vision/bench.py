@@ -61,6 +61,7 @@ from neuroflow_hil.vision.cues import roi_fraction
 from neuroflow_hil.vision.encoder import EncoderParams
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame
+from neuroflow_hil.vision.metrics import Confusion
 from neuroflow_hil.vision.overlap import OverlappedPipeline
 from neuroflow_hil.vision.parked import ScoreQueue, batch_frames
 from neuroflow_hil.vision.peer import METHOD as PEER_METHOD
@@ -123,6 +124,10 @@ def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
     }
     for key in SCORE_KEYS:
         out[key] = _mean([r.scores.get(key) for r in results])
+    seg = Confusion.total([r.confusion for r in results])
+    if seg is not None:  # CDnet's definitions: from the sequence's counts
+        out["seg_precision"], out["seg_recall"] = seg.precision, seg.recall
+        out["f_measure"] = seg.f_measure
     stages = sorted({k for r in results for k in r.timings_ms})
     out["stages_ms"] = {k: _median([r.timings_ms.get(k, 0.0) for r in results]) for k in stages}
     return out

@@ -193,7 +193,7 @@ class DisEngine(FlowEngine):
 
     def min_long_side_for(self, frame_shape: tuple[int, int]) -> int:
         long = max(frame_shape)
-        if long >= 2 * self.two_scale_long_px:  # the frame itself runs several scales
+        if long >= self.two_scale_long_px:  # the frame itself runs several scales
             return self.two_scale_long_px
         return min(self.min_long_px, long)
 

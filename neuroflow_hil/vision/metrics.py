@@ -103,6 +103,16 @@ class Confusion:
         fn = int(np.count_nonzero(t)) - tp
         return cls(tp, fp, fn, int(p.size) - tp - fp - fn)
 
+    @classmethod
+    def total(cls, parts: Sequence[Confusion | None]) -> Confusion | None:
+        """The counts of a whole sequence (CDnet scores a video from these, not as a mean of
+        per-frame scores); None without any frame."""
+        got = [c for c in parts if c is not None]
+        if not got:
+            return None
+        return cls(sum(c.tp for c in got), sum(c.fp for c in got), sum(c.fn for c in got),
+                   sum(c.tn for c in got))
+
     @property
     def precision(self) -> float | None:
         """TP / (TP + FP); None when nothing is predicted."""

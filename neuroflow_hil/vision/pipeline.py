@@ -75,6 +75,8 @@ class FrameResult:
     boxes: list[Box] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
     scores: dict[str, float | None] = field(default_factory=dict)
+    # the segmentation mask's pixel counts against the truth (for a sequence's scores)
+    confusion: metrics.Confusion | None = None
 
     @property
     def primed(self) -> bool:
@@ -286,19 +288,20 @@ class Pipeline:
         res.camera = camera
         # With a moving camera the whole frame changes: the prediction warps all of it.
         predict_in = cores if camera is None else None
-        speed = None
+        speed, evidence = None, None
         for task in self.tasks:
             t0 = perf_counter()
             if task == "prediction":
                 res.prediction = self.runner.predict(a, flow, predict_in)
             else:
                 if speed is None:  # from where the engine ran: mostly background
+                    evidence = self.runner.evidence(a, b, camera)
                     speed = self.runner.speed_threshold(flow, res.rois if cue else None, camera,
                                                         cores or ())
                 if task == "segmentation":
-                    res.mask = self.runner.segment(flow, cores, camera, speed)
+                    res.mask = self.runner.segment(flow, cores, camera, speed, evidence)
                 else:
-                    res.boxes = self.runner.track(flow, cores, camera, speed)
+                    res.boxes = self.runner.track(flow, cores, camera, speed, evidence)
             t[task] = (perf_counter() - t0) * 1e3
 
     def _dense(self, cue: CueResult) -> bool:
@@ -335,7 +338,7 @@ class Pipeline:
             if res.mask is not None:
                 s["pa"] = metrics.pixel_accuracy(res.mask, gt.mask, gt.mask_valid)
                 s["pa_background"] = metrics.pa_background(gt.mask, gt.mask_valid)
-                seg = metrics.Confusion.of(res.mask, gt.mask, gt.mask_valid)
+                seg = res.confusion = metrics.Confusion.of(res.mask, gt.mask, gt.mask_valid)
                 s["seg_precision"], s["seg_recall"] = seg.precision, seg.recall
                 s["f_measure"] = seg.f_measure
             if "tracking" in self.tasks:

@@ -15,6 +15,14 @@ with a moving camera at least `residual_factor` times the camera model's residua
 uncertain a still background's flow is under that model), with a still one at least
 `background_factor` times the median speed of the flow where the engine ran (most of it
 background: what the engine reports for things that do not move).
+
+With a still camera the two tasks also ask the frames for evidence (`Tasks.evidence`): a pixel
+moves only within `evidence_px` of a pixel whose brightness changed by more than `evidence_z`
+noise scales (after the global brightness offset), the noise and offset read from the frame
+pair itself. Flow engines spread an object's motion onto the plain road or wall beside it
+(their windows and regularisation), where the frames do not change at all; without this the
+masks and boxes grow by that halo. A moving camera changes every textured pixel, so there the
+camera model's residual sets the threshold alone.
 """
 
 from __future__ import annotations
@@ -27,27 +35,59 @@ import numpy as np
 from numpy.typing import NDArray
 
 from neuroflow_hil.vision.buffers import ZeroPool
-from neuroflow_hil.vision.camera import CameraMotion
+from neuroflow_hil.vision.camera import CameraMotion, ChangeStats
 from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.frames import Box
+from neuroflow_hil.vision.settings import check_range
 
 TASKS = ("prediction", "segmentation", "tracking")
 #: The background speed is read on every SPEED_SAMPLE-th pixel each way, from at least
 #: MIN_SPEED_SAMPLES of them.
 SPEED_SAMPLE = 4
 MIN_SPEED_SAMPLES = 64
+#: The evidence's noise and offset are read from about this many pixels of the pair, spread
+#: over the frame (a fixed cost whatever the frame size).
+EVIDENCE_SAMPLES = 16384
 
 
 @dataclass(frozen=True)
 class TaskParams:
-    min_speed_px: float = 0.5  # segmentation / tracking: slower pixels are background
+    min_speed_px: float = 0.25  # segmentation / tracking: slower pixels are background
     vmax_px: float = 16.0  # speed that maps to HSV value 255
     kernel: int = 3  # erosion / dilation kernel (segmentation)
     open_kernel: int = 5  # opening kernel (tracking)
     min_box_area: int = 40  # px: smaller contours are noise
     nms_iou: float = 0.3
     residual_factor: float = 3.0  # the speed threshold over the camera model's residual
-    background_factor: float = 5.0  # ... and over the flow's median speed (a still camera)
+    background_factor: float = 3.0  # ... and over the flow's median speed (a still camera)
+    evidence_z: float = 5.0  # a still camera: a moving pixel's brightness changed this many
+    evidence_min_level: float = 2.0  # ... noise scales, and at least this (grey levels),
+    evidence_px: int = 1  # ... within this many pixels (0: no evidence asked)
+
+    def __post_init__(self) -> None:
+        check_range("tasks", "evidence_z", self.evidence_z, lo=0)
+        check_range("tasks", "evidence_min_level", self.evidence_min_level, lo=0)
+        check_range("tasks", "evidence_px", self.evidence_px, lo=0)
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What a still camera's frame pair says moved: the pixels whose brightness changed by
+    more than `level` grey levels after the global `offset` (see the module doc)."""
+
+    prev: NDArray[np.uint8]
+    cur: NDArray[np.uint8]
+    offset: int  # grey levels, taken out of cur - prev
+    level: float  # grey levels
+
+    def changed(self, ys: slice, xs: slice, kernel: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
+        """255 where the region's brightness changed beyond the level (grown by `kernel`)."""
+        a, b = self.prev[ys, xs], self.cur[ys, xs]
+        if self.offset:
+            a = (cv2.add if self.offset > 0 else cv2.subtract)(a, abs(self.offset))
+        diff = cv2.absdiff(a, b)
+        m = cv2.threshold(diff, int(np.floor(self.level)), 255, cv2.THRESH_BINARY)[1]
+        return m if kernel is None else cv2.dilate(m, kernel)
 
 
 def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
@@ -88,14 +128,37 @@ class Tasks:
         self._grid_cache: NDArray[np.float32] | None = None
         self._masks = ZeroPool(np.bool_)
         self._background_speed = 0.0  # the flow's speed on still background, last measured
+        r = self.p.evidence_px
+        self._k_evidence = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)
+                            if r > 1 else (np.ones((3, 3), np.uint8) if r == 1 else None))
+
+    def evidence(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
+                 camera: CameraMotion | None = None) -> Evidence | None:
+        """The frames' evidence of motion for `segment` and `track` (None with a moving
+        camera, without grey 8-bit frames, or when turned off)."""
+        p = self.p
+        if (p.evidence_px == 0 or (camera is not None and camera.moving)
+                or prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim != 2
+                or prev.shape != cur.shape):
+            return None
+        h, w = prev.shape
+        step = max(1, int(np.sqrt(h * w / EVIDENCE_SAMPLES)))
+        d = cur[::step, ::step].astype(np.int16)
+        d -= prev[::step, ::step]
+        d += 255
+        stats = ChangeStats.from_hist(np.bincount(d.ravel(), minlength=511))
+        offset = int(round(stats.offset))
+        level = max(p.evidence_z * stats.noise_s, p.evidence_min_level)
+        return Evidence(prev, cur, offset, level)
 
     def speed_threshold(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
                         camera: CameraMotion | None = None,
                         objects: Sequence[Roi] = ()) -> float:
         """The speed (px per frame) above which a pixel moves on its own: from the camera
-        model where it moves, else from the flow in `rois` (where the engine ran; the whole
-        frame if None) outside the `objects` boxes. Without such pixels the last frame's
-        background speed stands."""
+        model where it moves, else from the median speed of the still camera's field outside
+        the `objects` boxes: the engine's flow in `rois` (where it ran; the whole frame if
+        None) and zero elsewhere. Without such pixels the last frame's background speed
+        stands."""
         p = self.p
         if camera is not None and camera.moving:
             return max(p.min_speed_px, p.residual_factor * camera.residual_px)
@@ -110,15 +173,34 @@ class Tasks:
                          max(o.x0 - r.x0, 0) // SPEED_SAMPLE: -(-(o.x1 - r.x0) // SPEED_SAMPLE)] = False
             samples.append(uv[keep])
         uv = np.concatenate(samples) if samples else np.empty((0, 2), np.float32)
-        if len(uv) >= MIN_SPEED_SAMPLES:
-            self._background_speed = float(np.median(np.hypot(uv[:, 0], uv[:, 1])))
+        # The field outside the ROIs is zero, and background too: without it the median
+        # would be the ROIs' margins', where engines spread the objects' motion (DIS on an
+        # 800 x 800 car: 9 px, which put the threshold above the car's own 15 px).
+        H, W = flow.shape[:2]
+        zeros = 0 if rois is None else max(
+            0, round((H * W - sum(r.area for r in regions)) / SPEED_SAMPLE**2))
+        n = len(uv) + zeros
+        if n >= MIN_SPEED_SAMPLES:
+            k = n // 2 - zeros  # the median's rank among the engine's samples
+            speeds = np.hypot(uv[:, 0], uv[:, 1])
+            self._background_speed = 0.0 if k < 0 else float(np.partition(speeds, k)[k])
         return max(p.min_speed_px, p.background_factor * self._background_speed)
 
+    def _moving(self, flow: NDArray[np.float32], camera: CameraMotion | None, speed: float,
+                evidence: Evidence | None, ys: slice, xs: slice) -> NDArray[np.uint8]:
+        """255 where the region's flow relative to the camera is at least `speed` (and the
+        frames changed near it, given `evidence`)."""
+        m = _speed_mask(_relative(flow, camera, ys, xs), self.p, speed)
+        if evidence is not None:
+            cv2.bitwise_and(m, evidence.changed(ys, xs, self._k_evidence), dst=m)
+        return m
+
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
-                camera: CameraMotion | None = None, speed: float | None = None
-                ) -> NDArray[np.bool_]:
+                camera: CameraMotion | None = None, speed: float | None = None,
+                evidence: Evidence | None = None) -> NDArray[np.bool_]:
         """The moving pixels' mask, in `rois` (the whole frame if None); `speed`: the
-        threshold (`speed_threshold` of the flow there if None)."""
+        threshold (`speed_threshold` of the flow there if None); `evidence`: the frames'
+        (`evidence`), asked where given."""
         # Thresholded region by region: no pass over the frame outside the ROIs (the mask
         # there is zero from the pool; the whole frame is one region, written in full).
         shape = flow.shape[:2]
@@ -126,19 +208,21 @@ class Tasks:
         if speed is None:
             speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(flow.shape[:2], rois):
-            m = _speed_mask(_relative(flow, camera, ys, xs), self.p, speed)
+            m = self._moving(flow, camera, speed, evidence, ys, xs)
             m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
             np.greater(m, 0, out=mask[ys, xs])
         return mask
 
     def track(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
-              camera: CameraMotion | None = None, speed: float | None = None) -> list[Box]:
-        """Boxes of the moving objects in `rois` (the whole frame if None)."""
+              camera: CameraMotion | None = None, speed: float | None = None,
+              evidence: Evidence | None = None) -> list[Box]:
+        """Boxes of the moving objects in `rois` (the whole frame if None); `speed` and
+        `evidence` as for `segment`."""
         boxes: list[list[int]] = []
         if speed is None:
             speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(flow.shape[:2], rois):
-            m = cv2.morphologyEx(_speed_mask(_relative(flow, camera, ys, xs), self.p, speed),
+            m = cv2.morphologyEx(self._moving(flow, camera, speed, evidence, ys, xs),
                                  cv2.MORPH_OPEN, self._k_open)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             for c in contours:

@@ -1,0 +1,129 @@
+"""The tasks' evidence from the frames (a still camera): the moving mask and boxes keep only
+pixels near a brightness change, so an engine's halo of motion on plain background is not
+"moving"; and the sequence-level segmentation scores CDnet defines."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from neuroflow_hil.driver.errors import ConfigError
+from neuroflow_hil.vision import metrics
+from neuroflow_hil.vision.bench import _mode_summary
+from neuroflow_hil.vision.camera import CameraMotion
+from neuroflow_hil.vision.flow import DisEngine
+from neuroflow_hil.vision.pipeline import FrameResult
+from neuroflow_hil.vision.tasks import TaskParams, Tasks
+
+SHAPE = (120, 160)
+CAR = (slice(50, 70), slice(60, 90))  # rows, columns of the car in the first frame
+SHIFT = 3  # px to the right per frame
+
+
+def _pair(offset: int = 0, noise: float = 1.5, seed: int = 0):
+    """A textured car on a plain noisy road, moved SHIFT px right; `offset` brightens the
+    second frame (a global light change)."""
+    rng = np.random.default_rng(seed)
+    road = np.full(SHAPE, 100.0)
+    car = rng.integers(150, 250, (20, 30)).astype(np.float64)
+    a, b = road.copy(), road.copy()
+    a[CAR] = car
+    b[CAR[0], CAR[1].start + SHIFT : CAR[1].stop + SHIFT] = car
+    b += offset
+
+    def noisy(img):
+        return np.clip(img + noise * rng.standard_normal(SHAPE), 0, 255).astype(np.uint8)
+
+    return noisy(a), noisy(b)
+
+
+def _halo_flow() -> np.ndarray:
+    """The car's motion as a smoothing engine reports it: on the car and 8 px around it."""
+    flow = np.zeros((*SHAPE, 2), np.float32)
+    flow[CAR[0].start - 8 : CAR[0].stop + 8, CAR[1].start - 8 : CAR[1].stop + 8, 0] = SHIFT
+    return flow
+
+
+def _car_mask() -> np.ndarray:
+    m = np.zeros(SHAPE, bool)
+    m[CAR] = True
+    return m
+
+
+def test_the_evidence_trims_the_halo_to_the_car():
+    prev, cur = _pair()
+    flow = _halo_flow()
+    truth = _car_mask()
+    t = Tasks()
+    plain = t.segment(flow, None)
+    ev = t.evidence(prev, cur)
+    assert ev is not None
+    trimmed = t.segment(flow, None, evidence=ev)
+    # without the frames the halo counts: 46 x 36 px against the car's 30 x 20
+    assert metrics.Confusion.of(plain, truth).precision < 0.4
+    c = metrics.Confusion.of(trimmed, truth)
+    # what it keeps beyond the car: the 3 px it moves into and the 1 px grown (170 px)
+    assert c.recall > 0.95 and c.precision > 0.75
+    # nothing further than the car's shift (plus the 1 px grown) from the car is moving
+    near = np.zeros(SHAPE, bool)
+    near[CAR[0].start - 1 : CAR[0].stop + 1, CAR[1].start - 1 : CAR[1].stop + SHIFT + 1] = True
+    assert not (trimmed & ~near).any()
+    # the tracking box is the car's (and its shift), not the halo's
+    (box,) = t.track(flow, None, evidence=ev)
+    x, y, w, h = box
+    assert abs(x - 60) <= 1 and abs(y - 50) <= 1 and 30 <= w <= 30 + SHIFT + 2 and 20 <= h <= 22
+    assert t.track(flow, None) == [(52, 42, 46, 36)]  # the halo's box without the frames
+
+
+def test_the_evidence_reads_the_noise_and_the_light_change_from_the_pair():
+    prev, cur = _pair(offset=12, noise=2.0)
+    ev = Tasks().evidence(prev, cur)
+    assert ev is not None
+    assert ev.offset == 12
+    assert ev.level == pytest.approx(5.0 * 2.0 * np.sqrt(2), rel=0.2)  # the difference's s
+    # the light change alone is no change: the road away from the car stays still
+    changed = ev.changed(slice(0, SHAPE[0]), slice(0, SHAPE[1]), None) > 0
+    assert changed[:40].mean() < 1e-3 and changed[CAR].mean() > 0.5
+    # a flat pair without noise still asks for evidence_min_level grey levels
+    flat = np.full(SHAPE, 90, np.uint8)
+    assert Tasks().evidence(flat, flat).level == TaskParams().evidence_min_level
+
+
+def test_no_evidence_with_a_moving_camera_or_when_turned_off():
+    prev, cur = _pair()
+    moving = CameraMotion("translation", np.array([[1, 0, 4.0], [0, 1, 0], [0, 0, 1]]), SHAPE,
+                          0.2, 0.0)
+    assert moving.moving
+    assert Tasks().evidence(prev, cur, moving) is None
+    assert Tasks(TaskParams(evidence_px=0)).evidence(prev, cur) is None
+    assert Tasks().evidence(prev.astype(np.float32), cur.astype(np.float32)) is None
+
+
+@pytest.mark.parametrize("field, value", [("evidence_z", -1.0), ("evidence_px", -1),
+                                          ("evidence_min_level", -0.5)])
+def test_bad_evidence_settings_are_refused(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TaskParams(**{field: value})
+
+
+def test_sequence_scores_come_from_the_summed_counts():
+    """CDnet scores a video from its summed confusion, not as a mean of per-frame scores: a
+    frame with one true pixel found and a frame with 99 of 100 missed give F = 4/103 over
+    the sequence (the per-frame mean would be 0.51)."""
+    a = FrameResult(1, "conventional", confusion=metrics.Confusion(1, 0, 0, 99),
+                    scores={"f_measure": 1.0})
+    b = FrameResult(2, "conventional", confusion=metrics.Confusion(1, 0, 99, 0),
+                    scores={"f_measure": 2 / 101})
+    out = _mode_summary([a, b])
+    assert out["f_measure"] == pytest.approx(4 / 103)
+    assert out["seg_precision"] == 1.0 and out["seg_recall"] == pytest.approx(2 / 101)
+    assert metrics.Confusion.total([None, None]) is None
+    assert metrics.Confusion.total([a.confusion, None, b.confusion]) == metrics.Confusion(2, 0, 99, 99)
+
+
+def test_dis_crops_of_a_two_scale_frame_keep_two_scales():
+    """A 320 x 240 frame runs two DIS-fast scales; a crop shorter than 192 px runs one, so
+    the crops are at least that long (below, they lost slow small cars the frame kept)."""
+    eng = DisEngine("fast")
+    assert eng.min_long_side_for((240, 320)) == eng.two_scale_long_px == 192
+    assert eng.min_long_side_for((120, 160)) == 96  # a one-scale frame: its own rule
