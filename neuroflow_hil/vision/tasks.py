@@ -28,7 +28,7 @@ camera model's residual sets the threshold alone.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -47,7 +47,7 @@ SPEED_SAMPLE = 4
 MIN_SPEED_SAMPLES = 64
 #: The evidence's noise and offset are read from about this many pixels of the pair, spread
 #: over the frame (a fixed cost whatever the frame size).
-EVIDENCE_SAMPLES = 16384
+EVIDENCE_SAMPLES = 4096
 
 
 @dataclass(frozen=True)
@@ -79,15 +79,25 @@ class Evidence:
     cur: NDArray[np.uint8]
     offset: int  # grey levels, taken out of cur - prev
     level: float  # grey levels
+    # the grown masks made, by region: segmentation and tracking ask for the same ones
+    _grown: dict[tuple[int, ...], NDArray[np.uint8]] = field(
+        default_factory=dict, compare=False, repr=False)
 
     def changed(self, ys: slice, xs: slice, kernel: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
-        """255 where the region's brightness changed beyond the level (grown by `kernel`)."""
+        """255 where the region's brightness changed beyond the level (grown by `kernel`; the
+        same kernel every call). Read only: a grown mask is handed out again."""
+        key = (ys.start, ys.stop, xs.start, xs.stop)
+        if kernel is not None and key in self._grown:
+            return self._grown[key]
         a, b = self.prev[ys, xs], self.cur[ys, xs]
         if self.offset:
             a = (cv2.add if self.offset > 0 else cv2.subtract)(a, abs(self.offset))
         diff = cv2.absdiff(a, b)
         m = cv2.threshold(diff, int(np.floor(self.level)), 255, cv2.THRESH_BINARY)[1]
-        return m if kernel is None else cv2.dilate(m, kernel)
+        if kernel is None:
+            return m
+        m = self._grown[key] = cv2.dilate(m, kernel)
+        return m
 
 
 def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
