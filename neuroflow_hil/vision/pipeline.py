@@ -295,9 +295,8 @@ class Pipeline:
                 res.prediction = self.runner.predict(a, flow, predict_in)
             else:
                 if speed is None:  # from where the engine ran: mostly background
-                    evidence = self.runner.evidence(a, b, camera)
-                    speed = self.runner.speed_threshold(flow, res.rois if cue else None, camera,
-                                                        cores or ())
+                    speed, evidence = self.runner.thresholds(
+                        a, b, flow, res.rois if cue else None, camera, cores or ())
                 if task == "segmentation":
                     res.mask = self.runner.segment(flow, cores, camera, speed, evidence)
                 else:

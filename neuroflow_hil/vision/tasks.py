@@ -161,6 +161,15 @@ class Tasks:
         level = max(p.evidence_z * stats.noise_s, p.evidence_min_level)
         return Evidence(prev, cur, offset, level)
 
+    def thresholds(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
+                   flow: NDArray[np.float32], rois: Sequence[Roi] | None,
+                   camera: CameraMotion | None = None, objects: Sequence[Roi] = ()
+                   ) -> tuple[float, Evidence | None]:
+        """What segmentation and tracking of one frame pair both take: the speed threshold
+        (`speed_threshold`) and the frames' evidence (`evidence`)."""
+        return (self.speed_threshold(flow, rois, camera, objects),
+                self.evidence(prev, cur, camera))
+
     def speed_threshold(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
                         camera: CameraMotion | None = None,
                         objects: Sequence[Roi] = ()) -> float:
