@@ -4,8 +4,10 @@ through it with the `characterize` and `runs` commands."""
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import os
+import platform
 import signal
 import socket
 import subprocess
@@ -219,3 +221,36 @@ def test_serve_log_shows_commands_and_replies(tmp_path):
     finally:
         err = _interrupt(proc)[1]
     assert "B1500A << CN 2\nB1500A << ERRX?\nB1500A >> +0,\"No Error.\"" in err
+
+
+_TGKILL = {"x86_64": 234, "aarch64": 131}
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.machine() not in _TGKILL,
+                    reason="tgkill by number: Linux on x86-64 or arm64")
+def test_stops_when_the_signal_lands_on_another_thread(tmp_path):
+    """The kernel gives a process's SIGINT to any thread that does not block it, such as the
+    numerical libraries' workers; the server must still stop. The signal is sent straight to
+    one of its threads other than the main one (tgkill), as the kernel may choose to."""
+    proc = subprocess.Popen([*CLI, "instrument", "serve", "b1500", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path, env=ENV)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith("TCPIP0::")
+        others = sorted(int(t) for t in os.listdir(f"/proc/{proc.pid}/task") if int(t) != proc.pid)
+        assert others  # at least the serving thread
+        libc = ctypes.CDLL(None, use_errno=True)
+        assert libc.syscall(_TGKILL[platform.machine()], proc.pid, others[-1],
+                            signal.SIGINT) == 0, os.strerror(ctypes.get_errno())
+        try:
+            _, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            _, err = proc.communicate(timeout=10)
+            pytest.fail(f"the server did not stop on a thread's SIGINT within 20 s:\n{err}")
+        assert proc.returncode == 0 and "stopped" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 
 import click
 
@@ -18,6 +19,8 @@ from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 
 KINDS = ("b1500",)
+#: How often the server looks whether a stop signal came (s).
+STOP_POLL_S = 0.2
 
 
 def _parse_cell(raw: str) -> tuple[int, int]:
@@ -79,12 +82,15 @@ def serve(
     except OSError as exc:
         raise ConfigError(f"cannot listen on {host}: {exc.strerror or exc}") from None
 
-    # Ctrl-C and SIGTERM are taken by sigwait in this thread and by no other: blocked here
-    # before the serving threads start (they inherit the mask), so a stop never lands as an
-    # exception inside a thread start or a request, where socketserver would swallow it. On
-    # Linux a blocked signal is kept for sigwait even where it is ignored (a background job).
-    stop_signals = {signal.SIGINT, signal.SIGTERM}
-    signal.pthread_sigmask(signal.SIG_BLOCK, stop_signals)
+    # Ctrl-C and SIGTERM only set an event that this thread waits for. Python runs signal
+    # handlers in the main thread alone, so a stop never lands as an exception inside a
+    # thread start or a request, where socketserver would swallow it; and the wait wakes
+    # every STOP_POLL_S, so a signal that the kernel gave to another thread of the process
+    # (the numerical libraries' workers, which block nothing) is still seen. Installing the
+    # handler also undoes the "ignore" a shell gives a background job.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     server.start()
     click.echo(server.resource)
     url = f"visa://{server.resource}"
@@ -95,7 +101,8 @@ def serve(
     click.echo(f"chip URL: {url}", err=True)
     sys.stdout.flush()
     try:
-        signal.sigwait(stop_signals)
+        while not stop.wait(STOP_POLL_S):
+            pass
         click.echo("stopped", err=True)
     finally:
         server.stop()
