@@ -75,6 +75,29 @@ def test_the_evidence_trims_the_halo_to_the_car():
     assert t.track(flow, None) == [(52, 42, 46, 36)]  # the halo's box without the frames
 
 
+def test_a_sparsely_textured_object_stays_one_box():
+    """Where a plain part of an object did not change, the evidence leaves pinholes; the
+    closing before the opening keeps the object one box (without it, most of these split)."""
+    split = 0
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        car = np.full((24, 40), 170.0)
+        dots = rng.random(car.shape) < 0.15
+        car[dots] = rng.integers(60, 250, int(dots.sum()))
+        a, b = np.full(SHAPE, 170.0), np.full(SHAPE, 170.0)
+        a[50:74, 60:100] = car
+        b[50:74, 61:101] = car
+        a, b = (np.clip(x + rng.standard_normal(SHAPE), 0, 255).astype(np.uint8) for x in (a, b))
+        flow = np.zeros((*SHAPE, 2), np.float32)
+        flow[46:78, 56:105, 0] = 1.0
+        t = Tasks()
+        (box,) = t.track(flow, None, evidence=t.evidence(a, b))
+        assert abs(box[0] - 60) <= 1 and abs(box[1] - 50) <= 1 and 39 <= box[2] <= 43
+        bare = Tasks(TaskParams(close_kernel=0))
+        split += len(bare.track(flow, None, evidence=bare.evidence(a, b))) > 1
+    assert split >= 3
+
+
 def test_the_evidence_reads_the_noise_and_the_light_change_from_the_pair():
     prev, cur = _pair(offset=12, noise=2.0)
     ev = Tasks().evidence(prev, cur)
@@ -100,7 +123,7 @@ def test_no_evidence_with_a_moving_camera_or_when_turned_off():
 
 
 @pytest.mark.parametrize("field, value", [("evidence_z", -1.0), ("evidence_px", -1),
-                                          ("evidence_min_level", -0.5)])
+                                          ("evidence_min_level", -0.5), ("close_kernel", -1)])
 def test_bad_evidence_settings_are_refused(field, value):
     with pytest.raises(ConfigError, match=field):
         TaskParams(**{field: value})

@@ -56,6 +56,7 @@ class TaskParams:
     vmax_px: float = 16.0  # speed that maps to HSV value 255
     kernel: int = 3  # erosion / dilation kernel (segmentation)
     open_kernel: int = 5  # opening kernel (tracking)
+    close_kernel: int = 3  # closing before it, with the frames' evidence (0: none)
     min_box_area: int = 40  # px: smaller contours are noise
     nms_iou: float = 0.3
     residual_factor: float = 3.0  # the speed threshold over the camera model's residual
@@ -68,6 +69,7 @@ class TaskParams:
         check_range("tasks", "evidence_z", self.evidence_z, lo=0)
         check_range("tasks", "evidence_min_level", self.evidence_min_level, lo=0)
         check_range("tasks", "evidence_px", self.evidence_px, lo=0)
+        check_range("tasks", "close_kernel", self.close_kernel, lo=0)
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,8 @@ class Tasks:
         self.p = params or TaskParams()
         self._k_seg = np.ones((self.p.kernel, self.p.kernel), np.uint8)
         self._k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.open_kernel,) * 2)
+        self._k_close = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.p.close_kernel,) * 2)
+                         if self.p.close_kernel > 1 else None)
         self._grid_cache: NDArray[np.float32] | None = None
         self._masks = ZeroPool(np.bool_)
         self._background_speed = 0.0  # the flow's speed on still background, last measured
@@ -241,8 +245,12 @@ class Tasks:
         if speed is None:
             speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(flow.shape[:2], rois):
-            m = cv2.morphologyEx(self._moving(flow, camera, speed, evidence, ys, xs),
-                                 cv2.MORPH_OPEN, self._k_open)
+            m = self._moving(flow, camera, speed, evidence, ys, xs)
+            if evidence is not None and self._k_close is not None:
+                # the evidence leaves pinholes where a plain part of an object did not change;
+                # unclosed, an arm falls apart into several boxes
+                cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._k_close, dst=m)
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, self._k_open)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             for c in contours:
                 x, y, w, h = cv2.boundingRect(c)
