@@ -50,17 +50,22 @@ def served(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
         proc.wait(timeout=10)
 
 
-def _interrupt(proc: subprocess.Popen[str]) -> tuple[int, str]:
-    """Ctrl-C the server; its exit code and what it printed on stderr (with the stacks of its
-    threads if it did not stop within 20 s)."""
-    proc.send_signal(signal.SIGINT)
+def _stopped(proc: subprocess.Popen[str], what: str) -> tuple[int, str]:
+    """The server's exit code and what it printed on stderr once it stops after `what` (with
+    the stacks of its threads if it did not stop within 20 s)."""
     try:
         _, err = proc.communicate(timeout=20)
     except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGABRT)
         _, err = proc.communicate(timeout=10)
-        pytest.fail(f"the server did not stop on SIGINT within 20 s:\n{err}")
+        pytest.fail(f"the server did not stop on {what} within 20 s:\n{err}")
     return proc.returncode, err
+
+
+def _interrupt(proc: subprocess.Popen[str]) -> tuple[int, str]:
+    """Ctrl-C the server (`_stopped`)."""
+    proc.send_signal(signal.SIGINT)
+    return _stopped(proc, "SIGINT")
 
 
 def test_serve_prints_resource_and_stops_cleanly(served):
@@ -243,13 +248,8 @@ def test_stops_when_the_signal_lands_on_another_thread(tmp_path):
         libc = ctypes.CDLL(None, use_errno=True)
         assert libc.syscall(_TGKILL[platform.machine()], proc.pid, others[-1],
                             signal.SIGINT) == 0, os.strerror(ctypes.get_errno())
-        try:
-            _, err = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGABRT)
-            _, err = proc.communicate(timeout=10)
-            pytest.fail(f"the server did not stop on a thread's SIGINT within 20 s:\n{err}")
-        assert proc.returncode == 0 and "stopped" in err
+        code, err = _stopped(proc, "a thread's SIGINT")
+        assert code == 0 and "stopped" in err
     finally:
         if proc.poll() is None:
             proc.kill()
