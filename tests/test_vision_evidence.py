@@ -105,7 +105,7 @@ def test_the_evidence_reads_the_noise_and_the_light_change_from_the_pair():
     assert ev.offset == 12
     assert ev.level == pytest.approx(5.0 * 2.0 * np.sqrt(2), rel=0.2)  # the difference's s
     # the light change alone is no change: the road away from the car stays still
-    changed = ev.changed(slice(0, SHAPE[0]), slice(0, SHAPE[1]), None) > 0
+    changed = ev.changed(slice(0, SHAPE[0]), slice(0, SHAPE[1])) > 0
     assert changed[:40].mean() < 1e-3 and changed[CAR].mean() > 0.5
     # a flat pair without noise still asks for evidence_min_level grey levels
     flat = np.full(SHAPE, 90, np.uint8)

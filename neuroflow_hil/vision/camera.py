@@ -312,6 +312,15 @@ class ChangeStats:
     noise_s: float  # scale s of the noise difference d ~ N(0, s^2) about the offset
 
     @classmethod
+    def of(cls, ref: NDArray, cur: NDArray) -> ChangeStats:
+        """The statistics of cur - ref (two images of one shape, grey levels 0..255; other
+        types than 8-bit are truncated to whole levels)."""
+        d = cur.astype(np.int16)
+        d -= ref.astype(np.int16)
+        d += 255
+        return cls.from_hist(np.bincount(d.ravel(), minlength=511))
+
+    @classmethod
     def from_hist(cls, hist: NDArray[np.integer]) -> ChangeStats:
         """`hist[d + 255]`: the count of pixels whose change is d (-255..255)."""
         cum = hist.cumsum().tolist()  # plain floats: a few lookups, no numpy calls

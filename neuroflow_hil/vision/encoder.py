@@ -418,17 +418,17 @@ class Encoder:
         the signed change) and the pulses over the noise floor they give. With specks, their
         count per cell goes to `_pass_specks`."""
         st = self._step
-        hist = self._hist
-        hist.fill(0)
         kernel = self._native
         lim = None if self._specks is None else self._specks.lim
         if kernel is not None and ref.shape == cur.shape == self.grid.frame_shape:
             absdiff = self._diff[self._flip ^ 1]
+            hist = self._hist
+            hist.fill(0)
             try:
                 cells, pulses, got, specks = kernel.with_floor(
                     ref, cur, absdiff, hist, self._hist_rows, self._floor_per_s, lim)
             except (TypeError, ValueError):  # not uint8, or a layout it cannot read
-                hist.fill(0)
+                pass
             else:
                 self._flip ^= 1
                 self._pass_specks = specks
@@ -440,10 +440,8 @@ class Encoder:
         if lim is not None:
             over = cv2.threshold(absdiff, lim, 1, cv2.THRESH_BINARY)[1]
             self._pass_specks = grid.sums(over).ravel().tolist()
-        a = ref[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
-        b = cur[::st][:: self._hist_rows, ::HIST_COL_STEP].astype(np.int16)
-        hist += np.bincount((b - a + 255).ravel(), minlength=511)
-        stats = ChangeStats.from_hist(hist)
+        stats = ChangeStats.of(ref[::st][:: self._hist_rows, ::HIST_COL_STEP],
+                               cur[::st][:: self._hist_rows, ::HIST_COL_STEP])
         floor = self._floor_per_s * stats.noise_s
         return cells, absdiff, self._pulses_of(cells, floor, over_floor=True), stats
 

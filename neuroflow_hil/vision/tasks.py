@@ -81,24 +81,26 @@ class Evidence:
     cur: NDArray[np.uint8]
     offset: int  # grey levels, taken out of cur - prev
     level: float  # grey levels
+    grow: NDArray[np.uint8]  # the kernel that grows a change to the pixels near it
     # the grown masks made, by region: segmentation and tracking ask for the same ones
-    _grown: dict[tuple[int, ...], NDArray[np.uint8]] = field(
+    _near: dict[tuple[int, ...], NDArray[np.uint8]] = field(
         default_factory=dict, compare=False, repr=False)
 
-    def changed(self, ys: slice, xs: slice, kernel: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
-        """255 where the region's brightness changed beyond the level (grown by `kernel`; the
-        same kernel every call). Read only: a grown mask is handed out again."""
-        key = (ys.start, ys.stop, xs.start, xs.stop)
-        if kernel is not None and key in self._grown:
-            return self._grown[key]
+    def changed(self, ys: slice, xs: slice) -> NDArray[np.uint8]:
+        """255 where the region's brightness changed beyond the level."""
         a, b = self.prev[ys, xs], self.cur[ys, xs]
         if self.offset:
             a = (cv2.add if self.offset > 0 else cv2.subtract)(a, abs(self.offset))
         diff = cv2.absdiff(a, b)
-        m = cv2.threshold(diff, int(np.floor(self.level)), 255, cv2.THRESH_BINARY)[1]
-        if kernel is None:
-            return m
-        m = self._grown[key] = cv2.dilate(m, kernel)
+        return cv2.threshold(diff, int(np.floor(self.level)), 255, cv2.THRESH_BINARY)[1]
+
+    def near(self, ys: slice, xs: slice) -> NDArray[np.uint8]:
+        """255 near (`grow`) where the region's brightness changed. Read only: the same
+        mask is handed out again for the same region."""
+        key = (ys.start, ys.stop, xs.start, xs.stop)
+        m = self._near.get(key)
+        if m is None:
+            m = self._near[key] = cv2.dilate(self.changed(ys, xs), self.grow)
         return m
 
 
@@ -143,8 +145,8 @@ class Tasks:
         self._masks = ZeroPool(np.bool_)
         self._background_speed = 0.0  # the flow's speed on still background, last measured
         r = self.p.evidence_px
-        self._k_evidence = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)
-                            if r > 1 else (np.ones((3, 3), np.uint8) if r == 1 else None))
+        self._k_evidence = (np.ones((3, 3), np.uint8) if r == 1 else
+                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
 
     def evidence(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
                  camera: CameraMotion | None = None) -> Evidence | None:
@@ -157,13 +159,10 @@ class Tasks:
             return None
         h, w = prev.shape
         step = max(1, int(np.sqrt(h * w / EVIDENCE_SAMPLES)))
-        d = cur[::step, ::step].astype(np.int16)
-        d -= prev[::step, ::step]
-        d += 255
-        stats = ChangeStats.from_hist(np.bincount(d.ravel(), minlength=511))
+        stats = ChangeStats.of(prev[::step, ::step], cur[::step, ::step])
         offset = int(round(stats.offset))
         level = max(p.evidence_z * stats.noise_s, p.evidence_min_level)
-        return Evidence(prev, cur, offset, level)
+        return Evidence(prev, cur, offset, level, self._k_evidence)
 
     def thresholds(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
                    flow: NDArray[np.float32], rois: Sequence[Roi] | None,
@@ -215,7 +214,7 @@ class Tasks:
         frames changed near it, given `evidence`)."""
         m = _speed_mask(_relative(flow, camera, ys, xs), self.p, speed)
         if evidence is not None:
-            cv2.bitwise_and(m, evidence.changed(ys, xs, self._k_evidence), dst=m)
+            cv2.bitwise_and(m, evidence.near(ys, xs), dst=m)
         return m
 
     def segment(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
