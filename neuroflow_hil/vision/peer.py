@@ -241,19 +241,9 @@ class PeerPipeline:
         t["inference"] = (perf_counter() - t1) * 1e3
         res.flow = flow
         cores = cue.task_rois
-        speed, evidence = None, None
-        for task in self.tasks:
-            t1 = perf_counter()
-            if task == "prediction":
-                res.prediction = self.runner.predict(a, flow, cores)
-            else:  # as the chip's loop does them
-                if speed is None:
-                    speed, evidence = self.runner.thresholds(a, b, flow, cue.rois, None, cores)
-                if task == "segmentation":
-                    res.mask = self.runner.segment(flow, cores, None, speed, evidence)
-                else:
-                    res.boxes = self.runner.track(flow, cores, None, speed, evidence)
-            t[task] = (perf_counter() - t1) * 1e3
+        # the chip loop's tasks, on the peer's boxes
+        res.prediction, res.mask, res.boxes = self.runner.run(
+            self.tasks, a, b, flow, cue.rois, cores, None, cores, t)
         t["wall"] = (perf_counter() - t0) * 1e3
         if self.score:
             res.scores = self.scores(prev, frame, res)

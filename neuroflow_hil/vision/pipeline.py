@@ -288,20 +288,8 @@ class Pipeline:
         res.camera = camera
         # With a moving camera the whole frame changes: the prediction warps all of it.
         predict_in = cores if camera is None else None
-        speed, evidence = None, None
-        for task in self.tasks:
-            t0 = perf_counter()
-            if task == "prediction":
-                res.prediction = self.runner.predict(a, flow, predict_in)
-            else:
-                if speed is None:  # from where the engine ran: mostly background
-                    speed, evidence = self.runner.thresholds(
-                        a, b, flow, res.rois if cue else None, camera, cores or ())
-                if task == "segmentation":
-                    res.mask = self.runner.segment(flow, cores, camera, speed, evidence)
-                else:
-                    res.boxes = self.runner.track(flow, cores, camera, speed, evidence)
-            t[task] = (perf_counter() - t0) * 1e3
+        res.prediction, res.mask, res.boxes = self.runner.run(
+            self.tasks, a, b, flow, res.rois if cue else None, cores, camera, predict_in, t)
 
     def _dense(self, cue: CueResult) -> bool:
         """The dense-motion rule (`CueParams.dense_cells_share`, `dense_tracks_share`)."""

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from time import perf_counter
 
 import cv2
 import numpy as np
@@ -164,14 +165,32 @@ class Tasks:
         level = max(p.evidence_z * stats.noise_s, p.evidence_min_level)
         return Evidence(prev, cur, offset, level, self._k_evidence)
 
-    def thresholds(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
-                   flow: NDArray[np.float32], rois: Sequence[Roi] | None,
-                   camera: CameraMotion | None = None, objects: Sequence[Roi] = ()
-                   ) -> tuple[float, Evidence | None]:
-        """What segmentation and tracking of one frame pair both take: the speed threshold
-        (`speed_threshold`) and the frames' evidence (`evidence`)."""
-        return (self.speed_threshold(flow, rois, camera, objects),
-                self.evidence(prev, cur, camera))
+    def run(self, names: Sequence[str], prev: NDArray[np.uint8], cur: NDArray[np.uint8],
+            flow: NDArray[np.float32], rois: Sequence[Roi] | None, cores: Sequence[Roi] | None,
+            camera: CameraMotion | None, predict_in: Sequence[Roi] | None,
+            timings_ms: dict[str, float]
+            ) -> tuple[NDArray[np.uint8] | None, NDArray[np.bool_] | None, list[Box]]:
+        """The tasks `names` on one frame pair's flow, each timed into `timings_ms` ->
+        (prediction, mask, boxes), None / [] for a task not run. `rois`: where the engine
+        ran (None: the whole frame); `cores`: where segmentation and tracking look (None:
+        the whole frame); `predict_in`: where the prediction warps."""
+        prediction, mask, boxes = None, None, []
+        speed: float | None = None
+        evidence: Evidence | None = None
+        for name in names:
+            t0 = perf_counter()
+            if name == "prediction":
+                prediction = self.predict(prev, flow, predict_in)
+            else:
+                if speed is None:  # from where the engine ran: mostly background
+                    speed = self.speed_threshold(flow, rois, camera, cores or ())
+                    evidence = self.evidence(prev, cur, camera)
+                if name == "segmentation":
+                    mask = self.segment(flow, cores, camera, speed, evidence)
+                else:
+                    boxes = self.track(flow, cores, camera, speed, evidence)
+            timings_ms[name] = (perf_counter() - t0) * 1e3
+        return prediction, mask, boxes
 
     def speed_threshold(self, flow: NDArray[np.float32], rois: Sequence[Roi] | None,
                         camera: CameraMotion | None = None,
