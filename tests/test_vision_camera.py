@@ -20,7 +20,7 @@ from neuroflow_hil.vision.camera import (
     fit_flow,
 )
 from neuroflow_hil.vision.cues import Roi
-from neuroflow_hil.vision.encoder import Encoder, EncoderParams
+from neuroflow_hil.vision.encoder import Encoder, EncoderParams, joined_cells
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame, GroundTruth
 from neuroflow_hil.vision.pipeline import Pipeline
@@ -146,6 +146,66 @@ def test_an_object_moving_against_the_pan_gets_the_roi_and_the_rest_the_pan():
         assert r.scores["epe_all"] < 1.0
         # segmentation works on the flow relative to the camera: the square, not the scene
         assert r.scores["f_measure"] > 0.6 and r.scores["pa"] > 0.95
+
+
+def test_weak_cells_join_the_strong_cell_they_touch():
+    cells = [0.0, 0.0, 0.0, 0.0,
+             0.7, 0.0, 0.0, 0.0,
+             0.7, 2.0, 0.0, 0.7,
+             0.0, 0.0, 0.6, 3.0]
+    # 4 touches 8, 8 touches the strong 9; 11 and 14 touch the strong 15; 0.6 is over 0.5
+    assert joined_cells(cells, (4, 4), strong=1.0, weak=0.5) == (4, 8, 11, 14)
+    assert joined_cells(cells, (4, 4), strong=1.0, weak=0.65) == (4, 8, 11)
+    assert joined_cells([0.7] * 16, (4, 4), strong=1.0, weak=0.5) == ()  # nothing strong
+
+
+def _followed(frames: int, tail: tuple[int, int] = (12, 30), seed: int = 2) -> list[Frame]:
+    """A pan (6, 2) px per frame over a textured scene, with an object moving down by 4 px a
+    frame against it: a 90 x 90 body in one cell and a small tail (rows, columns) in the cell
+    to its right, whose cell's change alone is mostly under the strong level. Ground truth:
+    their mask."""
+    rng = np.random.default_rng(seed)
+    big = _texture((H + 2 * frames + 8, W + 6 * frames + 8), seed)
+    body, part = _texture((90, 90), seed + 7), _texture(tail, seed + 9)
+    out = []
+    for t in range(frames):
+        img = big[4 + 2 * t : 4 + 2 * t + H, 4 + 6 * t : 4 + 6 * t + W].astype(np.float32)
+        mask = np.zeros((H, W), bool)
+        oy = 130 + 4 * t
+        img[oy : oy + 90, 180:270] = body
+        img[oy + 30 : oy + 30 + tail[0], 330 : 330 + tail[1]] = part
+        mask[oy : oy + 90, 180:270] = True
+        mask[oy + 30 : oy + 30 + tail[0], 330 : 330 + tail[1]] = True
+        img += rng.normal(0, 2.0, img.shape)
+        out.append(Frame(t, np.clip(img, 0, 255).astype(np.uint8),
+                         gt=GroundTruth(mask=mask, mask_valid=np.ones((H, W), bool))))
+    return out
+
+
+def test_a_followed_objects_weak_part_joins_its_strong_part():
+    frames = _followed(6)
+    alone = Encoder((H, W), (4, 4), EncoderParams(join_share=0))
+    joined = Encoder((H, W), (4, 4))
+    weak_pairs = []
+    for t, (a, b) in enumerate(zip(frames, frames[1:], strict=False), start=1):
+        e0, e1 = alone.encode(a.image, b.image), joined.encode(a.image, b.image)
+        assert e0.camera.moving and e0.floor is not None and e0.joined == ()
+        assert e0.cells[5] - e0.floor > 5  # the body's cell (1, 1) is strong
+        over = e0.cells[6] - e0.floor  # the tail's cell (1, 2)
+        if 0.5 < over < 1.0:  # over the floor, by less than the strong level: joined
+            weak_pairs.append(t)
+            assert e0.pulses[1, 2] > 0 and e1.joined == (6,) and e1.pulses[1, 2] < 0
+        # nothing else: the pan's cells stay mild
+        assert set(np.flatnonzero(e1.pulses.ravel() < 0)) == {5, 6} - ({6} if over < 0.5 else set())
+    assert len(weak_pairs) >= 2
+    recalls = {}
+    for share in (0.0, 0.5):
+        with open_chip("sim://?seed=1") as chip:
+            pipe = Pipeline(make_engine("dis-fast"), chip=chip, tasks=(),
+                            encoder_params=EncoderParams(join_share=share))
+            recalls[share] = [pipe.step(f).scores.get("recall") for f in frames]
+    for t in weak_pairs:
+        assert recalls[0.5][t] >= 0.99 and recalls[0.0][t] < 0.97  # alone, the tail is cut
 
 
 def test_the_break_even_rule_makes_one_full_frame_call():

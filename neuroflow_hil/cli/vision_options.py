@@ -9,7 +9,8 @@ encoder_option = click.option(
     "--encoder", "encoder", default="", metavar="KEY=VALUE,...",
     help="Eq. 1-3 settings: a, vth, plus1, bia1, plus2, bia2, width_s, change, row_step, "
          "reference (camera: the previous frame moved with the camera, the default; previous: "
-         "the frame difference), noise_z, tolerance_px, open_px, speck_z, speck_level, "
+         "the frame difference), noise_z, tolerance_px, open_px, join_share (a moving camera: "
+         "weak cells touching strong ones join them; 0: off), speck_z, speck_level, "
          "speck_px, speck_frames (small things on a still camera; speck_z=0: off), "
          "common_mode_quantile (reference=previous).")
 

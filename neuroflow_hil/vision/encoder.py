@@ -109,6 +109,11 @@ class EncoderParams:
     # ... and the change image the cue stage tightens on is opened along its rows over this
     # many pixels: the residual texture the model leaves is specks, moving edges are runs
     open_px: int = 5
+    # ... and a cell over the floor by this share of the strong level (vth / a) that touches
+    # a strong cell, directly or through such cells, is made strong too (hysteresis): a
+    # camera that follows an object leaves weak change on the object's parts between those
+    # that move against the background (a dog's back between its legs and head). 0: off
+    join_share: float = 0.5
     # reference "camera", a still camera: specks (vision/specks.py), small things whose
     # cell's mean hardly changes. A cell with speck_px sampled pixels changed by more than
     # speck_z noise scales and speck_level grey levels, against the previous frame and
@@ -131,6 +136,7 @@ class EncoderParams:
         check_range("encoder", "noise_z", self.noise_z, lo=0)
         check_range("encoder", "tolerance_px", self.tolerance_px, lo=0, hi=3)
         check_range("encoder", "open_px", self.open_px, lo=0, hi=31)
+        check_range("encoder", "join_share", self.join_share, lo=0, hi=1)
         check_range("encoder", "speck_z", self.speck_z, lo=0)
         check_range("encoder", "speck_level", self.speck_level, lo=0, hi=255)
         check_range("encoder", "speck_px", self.speck_px, lo=1)
@@ -222,6 +228,8 @@ class Encoded:
     changed_share: float | None = None
     # cells made strong by specks alone, each with the box of its specks
     speck_boxes: tuple[SpeckBox, ...] = ()
+    # cells made strong by touching a strong cell (a moving camera, `join_share`), row-major
+    joined: tuple[int, ...] = ()
 
     @cached_property
     def change(self) -> F64:
@@ -501,6 +509,16 @@ class Encoder:
             if median > floor:
                 floor = median
                 pulses = self._pulses_of(cells, floor, over_floor=True)
+        joined: tuple[int, ...] = ()
+        if motion.moving and p.join_share > 0 and p.vth > 0:
+            strong = floor + p.vth / p.a
+            joined = joined_cells(cells, shape, strong, floor + p.join_share * p.vth / p.a)
+            if joined:
+                cells = list(cells)
+                made = strong + 1e-6 * (1.0 + abs(floor))  # a margin above float rounding
+                for i in joined:
+                    cells[i] = made
+                pulses = self._pulses_of(cells, floor, over_floor=True)
         specks = self._specks
         if specks is not None and motion.moving:
             specks.forget()
@@ -517,7 +535,21 @@ class Encoder:
                 pulses = self._pulses_of(cells, floor, over_floor=True)
             specks.remember(cur, pair_offset, stats.noise_s)
         return Encoded(cells, shape, p.a, MEAN_PER_S * stats.noise_s, pulses, absdiff, st,
-                       floor, motion, float(shift), stats.changed_share, speck_boxes)
+                       floor, motion, float(shift), stats.changed_share, speck_boxes, joined)
+
+
+def joined_cells(cells: Sequence[float], shape: tuple[int, int], strong: float,
+                 weak: float) -> tuple[int, ...]:
+    """The cells (row-major) over `weak` but not over `strong` that reach a cell over
+    `strong` through cells over `weak`, 8-connected."""
+    change = np.asarray(cells, np.float64).reshape(shape)
+    over = change > strong
+    if not over.any():
+        return ()
+    n, labels = cv2.connectedComponents((change > weak).astype(np.uint8), connectivity=8)
+    reached = np.zeros(n, np.bool_)
+    reached[labels[over]] = True  # a strong cell is over `weak` too: never label 0
+    return tuple(np.flatnonzero(reached[labels] & ~over).tolist())
 
 
 def _offset(stats: ChangeStats) -> int:
