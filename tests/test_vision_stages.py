@@ -457,6 +457,25 @@ def test_metrics_known_values():
     assert metrics.roi_recall(m, [Roi(0, 0, 4, 10)]) == 0.5
 
 
+def test_box_iou_counts_only_the_evaluated_pixels():
+    # an object of 10 x 10 px with CDnet's unknown band of 2 px round it (not evaluated)
+    valid = np.ones((40, 40), bool)
+    valid[8:22, 8:22] = False
+    valid[10:20, 10:20] = True
+    gt = [(10, 10, 10, 10)]
+    # a box on the band's outer edge: every evaluated pixel of it is the object's
+    assert metrics.boxes_iou([(8, 8, 14, 14)], gt, valid) == pytest.approx(1.0)
+    assert metrics.boxes_iou([(8, 8, 14, 14)], gt) == pytest.approx(100 / 196)
+    # 6 px past the band on the right: 14 x 6 evaluated background pixels count
+    assert metrics.boxes_iou([(8, 8, 20, 14)], gt, valid) == pytest.approx(100 / 184)
+    # a box inside the object is scored as without the band
+    assert metrics.boxes_iou([(10, 10, 5, 10)], gt, valid) == pytest.approx(0.5)
+    # a spurious box still costs: (1 + 0) / 2
+    assert metrics.boxes_iou([(8, 8, 14, 14), (30, 30, 5, 5)], gt, valid) == pytest.approx(0.5)
+    area = metrics.evaluated_area(valid)
+    assert area(0, 0, 40, 40) == 40 * 40 - (14 * 14 - 100) and area(-5, -5, 3, 3) == 9
+
+
 def test_flo_roundtrip_and_unknowns(tmp_path):
     flow = np.random.default_rng(0).standard_normal((5, 7, 2)).astype(np.float32)
     flow[1, 2] = 1e10

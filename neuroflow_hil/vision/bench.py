@@ -11,13 +11,15 @@ frames after the warm-up; the ratios are medians of per-frame ratios (flow cost 
 area, so the inference ratio should equal the median ROI area fraction; ratios of summed times
 are reported too); accuracies are means over the frames that have the ground truth for them,
 None (null) where none has. Segmentation precision, recall and F-measure over a sequence are
-the means of the per-frame values (not the scores of the pooled pixel counts), as PA and IoU
-are; CDnet's excluded labels and unknown flow count in none of them (`vision.metrics`). Each
+those of its summed pixel counts (CDnet's definitions); PA and IoU are means of the per-frame
+values. CDnet's excluded labels and unknown flow count in none of them (`vision.metrics`):
+the tracking IoU counts only the evaluated pixels of each box, `iou_all_pixels` all of them.
+Each
 mode carries `epe_moving`, `epe_all`, `fl_all` (KITTI: share of pixels with an endpoint error
 above 3 px and 5% of the true motion), `ssim`, `pa`, `pa_background` (the PA of a mask saying
-nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`, `f_measure` and
-`iou`; each engine the neuromorphic ROIs' `recall` (mean), `recall_min` and `roi_precision`
-(mean share of ROI pixels that truly move). Scores are taken after the timed frames, a
+nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`, `f_measure`,
+`iou` and `iou_all_pixels`; each engine the neuromorphic ROIs' `recall` (mean), `recall_min`
+and `roi_precision` (mean share of ROI pixels that truly move). Scores are taken after the timed frames, a
 batch at a time (`vision.parked`): scoring between two frames would evict the caches and
 charge the next frame's flow call for it, which a deployed loop does not pay.
 
@@ -72,7 +74,7 @@ from neuroflow_hil.vision.targets import describe, engine_targets
 
 #: The accuracies each mode's summary carries (means over frames, None where unknown).
 SCORE_KEYS = ("epe_moving", "epe_all", "fl_all", "ssim", "pa", "pa_background", "seg_precision",
-              "seg_recall", "f_measure", "iou")
+              "seg_recall", "f_measure", "iou", "iou_all_pixels")
 PASSES = ("interleaved", "blocks", "separate")
 #: Frames per block with `passes="blocks"`: each mode runs this many frames in a row.
 BLOCK_FRAMES = 5

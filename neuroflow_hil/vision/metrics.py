@@ -9,7 +9,7 @@ average over, no positive to divide by).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -21,7 +21,8 @@ from neuroflow_hil.vision.frames import Box
 
 #: The scores `Pipeline.scores` gives per frame (None where there is no ground truth for one).
 FRAME_SCORES = ("epe_moving", "epe_all", "fl_all", "ssim", "pa", "pa_background",
-                "seg_precision", "seg_recall", "f_measure", "iou", "recall", "roi_precision")
+                "seg_precision", "seg_recall", "f_measure", "iou", "iou_all_pixels", "recall",
+                "roi_precision")
 
 def epe(flow: NDArray, gt: NDArray, where: NDArray[np.bool_] | None = None) -> float | None:
     """Mean endpoint error |flow - gt| (px) over `where` (all pixels if None)."""
@@ -147,25 +148,50 @@ def f_measure(pred: NDArray[np.bool_], gt: NDArray[np.bool_],
     return Confusion.of(pred, gt, valid).f_measure
 
 
-def box_iou(a: Box, b: Box) -> float:
+def box_iou(a: Box, b: Box, area: Callable[[int, int, int, int], int] | None = None) -> float:
+    """IoU of two boxes (x, y, w, h); `area(x0, y0, x1, y1)` counts the pixels of a rectangle
+    that are evaluated (all of them if None)."""
     ax, ay, aw, ah = a
     bx, by, bw, bh = b
-    iw = max(0, min(ax + aw, bx + bw) - max(ax, bx))
-    ih = max(0, min(ay + ah, by + bh) - max(ay, by))
-    inter = iw * ih
-    union = aw * ah + bw * bh - inter
+    x0, y0 = max(ax, bx), max(ay, by)
+    x1, y1 = min(ax + aw, bx + bw), min(ay + ah, by + bh)
+    if area is None:
+        inter = max(0, x1 - x0) * max(0, y1 - y0)
+        union = aw * ah + bw * bh - inter
+    else:
+        inter = area(x0, y0, x1, y1) if x1 > x0 and y1 > y0 else 0
+        union = area(ax, ay, ax + aw, ay + ah) + area(bx, by, bx + bw, by + bh) - inter
     return inter / union if union > 0 else 0.0
 
 
-def boxes_iou(pred: Sequence[Box], gt: Sequence[Box]) -> float | None:
+def evaluated_area(valid: NDArray[np.bool_]) -> Callable[[int, int, int, int], int]:
+    """`area(x0, y0, x1, y1)`: the count of `valid` pixels in that rectangle (clipped to the
+    frame), from one integral image."""
+    H, W = valid.shape
+    table = cv2.integral(valid.astype(np.uint8))
+
+    def area(x0: int, y0: int, x1: int, y1: int) -> int:
+        x0, x1 = min(max(x0, 0), W), min(max(x1, 0), W)
+        y0, y1 = min(max(y0, 0), H), min(max(y1, 0), H)
+        return int(table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0])
+
+    return area
+
+
+def boxes_iou(pred: Sequence[Box], gt: Sequence[Box],
+              valid: NDArray[np.bool_] | None = None) -> float | None:
     """Greedy one-to-one matching by IoU, summed and divided by max(#pred, #gt): a missed
-    object and a spurious box both cost. None when there is no ground-truth box."""
+    object and a spurious box both cost. With `valid`, the IoUs count only the evaluated
+    pixels, as every other score does (CDnet's unknown band round each object, 170, and the
+    pixels outside its ROI, 85): a box edge inside the band is neither right nor wrong. None
+    when there is no ground-truth box."""
     if not gt:
         return None
     if not pred:
         return 0.0
-    pairs = sorted(((box_iou(p, g), i, j) for i, p in enumerate(pred) for j, g in enumerate(gt)),
-                   reverse=True)
+    area = None if valid is None or valid.all() else evaluated_area(valid)
+    pairs = sorted(((box_iou(p, g, area), i, j) for i, p in enumerate(pred)
+                    for j, g in enumerate(gt)), reverse=True)
     used_p, used_g, total = set(), set(), 0.0
     for v, i, j in pairs:
         if v <= 0 or i in used_p or j in used_g:

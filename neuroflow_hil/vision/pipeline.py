@@ -329,7 +329,9 @@ class Pipeline:
                 s["seg_precision"], s["seg_recall"] = seg.precision, seg.recall
                 s["f_measure"] = seg.f_measure
             if "tracking" in self.tasks:
-                s["iou"] = metrics.boxes_iou(res.boxes, gt.boxes)
+                s["iou"] = metrics.boxes_iou(res.boxes, gt.boxes, gt.mask_valid)
+                # the same boxes with the unevaluated pixels counted as background
+                s["iou_all_pixels"] = metrics.boxes_iou(res.boxes, gt.boxes)
         truth = roi_truth(gt, cur.gt) if self.mode == "neuromorphic" else None
         if truth is not None:
             s["recall"] = metrics.roi_recall(truth[0], res.rois, truth[1])
