@@ -402,6 +402,20 @@ def test_segmentation_and_tracking_find_the_moving_square():
     assert again.sum() == again[other.slices()].sum() and not again[roi.slices()].any()
 
 
+def test_what_a_cue_box_cuts_is_not_tracked_but_what_the_frame_cuts_is():
+    flow = _square_flow()  # the square (60, 80, 40, 30) moves
+    flow[60:140, 110:130] = (0.0, 3.0)  # a post beside it, 20 px wide, also moves
+    roi = Roi(50, 70, 114, 120)  # round the square, cutting 4 px off the post
+    t = Tasks()
+    assert t.track(flow, [roi]) == [(60, 80, 40, 30)]  # no 4 px sliver of the post
+    # the segmentation's 3 px opening drops a 2 px sliver, as in the whole frame it would
+    assert not t.segment(flow, [Roi(50, 70, 112, 120)])[:, 110:].any()
+    # a car entering the frame: 3 rows of it at the top edge, in an ROI touching that edge
+    top = np.zeros((200, 200, 2), np.float32)
+    top[0:3, 40:80] = (0.0, 4.0)
+    assert t.track(top, [Roi(20, 0, 100, 40)]) == [(40, 0, 40, 3)] == t.track(top, None)
+
+
 def test_prediction_moves_the_object():
     rng = np.random.default_rng(0)
     prev = np.clip(100 + 5 * rng.standard_normal((200, 200)), 0, 255).astype(np.uint8)

@@ -127,6 +127,31 @@ def _speed_mask(flow: NDArray[np.float32], p: TaskParams, min_speed: float) -> N
     return cv2.inRange(hsv, (0, 0, v_lo), (180, 255, 255))
 
 
+def _morph(m: NDArray[np.uint8], op: int, kernel: NDArray[np.uint8], ys: slice, xs: slice,
+           shape: tuple[int, int]) -> NDArray[np.uint8]:
+    """`cv2.morphologyEx(m, op, kernel)` of the region (ys, xs) of a frame of `shape`'s mask.
+    Beyond a region edge inside the frame is background: what a cue box cuts is not what it
+    holds (a swaying post beside a ball), and an opening must not keep a sliver of it there
+    (OpenCV's erosion takes the outside for set). Beyond the frame's own edge the mask goes
+    on as at the edge, as OpenCV takes it: a car entering the frame is still a car."""
+    H, W = shape
+    cut = (ys.start > 0, ys.stop < H, xs.start > 0, xs.stop < W)
+    if not any(cut):
+        return cv2.morphologyEx(m, op, kernel)
+    ry, rx = kernel.shape[0] // 2, kernel.shape[1] // 2
+    h, w = m.shape
+    grown = cv2.copyMakeBorder(m, ry, ry, rx, rx, cv2.BORDER_REPLICATE)
+    if cut[0]:
+        grown[:ry] = 0
+    if cut[1]:
+        grown[ry + h :] = 0
+    if cut[2]:
+        grown[:, :rx] = 0
+    if cut[3]:
+        grown[:, rx + w :] = 0
+    return cv2.morphologyEx(grown, op, kernel)[ry : ry + h, rx : rx + w]
+
+
 def _relative(flow: NDArray[np.float32], camera: CameraMotion | None, ys: slice, xs: slice
               ) -> NDArray[np.float32]:
     """The flow of a region relative to the camera's (the region itself without a camera)."""
@@ -248,9 +273,9 @@ class Tasks:
         mask = np.empty(shape, np.bool_) if rois is None else self._masks.take(shape, list(rois))
         if speed is None:
             speed = self.speed_threshold(flow, rois, camera)
-        for ys, xs in _regions(flow.shape[:2], rois):
+        for ys, xs in _regions(shape, rois):
             m = self._moving(flow, camera, speed, evidence, ys, xs)
-            m = cv2.dilate(cv2.erode(m, self._k_seg), self._k_seg)
+            m = _morph(m, cv2.MORPH_OPEN, self._k_seg, ys, xs, shape)  # erosion, dilation
             np.greater(m, 0, out=mask[ys, xs])
         return mask
 
@@ -262,13 +287,14 @@ class Tasks:
         boxes: list[list[int]] = []
         if speed is None:
             speed = self.speed_threshold(flow, rois, camera)
-        for ys, xs in _regions(flow.shape[:2], rois):
+        shape = flow.shape[:2]
+        for ys, xs in _regions(shape, rois):
             m = self._moving(flow, camera, speed, evidence, ys, xs)
             if evidence is not None and self._k_close is not None:
                 # the evidence leaves pinholes where a plain part of an object did not change;
                 # unclosed, an arm falls apart into several boxes
-                cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._k_close, dst=m)
-            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, self._k_open)
+                m = _morph(m, cv2.MORPH_CLOSE, self._k_close, ys, xs, shape)
+            m = _morph(m, cv2.MORPH_OPEN, self._k_open, ys, xs, shape)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             for c in contours:
                 x, y, w, h = cv2.boundingRect(c)
