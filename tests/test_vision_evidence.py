@@ -150,3 +150,71 @@ def test_dis_crops_of_a_two_scale_frame_keep_two_scales():
     eng = DisEngine("fast")
     assert eng.min_long_side_for((240, 320)) == eng.two_scale_long_px == 192
     assert eng.min_long_side_for((120, 160)) == 96  # a one-scale frame: its own rule
+
+
+def _stream(frames: int, seed: int = 3):
+    """A textured car moving SHIFT px right a frame on a plain noisy road, beside a post whose
+    edges sway by a fraction of a pixel (their columns flip between two levels each frame)."""
+    rng = np.random.default_rng(seed)
+    car = rng.integers(150, 250, (20, 30)).astype(np.float64)
+    out = []
+    for t in range(frames):
+        img = np.full(SHAPE, 100.0)
+        x0 = 20 + SHIFT * t
+        img[50:70, x0 : x0 + 30] = car
+        img[20:100, 130:134] = 200.0
+        img[20:100, 129] = 150.0 if t % 2 else 100.0
+        img[20:100, 134] = 100.0 if t % 2 else 150.0
+        out.append(np.clip(img + 1.5 * rng.standard_normal(SHAPE), 0, 255).astype(np.uint8))
+    return out
+
+
+def _stream_flow(x0: int) -> np.ndarray:
+    """What an engine reports: the car's motion on it and 8 px round it, and the sway."""
+    flow = np.zeros((*SHAPE, 2), np.float32)
+    flow[42:78, x0 - 8 : x0 + 38, 0] = SHIFT
+    flow[20:100, 126:138, 0] = 0.5
+    return flow
+
+
+def test_the_frames_before_the_pair_drop_sway_and_the_strip_a_car_moves_into():
+    frames = _stream(9)
+    x0 = 20 + SHIFT * 7  # the car in the pair's first frame
+    flow = _stream_flow(x0)
+    results = {}
+    for history in (0, 8):
+        t = Tasks(TaskParams(history_frames=history))
+        for a, b in zip(frames[:-1], frames[1:], strict=True):
+            ev = t.evidence(a, b)
+        assert ev is not None and (ev.old is None) == (history == 0)
+        results[history] = t.segment(flow, None, evidence=ev), t.track(flow, None, evidence=ev)
+    (mask0, boxes0), (mask8, boxes8) = results[0], results[8]
+    # without the older frames the swaying post is moving, and the car's box holds its shift
+    assert mask0[20:100, 127:137].sum() > 100
+    assert any(x >= 120 for x, *_ in boxes0)
+    (car0,) = [b for b in boxes0 if b[0] < 120]
+    assert car0[2] >= 30 + SHIFT
+    # with them the post is still and the box is the car's in the first frame (1 px grown)
+    assert not mask8[:, 120:].any()
+    (box,) = boxes8
+    x, y, w, h = box
+    assert x0 - 1 <= x and x + w <= x0 + 31 and y >= 49 and y + h <= 71  # not the shift
+    car = np.zeros(SHAPE, bool)
+    car[50:70, x0 : x0 + 30] = True
+    c = metrics.Confusion.of(mask8, car)
+    assert c.recall > 0.8 and c.precision > 0.85  # the 1 px grown round it
+
+
+def test_the_frames_held_are_dropped_when_the_camera_moves():
+    frames = _stream(4)
+    t = Tasks()
+    for a, b in zip(frames[:-1], frames[1:], strict=True):
+        ev = t.evidence(a, b)
+    assert ev is not None and ev.old is frames[0]
+    pan = CameraMotion("translation", np.array([[1.0, 0, 5.0], [0, 1.0, 0], [0, 0, 1.0]]), SHAPE)
+    assert t.evidence(frames[2], frames[3], pan) is None
+    assert t.evidence(frames[2], frames[3]).old is None  # one frame held again: too few
+    t.reset()
+    assert t.evidence(frames[1], frames[2]).old is None
+    with pytest.raises(ConfigError):
+        TaskParams(history_frames=-1)

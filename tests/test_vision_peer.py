@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from neuroflow_hil.cli import cli
 from neuroflow_hil.vision import metrics
-from neuroflow_hil.vision.cues import Roi
+from neuroflow_hil.vision.cues import CueParams, Roi
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame, GroundTruth
 from neuroflow_hil.vision.peer import FrameDifferencePeer, PeerPipeline, join_close
@@ -68,7 +68,7 @@ def test_peer_finds_a_moving_square_and_applies_the_chips_roi_rules(engine):
     # The chip's rules from box to ROI: the tasks' box is the box plus task_pad_px, the flow
     # ROI the box plus the engine's padding, grown to the engine's minimum sides.
     cp = peer.cue_params
-    assert cp.pad_px == eng.min_pad_px and cp.task_pad_px == 8
+    assert cp.pad_px == eng.min_pad_px and cp.task_pad_px == CueParams().task_pad_px
     assert cp.min_side_px == eng.min_side_for((H, W))
     assert cp.min_long_side_px == eng.min_long_side_for((H, W))
     assert got.task_rois == [box.padded(cp.task_pad_px, W, H)]

@@ -216,6 +216,7 @@ class Pipeline:
     def reset(self) -> None:
         """Forget the previous frame (a new scene starts priming again)."""
         self._prev = None
+        self.runner.reset()
 
     def advance(self, frame: Frame) -> Frame | None:
         """Make `frame` the current one (its size checked against the earlier frames; the

@@ -23,10 +23,20 @@ pair itself. Flow engines spread an object's motion onto the plain road or wall 
 (their windows and regularisation), where the frames do not change at all; without this the
 masks and boxes grow by that halo. A moving camera changes every textured pixel, so there the
 camera model's residual sets the threshold alone.
+
+The evidence also asks the frames before the pair (`history_frames`, the previous frame
+counted): a pixel of the previous frame moves only near one that differs from the oldest of
+them beyond the range that frame spans within a pixel, by more than the same level. An edge
+swaying by a fraction of a pixel comes back, so it stays within that range; a thing that moves
+at `min_speed_px` or faster has left it within eight frames. It also tells an object in the
+previous frame from the strip it moves into, which was plain road in both. Segmentation asks it
+of every pixel; tracking of each blob, which it boxes by those pixels (a plain object whose
+interior did not change stays one box).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
@@ -49,6 +59,9 @@ MIN_SPEED_SAMPLES = 64
 #: The evidence's noise and offset are read from about this many pixels of the pair, spread
 #: over the frame (a fixed cost whatever the frame size).
 EVIDENCE_SAMPLES = 4096
+#: The frames before the pair are asked once at least this many are held (the previous frame
+#: counted): the oldest of them is then at least one frame before it.
+MIN_HISTORY = 2
 
 
 @dataclass(frozen=True)
@@ -65,12 +78,16 @@ class TaskParams:
     evidence_z: float = 5.0  # a still camera: a moving pixel's brightness changed this many
     evidence_min_level: float = 2.0  # ... noise scales, and at least this (grey levels),
     evidence_px: int = 1  # ... within this many pixels (0: no evidence asked)
+    history_frames: int = 8  # ... and it differs from the oldest of this many frames (0: not)
+    min_moved_px: int = 3  # tracking: a blob holds at least this many such pixels
 
     def __post_init__(self) -> None:
         check_range("tasks", "evidence_z", self.evidence_z, lo=0)
         check_range("tasks", "evidence_min_level", self.evidence_min_level, lo=0)
         check_range("tasks", "evidence_px", self.evidence_px, lo=0)
         check_range("tasks", "close_kernel", self.close_kernel, lo=0)
+        check_range("tasks", "history_frames", self.history_frames, lo=0, hi=64)
+        check_range("tasks", "min_moved_px", self.min_moved_px, lo=1)
 
 
 @dataclass(frozen=True)
@@ -83,8 +100,12 @@ class Evidence:
     offset: int  # grey levels, taken out of cur - prev
     level: float  # grey levels
     grow: NDArray[np.uint8]  # the kernel that grows a change to the pixels near it
+    # the oldest frame held before the pair (see the module doc), None until there is one
+    old: NDArray[np.uint8] | None = None
     # the grown masks made, by region: segmentation and tracking ask for the same ones
     _near: dict[tuple[int, ...], NDArray[np.uint8]] = field(
+        default_factory=dict, compare=False, repr=False)
+    _moved: dict[tuple[int, ...], NDArray[np.uint8]] = field(
         default_factory=dict, compare=False, repr=False)
 
     def changed(self, ys: slice, xs: slice) -> NDArray[np.uint8]:
@@ -103,6 +124,26 @@ class Evidence:
         if m is None:
             m = self._near[key] = cv2.dilate(self.changed(ys, xs), self.grow)
         return m
+
+    def moved_on(self, ys: slice, xs: slice) -> NDArray[np.uint8] | None:
+        """255 near (`grow`) the region's pixels of the previous frame that differ from `old`
+        beyond the range `old` spans within a pixel of them, by more than the level; None
+        without `old`. Read only, as `near`."""
+        if self.old is None:
+            return None
+        key = (ys.start, ys.stop, xs.start, xs.stop)
+        m = self._moved.get(key)
+        if m is None:
+            old, prev = self.old[ys, xs], self.prev[ys, xs]
+            lo, hi = cv2.erode(old, _PIXEL), cv2.dilate(old, _PIXEL)
+            level = int(np.floor(self.level))
+            over = cv2.threshold(cv2.subtract(prev, hi), level, 255, cv2.THRESH_BINARY)[1]
+            under = cv2.threshold(cv2.subtract(lo, prev), level, 255, cv2.THRESH_BINARY)[1]
+            m = self._moved[key] = cv2.dilate(cv2.bitwise_or(over, under), self.grow)
+        return m
+
+
+_PIXEL = np.ones((3, 3), np.uint8)  # the range a frame spans within a pixel
 
 
 def _regions(shape: tuple[int, int], rois: Sequence[Roi] | None) -> list[tuple[slice, slice]]:
@@ -173,12 +214,34 @@ class Tasks:
         r = self.p.evidence_px
         self._k_evidence = (np.ones((3, 3), np.uint8) if r == 1 else
                             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2))
+        # the frames up to the pair's first, for the evidence (references: a stream's frames
+        # are not written again)
+        self._history: deque[NDArray[np.uint8]] = deque(maxlen=max(self.p.history_frames, 1))
+
+    def reset(self) -> None:
+        """Forget the frames held (a new scene)."""
+        self._history.clear()
+
+    def _hold(self, prev: NDArray[np.uint8], camera: CameraMotion | None
+              ) -> NDArray[np.uint8] | None:
+        """Hold `prev` and return the oldest frame held, where the evidence may ask it."""
+        history = self._history
+        if (self.p.history_frames == 0 or (camera is not None and camera.moving)
+                or prev.ndim != 2 or prev.dtype != np.uint8):
+            history.clear()  # a moving camera: the frames no longer line up
+            return None
+        if history and history[-1].shape != prev.shape:
+            history.clear()
+        history.append(prev)
+        return history[0] if len(history) >= MIN_HISTORY else None
 
     def evidence(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
                  camera: CameraMotion | None = None) -> Evidence | None:
         """The frames' evidence of motion for `segment` and `track` (None with a moving
-        camera, without grey 8-bit frames, or when turned off)."""
+        camera, without grey 8-bit frames, or when turned off). Each call holds `prev` as the
+        newest frame before the next pair."""
         p = self.p
+        old = self._hold(prev, camera)
         if (p.evidence_px == 0 or (camera is not None and camera.moving)
                 or prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim != 2
                 or prev.shape != cur.shape):
@@ -188,7 +251,7 @@ class Tasks:
         stats = ChangeStats.of(prev[::step, ::step], cur[::step, ::step])
         offset = int(round(stats.offset))
         level = max(p.evidence_z * stats.noise_s, p.evidence_min_level)
-        return Evidence(prev, cur, offset, level, self._k_evidence)
+        return Evidence(prev, cur, offset, level, self._k_evidence, old)
 
     def run(self, names: Sequence[str], prev: NDArray[np.uint8], cur: NDArray[np.uint8],
             flow: NDArray[np.float32], rois: Sequence[Roi] | None, cores: Sequence[Roi] | None,
@@ -275,6 +338,9 @@ class Tasks:
             speed = self.speed_threshold(flow, rois, camera)
         for ys, xs in _regions(shape, rois):
             m = self._moving(flow, camera, speed, evidence, ys, xs)
+            moved = None if evidence is None else evidence.moved_on(ys, xs)
+            if moved is not None:
+                cv2.bitwise_and(m, moved, dst=m)
             m = _morph(m, cv2.MORPH_OPEN, self._k_seg, ys, xs, shape)  # erosion, dilation
             np.greater(m, 0, out=mask[ys, xs])
         return mask
@@ -295,9 +361,18 @@ class Tasks:
                 # unclosed, an arm falls apart into several boxes
                 m = _morph(m, cv2.MORPH_CLOSE, self._k_close, ys, xs, shape)
             m = _morph(m, cv2.MORPH_OPEN, self._k_open, ys, xs, shape)
+            moved = None if evidence is None else evidence.moved_on(ys, xs)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             for c in contours:
                 x, y, w, h = cv2.boundingRect(c)
+                if moved is not None:  # the blob's box is that of its pixels that moved on
+                    inside = np.zeros((h, w), np.uint8)
+                    cv2.drawContours(inside, [c], -1, 255, cv2.FILLED, offset=(-x, -y))
+                    cv2.bitwise_and(inside, moved[y : y + h, x : x + w], dst=inside)
+                    if cv2.countNonZero(inside) < self.p.min_moved_px:
+                        continue  # a swaying edge, or the strip an object moves into
+                    dx, dy, w, h = cv2.boundingRect(inside)
+                    x, y = x + dx, y + dy
                 if w * h >= self.p.min_box_area:
                     boxes.append([x + xs.start, y + ys.start, w, h])
         if len(boxes) < 2:
