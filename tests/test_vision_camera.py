@@ -208,6 +208,25 @@ def test_a_followed_objects_weak_part_joins_its_strong_part():
         assert recalls[0.5][t] >= 0.99 and recalls[0.0][t] < 0.97  # alone, the tail is cut
 
 
+def test_a_parked_moving_camera_result_restores_its_whole_frame_prediction():
+    from neuroflow_hil.vision.parked import ScoreQueue
+
+    frames = _pan(4, (6, 2), obj_step=(-10, 3))
+    with open_chip("sim://?seed=1") as chip:
+        pipe = Pipeline(make_engine("dis-ultrafast"), chip=chip)
+        queue = ScoreQueue(pipe)
+        for prev, cur in zip([None, *frames[:-1]], frames, strict=True):
+            res = pipe.step(cur)
+            if prev is None:
+                continue
+            assert res.camera is not None and res.camera.moving
+            want = [x.copy() for x in (res.flow, res.prediction, res.mask)]
+            queue.park(prev, cur, res)
+            back = queue._parked[-1].restore()  # noqa: SLF001 - what scoring reads
+            for a, b in zip(want, (back.flow, back.prediction, back.mask), strict=True):
+                np.testing.assert_array_equal(b, a)
+
+
 def test_the_break_even_rule_makes_one_full_frame_call():
     frames = _pan(4, (0, 0), obj_step=(8, 0))
     with open_chip("sim://?seed=1") as chip:

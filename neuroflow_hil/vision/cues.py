@@ -212,7 +212,7 @@ class CueParams:
     min_long_side_px: int = 0  # smallest longer side (DIS picks its scales from it)
     # The tasks look for objects in the tight box plus this margin only: the flow's context
     # padding is there for the flow engine, and crop borders are where its flow is worst.
-    task_pad_px: int = 16
+    task_pad_px: int = 8
     tighten: bool = True
     min_level: float = 8.0  # grey levels: the least per-pixel change counted when tightening
     noise_factor: float = 6.0  # ... or this times the common-mode change, if larger

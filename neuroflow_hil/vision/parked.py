@@ -8,8 +8,9 @@ never fitted the caches, hardly changes. A deployed loop scores nothing, so `Sco
 each result and scores a batch at a time after the loop has run over it.
 
 A parked result keeps its outputs as copies of the rectangles its mode wrote (the neuromorphic
-mode: the flow in its ROIs, prediction and mask in its cue boxes; the conventional mode: the
-whole frame); outside them the flow and mask are zero and the prediction is the previous frame,
+mode: the flow in its ROIs and the prediction in its cue boxes, both whole when the camera
+moves, and the mask in its ROIs and cue boxes; the conventional mode: the whole frame); outside
+them the flow and mask are zero and the prediction is the previous frame,
 as `FlowEngine.calc_rois` and `Tasks` leave them. So the engine's pooled fields go back to its
 pool, and `restore` rebuilds the same arrays bit for bit for scoring.
 """
@@ -73,14 +74,19 @@ class ParkedResult:
         """Park `res` (its images are dropped from it; `restore` puts them back)."""
         shape = prev.image.shape[:2]
         neuro = res.mode == "neuromorphic"
-        flow_regions = _regions(shape, res.rois if neuro else None)
-        task_regions = _regions(shape, res.task_rois if neuro else None)
+        # with a moving camera the field outside the ROIs is the camera's and the prediction
+        # warps the whole frame; else the prediction warps the cue boxes; the mask is found in
+        # the cue boxes or, where the frames before the pair were asked, in the ROIs
+        moving = res.camera is not None and res.camera.moving
+        flow_regions = _regions(shape, res.rois if neuro and not moving else None)
+        predicted = _regions(shape, res.task_rois if neuro and not moving else None)
+        masked = _regions(shape, [*res.rois, *res.task_rois] if neuro else None)
         parked = cls(
             prev, cur, res,
             None if res.flow is None else Patches.of(res.flow, flow_regions),
             None if res.prediction is None else Patches.of(
-                res.prediction, task_regions, prev.image if neuro else None),
-            None if res.mask is None else Patches.of(res.mask, task_regions),
+                res.prediction, predicted, prev.image if neuro and not moving else None),
+            None if res.mask is None else Patches.of(res.mask, masked),
         )
         res.flow = res.prediction = res.mask = None
         return parked

@@ -3,7 +3,8 @@
     frame -> grid -> Eq. 1-3 -> chip step (any `Chip`) -> Eq. 4 -> ROIs -> flow -> tasks
 
 `res.rois` are the rectangles the flow was computed in; `res.task_rois` the tighter cue boxes
-inside them where the tasks look for the moving objects.
+inside them where the tasks look for the moving objects (or, once the frames before the pair
+bound the masks, in the ROIs: `Tasks.run`).
 
     from neuroflow_hil.driver.registry import open_chip
     from neuroflow_hil.vision.flow import make_engine
@@ -63,7 +64,7 @@ class FrameResult:
     index: int
     mode: str
     rois: list[Roi] = field(default_factory=list)  # where the flow was computed
-    task_rois: list[Roi] = field(default_factory=list)  # the cue boxes the tasks look in
+    task_rois: list[Roi] = field(default_factory=list)  # the cue boxes (see the module doc)
     roi_fraction: float = 0.0
     chip: ChipStep | None = None  # currents, Eq. 4 temporal image, active cells
     pulses: NDArray[np.float64] | None = None

@@ -261,10 +261,13 @@ class Tasks:
         """The tasks `names` on one frame pair's flow, each timed into `timings_ms` ->
         (prediction, mask, boxes), None / [] for a task not run. `rois`: where the engine
         ran (None: the whole frame); `cores`: where segmentation and tracking look (None:
-        the whole frame); `predict_in`: where the prediction warps."""
+        the whole frame) unless the frames before the pair are asked, which bound the masks
+        wherever the engine ran (then they look in `rois`); `predict_in`: where the
+        prediction warps."""
         prediction, mask, boxes = None, None, []
         speed: float | None = None
         evidence: Evidence | None = None
+        look = cores
         for name in names:
             t0 = perf_counter()
             if name == "prediction":
@@ -273,10 +276,12 @@ class Tasks:
                 if speed is None:  # from where the engine ran: mostly background
                     speed = self.speed_threshold(flow, rois, camera, cores or ())
                     evidence = self.evidence(prev, cur, camera)
+                    if evidence is not None and evidence.old is not None:
+                        look = rois
                 if name == "segmentation":
-                    mask = self.segment(flow, cores, camera, speed, evidence)
+                    mask = self.segment(flow, look, camera, speed, evidence)
                 else:
-                    boxes = self.track(flow, cores, camera, speed, evidence)
+                    boxes = self.track(flow, look, camera, speed, evidence)
             timings_ms[name] = (perf_counter() - t0) * 1e3
         return prediction, mask, boxes
 
