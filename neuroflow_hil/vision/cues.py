@@ -210,8 +210,9 @@ class CueParams:
     # and then misses large motion (Farneback needs ~128 px for 3 levels of 0.5).
     min_side_px: int = 0
     min_long_side_px: int = 0  # smallest longer side (DIS picks its scales from it)
-    # The tasks look for objects in the tight box plus this margin only: the flow's context
-    # padding is there for the flow engine, and crop borders are where its flow is worst.
+    # The tasks look for objects in the tight box plus this margin (until the frames before
+    # the pair bound their masks, `Tasks.run`): the flow's context padding is there for the
+    # flow engine, and crop borders are where its flow is worst.
     task_pad_px: int = 8
     tighten: bool = True
     min_level: float = 8.0  # grey levels: the least per-pixel change counted when tightening
