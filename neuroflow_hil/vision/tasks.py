@@ -66,7 +66,7 @@ MIN_HISTORY = 2
 
 @dataclass(frozen=True)
 class TaskParams:
-    min_speed_px: float = 0.25  # segmentation / tracking: slower pixels are background
+    min_speed_px: float = 0.15  # segmentation / tracking: slower pixels are background
     vmax_px: float = 16.0  # speed that maps to HSV value 255
     kernel: int = 3  # erosion / dilation kernel (segmentation)
     open_kernel: int = 5  # opening kernel (tracking)
@@ -78,7 +78,7 @@ class TaskParams:
     evidence_z: float = 5.0  # a still camera: a moving pixel's brightness changed this many
     evidence_min_level: float = 2.0  # ... noise scales, and at least this (grey levels),
     evidence_px: int = 1  # ... within this many pixels (0: no evidence asked)
-    history_frames: int = 8  # ... and it differs from the oldest of this many frames (0: not)
+    history_frames: int = 14  # ... and it differs from the oldest of this many frames (0: not)
     min_moved_px: int = 3  # tracking: a blob holds at least this many such pixels
 
     def __post_init__(self) -> None:
