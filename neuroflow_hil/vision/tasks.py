@@ -28,7 +28,7 @@ The evidence also asks the frames before the pair (`history_frames`, the previou
 counted): a pixel of the previous frame moves only near one that differs from the oldest of
 them beyond the range that frame spans within a pixel, by more than the same level. An edge
 swaying by a fraction of a pixel comes back, so it stays within that range; a thing that moves
-at `min_speed_px` or faster has left it within eight frames. It also tells an object in the
+at `min_speed_px` or faster has left it over the frames held. It also tells an object in the
 previous frame from the strip it moves into, which was plain road in both. Segmentation asks it
 of every pixel; tracking of each blob, which it boxes by those pixels (a plain object whose
 interior did not change stays one box).
