@@ -92,13 +92,16 @@ def serve(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     server.start()
-    click.echo(server.resource)
     url = f"visa://{server.resource}"
     if mserver is not None:
         mserver.start()
-        click.echo(mserver.resource)
         url += f"?matrix={mserver.resource}&rows={chip.shape[0]}&cols={chip.shape[1]}"
+    # the chip URL first: a client may connect, and the log show its commands, as soon as it
+    # has read a resource string
     click.echo(f"chip URL: {url}", err=True)
+    click.echo(server.resource)
+    if mserver is not None:
+        click.echo(mserver.resource)
     sys.stdout.flush()
     try:
         while not stop.wait(STOP_POLL_S):
