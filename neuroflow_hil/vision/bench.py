@@ -14,14 +14,14 @@ None (null) where none has. Segmentation precision, recall and F-measure over a 
 those of its summed pixel counts (CDnet's definitions); PA and IoU are means of the per-frame
 values. CDnet's excluded labels and unknown flow count in none of them (`vision.metrics`):
 the tracking IoU counts only the evaluated pixels of each box, `iou_all_pixels` all of them.
-Each
-mode carries `epe_moving`, `epe_all`, `fl_all` (KITTI: share of pixels with an endpoint error
-above 3 px and 5% of the true motion), `ssim`, `pa`, `pa_background` (the PA of a mask saying
-nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`, `f_measure`,
-`iou` and `iou_all_pixels`; each engine the neuromorphic ROIs' `recall` (mean), `recall_min`
-and `roi_precision` (mean share of ROI pixels that truly move). Scores are taken after the timed frames, a
-batch at a time (`vision.parked`): scoring between two frames would evict the caches and
-charge the next frame's flow call for it, which a deployed loop does not pay.
+Each mode carries `epe_moving`, `epe_all`, `fl_all` (KITTI: share of pixels with an endpoint
+error above 3 px and 5% of the true motion), `ssim`, `pa`, `pa_background` (the PA of a mask
+saying nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`,
+`f_measure`, `iou` and `iou_all_pixels`; each engine the neuromorphic ROIs' `recall` (mean),
+`recall_min` and `roi_precision` (mean share of ROI pixels that truly move). Scores are taken
+after the timed frames, a batch at a time (`vision.parked`): scoring between two frames would
+evict the caches and charge the next frame's flow call for it, which a deployed loop does not
+pay.
 
 `overlap=True` also runs the neuromorphic mode through `vision.overlap.OverlappedPipeline`
 (the next frame's cue stage on one Python worker thread while the main thread computes this

@@ -509,22 +509,22 @@ class Encoder:
             if median > floor:
                 floor = median
                 pulses = self._pulses_of(cells, floor, over_floor=True)
+        # what a cell made strong gets: just into Eq. 3's strong branch (a margin above float
+        # rounding)
+        strong = floor + p.vth / p.a + 1e-6 * (1.0 + abs(floor))
         joined: tuple[int, ...] = ()
         if motion.moving and p.join_share > 0 and p.vth > 0:
-            strong = floor + p.vth / p.a
-            joined = joined_cells(cells, shape, strong, floor + p.join_share * p.vth / p.a)
+            joined = joined_cells(cells, shape, floor + p.vth / p.a,
+                                  floor + p.join_share * p.vth / p.a)
             if joined:
                 cells = list(cells)
-                made = strong + 1e-6 * (1.0 + abs(floor))  # a margin above float rounding
                 for i in joined:
-                    cells[i] = made
+                    cells[i] = strong
                 pulses = self._pulses_of(cells, floor, over_floor=True)
         specks = self._specks
         if specks is not None and motion.moving:
             specks.forget()
         elif specks is not None and full:
-            # just into Eq. 3's strong branch (a margin above float rounding)
-            strong = floor + p.vth / p.a + 1e-6 * (1.0 + abs(floor))
             pair_offset = shift + stats.offset  # the offset taken out and what it left
             speck_boxes = specks.find(self._pass_specks, absdiff if counted is None else counted,
                                       cur, pair_offset, cells, strong)

@@ -77,15 +77,15 @@ class ParkedResult:
         # with a moving camera the field outside the ROIs is the camera's and the prediction
         # warps the whole frame; else the prediction warps the cue boxes; the mask is found in
         # the cue boxes or, where the frames before the pair were asked, in the ROIs
-        moving = res.camera is not None and res.camera.moving
-        flow_regions = _regions(shape, res.rois if neuro and not moving else None)
-        predicted = _regions(shape, res.task_rois if neuro and not moving else None)
+        in_parts = neuro and not (res.camera is not None and res.camera.moving)
+        flow_regions = _regions(shape, res.rois if in_parts else None)
+        predicted = _regions(shape, res.task_rois if in_parts else None)
         masked = _regions(shape, [*res.rois, *res.task_rois] if neuro else None)
         parked = cls(
             prev, cur, res,
             None if res.flow is None else Patches.of(res.flow, flow_regions),
             None if res.prediction is None else Patches.of(
-                res.prediction, predicted, prev.image if neuro and not moving else None),
+                res.prediction, predicted, prev.image if in_parts else None),
             None if res.mask is None else Patches.of(res.mask, masked),
         )
         res.flow = res.prediction = res.mask = None

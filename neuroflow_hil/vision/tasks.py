@@ -222,13 +222,12 @@ class Tasks:
         """Forget the frames held (a new scene)."""
         self._history.clear()
 
-    def _hold(self, prev: NDArray[np.uint8], camera: CameraMotion | None
-              ) -> NDArray[np.uint8] | None:
-        """Hold `prev` and return the oldest frame held, where the evidence may ask it."""
+    def _hold(self, prev: NDArray[np.uint8] | None) -> NDArray[np.uint8] | None:
+        """Hold `prev` (None: a frame the evidence cannot ask, after which the frames held
+        no longer line up) and return the oldest frame held, where the evidence may ask it."""
         history = self._history
-        if (self.p.history_frames == 0 or (camera is not None and camera.moving)
-                or prev.ndim != 2 or prev.dtype != np.uint8):
-            history.clear()  # a moving camera: the frames no longer line up
+        if prev is None or self.p.history_frames == 0:
+            history.clear()
             return None
         if history and history[-1].shape != prev.shape:
             history.clear()
@@ -241,9 +240,10 @@ class Tasks:
         camera, without grey 8-bit frames, or when turned off). Each call holds `prev` as the
         newest frame before the next pair."""
         p = self.p
-        old = self._hold(prev, camera)
-        if (p.evidence_px == 0 or (camera is not None and camera.moving)
-                or prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim != 2
+        still_grey = ((camera is None or not camera.moving)
+                      and prev.dtype == np.uint8 and prev.ndim == 2)
+        old = self._hold(prev if still_grey else None)
+        if (p.evidence_px == 0 or not still_grey or cur.dtype != np.uint8
                 or prev.shape != cur.shape):
             return None
         h, w = prev.shape
