@@ -89,6 +89,30 @@ def test_a_known_homography_is_estimated():
     assert float(np.median(err)) < 0.3 and float(err.max()) < 1.0
 
 
+def test_small_frames_are_tracked_as_finely_and_as_far():
+    """A 240 x 320 frame is not reduced to 80 x 60 (fine_factor): on a noisy pair the
+    homography stays within 0.03 px of the true one (median) and 0.1 px of its tracks, where
+    tracking at 1/4 gave 0.05-0.09 px and 0.15 px; the deeper pyramid still follows a fast
+    pan."""
+    h, w = 240, 320
+    est = CameraMotionEstimator((h, w))
+    assert est.fine == 1 and est.levels > 2
+    assert CameraMotionEstimator((480, 854)).fine == 4  # larger frames as before
+    rng = np.random.default_rng(5)
+    a = _texture((h, w), seed=5)
+    true = np.array([[1.015, 0.008, -3.0], [-0.01, 1.01, 2.0], [2e-5, -1e-5, 1.0]])
+    b = cv2.warpPerspective(a, true, (w, h), borderMode=cv2.BORDER_REFLECT)
+    noisy = [np.clip(f + rng.normal(0, 3, f.shape), 0, 255).astype(np.uint8) for f in (a, b)]
+    motion = est.track(*noisy)
+    y, x = np.mgrid[20:h - 20:20, 20:w - 20:20].astype(np.float64)
+    got = motion.displacement(x, y)
+    want = CameraMotion("homography", true, (h, w)).displacement(x, y)
+    assert float(np.median(np.hypot(got[0] - want[0], got[1] - want[1]))) < 0.03
+    assert motion.residual_px < 0.1
+    fast = np.roll(a, (6, -18), axis=(0, 1))  # the scene moves by (-18, +6)
+    np.testing.assert_allclose(est.track(a, fast).matrix[:2, 2], [-18.0, 6.0], atol=0.3)
+
+
 def test_the_camera_field_is_the_model_everywhere():
     true = np.array([[1.01, 0.02, 5.0], [-0.01, 0.99, -3.0], [1e-5, 2e-5, 1.0]])
     motion = CameraMotion("homography", true, (H, W))

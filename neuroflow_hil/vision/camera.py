@@ -12,7 +12,8 @@ model of them, rather than by discarding change that covers many cells.
   scale: a low quantile of the change about that median, which the pixels of moving things
   cannot reach while at least a quarter of the pixels is still.
 - `CameraMotionEstimator.track` runs only when that share is large. Pyramidal Lucas-Kanade
-  tracks a fixed grid of points on frames reduced to 1/4 per side. Where their median
+  tracks a fixed grid of points on frames reduced to 1/4 per side, or less where that would
+  leave fewer than FINE_MIN_PX pixels along the longer side. Where their median
   translation explains them to within half a pixel, that translation is the model; otherwise
   a homography is fitted to them (PROSAC, then least squares on its inliers).
 - `CameraMotion` warps the previous frame onto the sampled rows of the current one, and gives
@@ -28,8 +29,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-#: Reduction factor (per side) of the frames the tracking works on.
+#: Reduction factor (per side) of the frames the tracking works on ...
 FINE = 4
+#: ... at most, so that the reduced frame keeps this many pixels along its longer side: the
+#: tracks' precision is a fraction of a reduced pixel (the dog clip at 321 x 241, reduced to
+#: 80 x 60, left the model 0.4-1.0 px from its tracks; unreduced, 0.15-0.5 px).
+FINE_MIN_PX = 200
 #: The share of pixels changed by more than CHANGED_LEVEL grey levels (about the median
 #: change) above which the camera is taken to have moved, and the tracking runs.
 MOVING_SHARE = 0.3
@@ -217,9 +222,12 @@ class CameraMotionEstimator:
     def __init__(self, frame_shape: tuple[int, int]) -> None:
         H, W = frame_shape
         self.frame_shape = (H, W)
-        self.fine_shape = (max(H // FINE, 8), max(W // FINE, 8))
+        self.fine = fine_factor((H, W))
+        self.fine_shape = (max(H // self.fine, 8), max(W // self.fine, 8))
         h, w = self.fine_shape
         self.scale = (W / w, H / h)
+        # the pyramid reaches as far in full-resolution pixels as on frames reduced by FINE
+        self.levels = LK_LEVELS + (FINE // self.fine).bit_length() - 1
         gy, gx = np.mgrid[0:TRACK_GRID[0], 0:TRACK_GRID[1]]
         margin = LK_WINDOW[0]  # grid points a window's width inside the border
         xs = margin + gx * (w - 2 * margin) / max(TRACK_GRID[1] - 1, 1)
@@ -228,6 +236,8 @@ class CameraMotionEstimator:
         self._reduced: dict[int, NDArray[np.uint8]] = {}
 
     def _reduce(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        if self.fine_shape == frame.shape[:2]:
+            return frame
         small = self._reduced.get(id(frame))
         if small is None:
             if len(self._reduced) >= 2:
@@ -243,7 +253,7 @@ class CameraMotionEstimator:
         pts = self._points
         moved, status, _ = cv2.calcOpticalFlowPyrLK(
             self._reduce(prev), self._reduce(cur), pts, None, winSize=LK_WINDOW,
-            maxLevel=LK_LEVELS)
+            maxLevel=self.levels)
         ok = status.ravel() == 1
         sx, sy = self.scale
         to_full = np.array([sx, sy], np.float64)
@@ -252,6 +262,12 @@ class CameraMotionEstimator:
         if len(src) < MIN_TRACKS:
             return CameraMotion("static", STILL, self.frame_shape)  # nothing to go by
         return _model(src, dst, self.frame_shape)
+
+
+def fine_factor(frame_shape: tuple[int, int]) -> int:
+    """The tracking's reduction factor per side for frames of `frame_shape` (FINE, or less
+    on small frames: see FINE_MIN_PX)."""
+    return max(1, min(FINE, max(frame_shape) // FINE_MIN_PX))
 
 
 def translation(shift: F64, spread: float, frame_shape: tuple[int, int],
