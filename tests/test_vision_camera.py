@@ -17,6 +17,7 @@ from neuroflow_hil.vision.camera import (
     CameraMotion,
     CameraMotionEstimator,
     ChangeStats,
+    _model,
     fit_flow,
 )
 from neuroflow_hil.vision.cues import Roi
@@ -314,3 +315,18 @@ def test_real_static_camera_motorway_whole_clip(optional_data):
     # without marking more of the road than it finds: PA at least the all-background mask's
     assert n["pa"] >= n["pa_background"] and n["f_measure"] >= 0.4
     assert n["f_measure"] >= c["f_measure"] - 0.02
+
+
+def test_tracks_scattered_about_no_motion_are_a_still_camera():
+    """Tracks of a still camera whose noise exceeds the translation's 0.5 px fit: the
+    homography fitted to them moves no pixel by half a pixel, so the camera is still (the
+    module's STILL_PX rule, which the translation already obeyed)."""
+    rng = np.random.default_rng(0)
+    src = np.stack(np.meshgrid(np.linspace(40, W - 40, 6), np.linspace(40, H - 40, 4)),
+                   -1).reshape(-1, 2)
+    dst = src + rng.uniform(-0.8, 0.8, src.shape)
+    motion = _model(src, dst, (H, W))
+    assert not motion.moving and motion.residual_px > 0.5  # past the translation's fit
+    # the same scatter about a real pan is still that pan
+    panned = _model(src, dst + [3.0, -2.0], (H, W))
+    assert panned.moving and abs(panned.median_px() - np.hypot(3, 2)) < 0.3

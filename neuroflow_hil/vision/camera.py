@@ -279,6 +279,17 @@ def translation(shift: F64, spread: float, frame_shape: tuple[int, int],
     return CameraMotion("translation", m, frame_shape, spread, outliers)
 
 
+def _still(h: F64, frame_shape: tuple[int, int]) -> bool:
+    """Whether homography `h` moves no pixel of the frame by STILL_PX or more. Checked at the
+    corners and the centre: an affine motion's displacement has a convex length, largest at
+    a corner, and a camera's homography between two frames is close to affine."""
+    H, W = frame_shape
+    x = np.array([0.0, W - 1.0, 0.0, W - 1.0, 0.5 * (W - 1)])
+    y = np.array([0.0, 0.0, H - 1.0, H - 1.0, 0.5 * (H - 1)])
+    u, v = CameraMotion("homography", h, frame_shape).displacement(x, y)
+    return bool(np.all(np.hypot(u, v) < STILL_PX))
+
+
 def _median(values: F64) -> float:
     """The median of a few values (numpy's median costs more than the sort)."""
     ordered = np.sort(values)
@@ -300,6 +311,8 @@ def _model(src: F64, dst: F64, frame_shape: tuple[int, int]) -> CameraMotion:
     h, inliers = cv2.findHomography(src, dst, cv2.USAC_FAST, HOMOGRAPHY_FIT_PX)
     if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
         return translation(shift, spread, frame_shape, shifted)
+    if _still(h, frame_shape):  # tracks scattered about no motion at all
+        return CameraMotion("static", STILL, frame_shape, spread, shifted)
     keep = inliers.ravel().astype(bool)
     w = src @ h[2, :2] + h[2, 2]
     resid = (src @ h[:2, :2].T + h[:2, 2]) / w[:, None] - dst
