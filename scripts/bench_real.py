@@ -53,8 +53,8 @@ VIDEO_SUFFIXES = {".avi", ".mp4", ".m4v", ".mkv", ".mov", ".webm", ".mpg", ".mpe
 SEQUENCE_LAYOUTS = (("input", "groundtruth"), ("JPEGImages", "Annotations"))
 MODES = ("conventional", "neuromorphic")
 #: The software peer's numbers the summary keeps (when the bench has a peer).
-PEER_KEYS = ("method", "cue_ms", "roi_fraction", "recall", "recall_min", "roi_precision",
-             "inference_ratio", "processing_ratio")
+PEER_KEYS = ("method", "cue_ms", "roi_fraction", "recall", "recall_min", "recall_pixels",
+             "roi_precision", "inference_ratio", "processing_ratio")
 
 
 class UsageError(Exception):
@@ -272,6 +272,7 @@ def engine_summary(result: dict, e: dict) -> dict:
         "roi_fraction": e.get("roi_fraction"),
         "recall": e.get("recall"),
         "recall_min": e.get("recall_min"),
+        "recall_pixels": e.get("recall_pixels"),
         "roi_precision": e.get("roi_precision"),
         "inference_ratio": e.get("inference_ratio"),
         "processing_ratio": e.get("processing_ratio"),

@@ -16,6 +16,7 @@ from neuroflow_hil.cli import cli
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision import metrics
+from neuroflow_hil.vision.bench import _pixel_recall
 from neuroflow_hil.vision.cues import Roi
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame, GroundTruth
@@ -334,6 +335,24 @@ def test_roi_recall_and_precision_by_hand():
     assert metrics.roi_precision(mask, rois, valid) == pytest.approx(5 / 10)
     assert metrics.roi_precision(mask, [], valid) is None
     assert metrics.roi_recall(np.zeros_like(mask), rois) is None
+    assert metrics.roi_counts(mask, rois) == (6, 5)
+    assert metrics.roi_counts(mask, rois, valid) == (5, 5)
+    got = metrics.roi_scores(mask, rois)
+    assert got == {"recall": pytest.approx(5 / 6), "roi_precision": pytest.approx(5 / 14),
+                   "roi_moving_px": 6.0, "roi_covered_px": 5.0}
+
+
+def test_pixel_recall_weighs_pixels_where_recall_weighs_frames():
+    """A frame whose 100 moving pixels are all covered and one whose only 10 are missed: the
+    frames' mean recall is 0.5, the sequence's pixels 100 / 110 (CDnet's counting)."""
+    frames = []
+    for moving, covered in ((100.0, 100.0), (10.0, 0.0)):
+        r = FrameResult(index=len(frames) + 1, mode="neuromorphic")
+        r.scores = {"recall": covered / moving, "roi_moving_px": moving,
+                    "roi_covered_px": covered}
+        frames.append(r)
+    assert _pixel_recall(frames) == pytest.approx(100 / 110)
+    assert _pixel_recall(frames[:0]) is None
 
 
 def test_epe_and_kitti_fl_all_by_hand():
@@ -423,6 +442,7 @@ def test_bench_on_real_cdnet_groundtruth(fixture_data):
     # 4x4 cells of 80x60 pixels over lanes full of cars: ROIs on the moving cars, not the road
     assert 0 < e["roi_fraction"] < 0.8 and e["recall"] >= 0.99
     assert 0.9 <= e["recall_min"] <= e["recall"] <= 1
+    assert e["recall_min"] <= e["recall_pixels"] <= 1
     assert 0 < e["roi_precision"] <= 1
     # Frames 2..11 are measured and scored against the truth of frames 1..10. The PA of
     # "nothing moves" by hand, on CDnet's evaluated pixels (85 and 170 left out) ...

@@ -17,8 +17,9 @@ the tracking IoU counts only the evaluated pixels of each box, `iou_all_pixels` 
 Each mode carries `epe_moving`, `epe_all`, `fl_all` (KITTI: share of pixels with an endpoint
 error above 3 px and 5% of the true motion), `ssim`, `pa`, `pa_background` (the PA of a mask
 saying nothing moves, on the same frames and pixels), `seg_precision`, `seg_recall`,
-`f_measure`, `iou` and `iou_all_pixels`; each engine the neuromorphic ROIs' `recall` (mean),
-`recall_min` and `roi_precision` (mean share of ROI pixels that truly move). Scores are taken
+`f_measure`, `iou` and `iou_all_pixels`; each engine the neuromorphic ROIs' `recall` (mean
+over frames), `recall_min`, `recall_pixels` (over the sequence's moving pixels, as CDnet
+counts) and `roi_precision` (mean share of ROI pixels that truly move). Scores are taken
 after the timed frames, a batch at a time (`vision.parked`): scoring between two frames would
 evict the caches and charge the next frame's flow call for it, which a deployed loop does not
 pay.
@@ -39,9 +40,10 @@ worker: GIL contention, which `cue_wait_ms` cannot see).
 engine of the same name, the same tasks and scores), frame by frame between the neuromorphic
 and the conventional step; each engine's `peer` holds its `cue_ms` (median detection time),
 `roi_fraction` (mean share of the frame in its flow ROIs), `recall` (mean ROI recall of the
-moving pixels, the chip's truth), `recall_min`, `roi_precision`, `inference_ratio` and
-`processing_ratio` (medians of per-frame peer / conventional times, as the chip's), and its
-loop's summary shaped like `neuromorphic`; `peer=False` leaves it null.
+moving pixels, the chip's truth), `recall_min`, `recall_pixels`, `roi_precision`,
+`inference_ratio` and `processing_ratio` (medians of per-frame peer / conventional times, as
+the chip's), and its loop's summary shaped like `neuromorphic`; `peer=False` leaves it
+null.
 """
 
 from __future__ import annotations
@@ -116,6 +118,14 @@ def load_frames(source: str, gt: str | None, frames: int | None) -> list[Frame]:
     if len(out) < 2:
         raise ConfigError(f"{source!r} gave {len(out)} frame(s); the benchmark needs at least 2")
     return out
+
+
+def _pixel_recall(results: Sequence[FrameResult]) -> float | None:
+    """The ROIs' recall over the sequence's moving pixels (CDnet's way of counting: every
+    moving pixel weighs the same, where `recall` weighs every frame the same)."""
+    moving = sum(r.scores.get("roi_moving_px") or 0.0 for r in results)
+    covered = sum(r.scores.get("roi_covered_px") or 0.0 for r in results)
+    return covered / moving if moving > 0 else None
 
 
 def _mode_summary(results: list[FrameResult]) -> dict[str, Any]:
@@ -352,6 +362,7 @@ def bench_engine(
         "inference_ratio_minus_cue": _diff(_median(inf_ratios), _median(cue_fractions)),
         "recall": _mean(recalls),
         "recall_min": min(known) if known else None,
+        "recall_pixels": _pixel_recall(neuro_res),
         "roi_precision": _mean([r.scores.get("roi_precision") for r in neuro_res]),
         "inference_ratio": _median(inf_ratios),
         "processing_ratio": _median(proc_ratios),
@@ -383,6 +394,7 @@ def _peer_summary(results: list[FrameResult | None],
         "roi_fraction": _mean([r.roi_fraction for r in res]),
         "recall": _mean(recalls),
         "recall_min": min(known) if known else None,
+        "recall_pixels": _pixel_recall(res),
         "roi_precision": _mean([r.scores.get("roi_precision") for r in res]),
         "inference_ratio": _per_frame_ratio([r.inference_ms for r in res],
                                             [c.inference_ms for c in conv]),

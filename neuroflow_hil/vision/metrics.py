@@ -22,7 +22,7 @@ from neuroflow_hil.vision.frames import Box
 #: The scores `Pipeline.scores` gives per frame (None where there is no ground truth for one).
 FRAME_SCORES = ("epe_moving", "epe_all", "fl_all", "ssim", "pa", "pa_background",
                 "seg_precision", "seg_recall", "f_measure", "iou", "iou_all_pixels", "recall",
-                "roi_precision")
+                "roi_precision", "roi_moving_px", "roi_covered_px")
 
 def epe(flow: NDArray, gt: NDArray, where: NDArray[np.bool_] | None = None) -> float | None:
     """Mean endpoint error |flow - gt| (px) over `where` (all pixels if None)."""
@@ -210,15 +210,31 @@ def roi_cover(shape: tuple[int, ...], rois: Sequence[Roi]) -> NDArray[np.bool_]:
     return cover
 
 
+def roi_counts(mask: NDArray[np.bool_], rois: Sequence[Roi],
+               valid: NDArray[np.bool_] | None = None) -> tuple[int, int]:
+    """(true moving pixels, those inside the ROIs), evaluated pixels only: a sequence's sums
+    give its recall over pixels, as CDnet counts."""
+    moving = mask if valid is None else mask & valid
+    n = int(np.count_nonzero(moving))
+    return n, (int(np.count_nonzero(moving & roi_cover(mask.shape, rois))) if n else 0)
+
+
 def roi_recall(mask: NDArray[np.bool_], rois: Sequence[Roi],
                valid: NDArray[np.bool_] | None = None) -> float | None:
     """Fraction of the true moving pixels (evaluated ones) that lie inside the ROIs (None if
     nothing moves)."""
-    moving = mask if valid is None else mask & valid
-    n = int(np.count_nonzero(moving))
-    if n == 0:
-        return None
-    return int(np.count_nonzero(moving & roi_cover(mask.shape, rois))) / n
+    n, inside = roi_counts(mask, rois, valid)
+    return inside / n if n else None
+
+
+def roi_scores(mask: NDArray[np.bool_], rois: Sequence[Roi],
+               valid: NDArray[np.bool_] | None = None) -> dict[str, float | None]:
+    """A frame's ROI scores: `recall`, `roi_precision` and the counts behind the recall
+    (`roi_moving_px`, `roi_covered_px`)."""
+    moving, covered = roi_counts(mask, rois, valid)
+    return {"recall": covered / moving if moving else None,
+            "roi_precision": roi_precision(mask, rois, valid),
+            "roi_moving_px": float(moving), "roi_covered_px": float(covered)}
 
 
 def roi_precision(mask: NDArray[np.bool_], rois: Sequence[Roi],

@@ -254,8 +254,7 @@ class PeerPipeline:
         s = self._scorer.scores(prev, cur, res)
         truth = roi_truth(prev.gt, cur.gt)
         if truth is not None:
-            s["recall"] = metrics.roi_recall(truth[0], res.rois, truth[1])
-            s["roi_precision"] = metrics.roi_precision(truth[0], res.rois, truth[1])
+            s.update(metrics.roi_scores(truth[0], res.rois, truth[1]))
         return s
 
 

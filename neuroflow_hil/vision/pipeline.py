@@ -336,6 +336,5 @@ class Pipeline:
                 s["iou_all_pixels"] = metrics.boxes_iou(res.boxes, gt.boxes)
         truth = roi_truth(gt, cur.gt) if self.mode == "neuromorphic" else None
         if truth is not None:
-            s["recall"] = metrics.roi_recall(truth[0], res.rois, truth[1])
-            s["roi_precision"] = metrics.roi_precision(truth[0], res.rois, truth[1])
+            s.update(metrics.roi_scores(truth[0], res.rois, truth[1]))
         return s
