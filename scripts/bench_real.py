@@ -298,6 +298,7 @@ COLUMNS = (  # header, width, value of (result, engine entry)
     ("cue ms", 8, lambda r, e: fmt(e.get("cue_ms"))),
     ("ROI %", 7, lambda r, e: fmt(pct(e.get("roi_fraction")), ".1f")),
     ("recall", 7, lambda r, e: fmt(e.get("recall"))),
+    ("rec px", 7, lambda r, e: fmt(e.get("recall_pixels"))),
     ("ROI prec", 9, lambda r, e: fmt(e.get("roi_precision"))),
     ("inf r", 7, lambda r, e: fmt(e.get("inference_ratio"))),
     ("proc r", 7, lambda r, e: fmt(e.get("processing_ratio"))),
@@ -333,9 +334,10 @@ def format_rows(results: dict[str, dict], errors: dict[str, str]) -> str:
     for name, message in errors.items():
         lines.append(f"{name:<{width}}failed: {message}")
     lines.append("c = conventional (whole frame), n = neuromorphic (ROIs); ratios neuromorphic/"
-                 "conventional (median per frame); EPE on moving pixels; F = segmentation "
-                 "F-measure; PA bg = PA of an all-background mask; IoU = tracking; peer = the "
-                 "software peer; - = not known for the sequence")
+                 "conventional (median per frame); recall = the ROIs' share of the moving "
+                 "pixels, mean over frames (rec px: over the sequence's pixels); EPE on moving "
+                 "pixels; F = segmentation F-measure; PA bg = PA of an all-background mask; "
+                 "IoU = tracking; peer = the software peer; - = not known for the sequence")
     return "\n".join(lines)
 
 
