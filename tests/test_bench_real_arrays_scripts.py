@@ -63,12 +63,15 @@ def test_bench_real_runs_every_sequence_of_the_data_folder(data_folder: Path, tm
     table = [line for line in out.stderr.splitlines()
              if line.startswith(("sequence ", "middlebury/", "real/"))]
     head = table[0].split()
-    for col in ("cue", "ROI", "recall", "prec", "inf", "proc", "EPE", "F", "PA", "bg", "IoU", "peer"):
+    for col in ("cue", "ROI", "recall", "rec", "px", "prec", "inf", "proc", "EPE", "F", "PA", "bg",
+                "IoU", "peer"):
         assert col in head
     rows = [line.split() for line in table[1:]]
     assert sorted((r[0], r[1]) for r in rows) == sorted(
         (s, e) for s in (MIDDLEBURY, CDNET) for e in ("farneback", "dis-fast"))
-    assert all(len(r) == 2 + 19 for r in rows)  # sequence, engine and a value per column
+    assert all(len(r) == 2 + 20 for r in rows)  # sequence, engine and a value per column
+    for e in seqs[CDNET].values():  # the pixels' recall is in the summary as in the table
+        assert e["recall_min"] <= e["recall_pixels"] <= 1
     peer = [e.get("peer") for per_engine in seqs.values() for e in per_engine.values()]
     if any(peer):  # the software peer's row, where the bench runs one
         assert all(0 < p["roi_fraction"] <= 1 and p["processing_ratio"] > 0 for p in peer)
