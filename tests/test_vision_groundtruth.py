@@ -335,8 +335,9 @@ def test_roi_recall_and_precision_by_hand():
     assert metrics.roi_precision(mask, rois, valid) == pytest.approx(5 / 10)
     assert metrics.roi_precision(mask, [], valid) is None
     assert metrics.roi_recall(np.zeros_like(mask), rois) is None
-    assert metrics.roi_counts(mask, rois) == (6, 5)
-    assert metrics.roi_counts(mask, rois, valid) == (5, 5)
+    counts = ("roi_moving_px", "roi_covered_px")
+    assert [metrics.roi_scores(mask, rois)[k] for k in counts] == [6.0, 5.0]
+    assert [metrics.roi_scores(mask, rois, valid)[k] for k in counts] == [5.0, 5.0]
     got = metrics.roi_scores(mask, rois)
     assert got == {"recall": pytest.approx(5 / 6), "roi_precision": pytest.approx(5 / 14),
                    "roi_moving_px": 6.0, "roi_covered_px": 5.0}

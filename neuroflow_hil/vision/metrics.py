@@ -210,40 +210,31 @@ def roi_cover(shape: tuple[int, ...], rois: Sequence[Roi]) -> NDArray[np.bool_]:
     return cover
 
 
-def roi_counts(mask: NDArray[np.bool_], rois: Sequence[Roi],
-               valid: NDArray[np.bool_] | None = None) -> tuple[int, int]:
-    """(true moving pixels, those inside the ROIs), evaluated pixels only: a sequence's sums
-    give its recall over pixels, as CDnet counts."""
-    moving = mask if valid is None else mask & valid
-    n = int(np.count_nonzero(moving))
-    return n, (int(np.count_nonzero(moving & roi_cover(mask.shape, rois))) if n else 0)
+def roi_scores(mask: NDArray[np.bool_], rois: Sequence[Roi],
+               valid: NDArray[np.bool_] | None = None) -> dict[str, float | None]:
+    """A frame's ROI scores over the evaluated pixels (`valid`, all if None): `recall`, the
+    share of the true moving pixels inside the ROIs (None if nothing moves); `roi_precision`,
+    the share of the ROI pixels that truly move (None without any); and the counts behind
+    the recall, `roi_moving_px` and `roi_covered_px` (a sequence's sums give its recall over
+    pixels, as CDnet counts)."""
+    cover = roi_cover(mask.shape, rois)
+    if valid is not None:
+        mask, cover = mask & valid, cover & valid
+    moving = int(np.count_nonzero(mask))
+    covered = int(np.count_nonzero(mask & cover)) if moving else 0
+    inside = int(np.count_nonzero(cover))
+    return {"recall": covered / moving if moving else None,
+            "roi_precision": covered / inside if inside else None,
+            "roi_moving_px": float(moving), "roi_covered_px": float(covered)}
 
 
 def roi_recall(mask: NDArray[np.bool_], rois: Sequence[Roi],
                valid: NDArray[np.bool_] | None = None) -> float | None:
-    """Fraction of the true moving pixels (evaluated ones) that lie inside the ROIs (None if
-    nothing moves)."""
-    n, inside = roi_counts(mask, rois, valid)
-    return inside / n if n else None
-
-
-def roi_scores(mask: NDArray[np.bool_], rois: Sequence[Roi],
-               valid: NDArray[np.bool_] | None = None) -> dict[str, float | None]:
-    """A frame's ROI scores: `recall`, `roi_precision` and the counts behind the recall
-    (`roi_moving_px`, `roi_covered_px`)."""
-    moving, covered = roi_counts(mask, rois, valid)
-    return {"recall": covered / moving if moving else None,
-            "roi_precision": roi_precision(mask, rois, valid),
-            "roi_moving_px": float(moving), "roi_covered_px": float(covered)}
+    """`roi_scores`' recall."""
+    return roi_scores(mask, rois, valid)["recall"]
 
 
 def roi_precision(mask: NDArray[np.bool_], rois: Sequence[Roi],
                   valid: NDArray[np.bool_] | None = None) -> float | None:
-    """Fraction of the ROI pixels (evaluated ones) that truly move (None without any)."""
-    inside = roi_cover(mask.shape, rois)
-    if valid is not None:
-        inside &= valid
-    n = int(np.count_nonzero(inside))
-    if n == 0:
-        return None
-    return int(np.count_nonzero(inside & mask)) / n
+    """`roi_scores`' precision."""
+    return roi_scores(mask, rois, valid)["roi_precision"]
