@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from neuroflow_hil.driver.errors import ConfigError
 from neuroflow_hil.driver.registry import open_chip
 from neuroflow_hil.vision import cue_kernel
+from neuroflow_hil.vision.camera import CameraMotion, ToleratedReference
 from neuroflow_hil.vision.cues import CueDetector, CueParams
 from neuroflow_hil.vision.encoder import BlockGrid, Encoder, EncoderParams
 from neuroflow_hil.vision.readout import TemporalArray
@@ -200,6 +201,48 @@ def test_native_equals_python_on_random_inputs(seed, grid, shape, boxes, noise, 
         currents, threshold, change, o.row_step, o.common_mode) for n in (True, False)]
     assert np.array_equal(got[0][0], got[1][0])
     assert got[0][1] == got[1][1] and got[0][2] == got[1][2]
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), shape=st.tuples(st.integers(1, 70), st.integers(1, 90)),
+       step=st.integers(1, 9), px=st.integers(1, 3), offset=st.integers(-255, 255),
+       spread=st.sampled_from([0.0, 0.5, 4.0, 60.0]), still=st.booleans())
+def test_tolerated_reference_native_equals_numpy(seed, shape, step, px, offset, spread, still):
+    """The compiled tolerated reference against its numpy twin, byte for byte: homographies
+    from none to far outside the frame, any step, tolerance and brightness offset."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    prev, cur = (rng.integers(0, 256, shape, dtype=np.uint8) for _ in range(2))
+    a, s = np.deg2rad(rng.normal(0, 3)), 1 + rng.normal(0, 0.03)
+    m = np.array([[s * np.cos(a), -s * np.sin(a), rng.normal(0, spread)],
+                  [s * np.sin(a), s * np.cos(a), rng.normal(0, spread)],
+                  [rng.normal(0, 1e-3 / max(h, w)), rng.normal(0, 1e-3 / max(h, w)), 1.0]])
+    motion = CameraMotion.still(shape) if still else CameraMotion("homography", m, shape)
+    rows = -(-h // step)
+    got = []
+    for native in (None, False):
+        out = np.zeros((rows, w), np.uint8)
+        ToleratedReference(rows, w, px, native=native).write(motion, prev, cur, step, out,
+                                                              offset)
+        got.append(out)
+    assert np.array_equal(*got)
+
+
+def test_tolerated_reference_kernel_is_used_and_reads_views():
+    """The kernel is the one in use here; a cropped view goes through it, a float frame
+    takes the numpy code, with the same result."""
+    assert cue_kernel.tolerated() is not None
+    rng = np.random.default_rng(2)
+    big = rng.integers(0, 256, (60, 90), dtype=np.uint8)
+    prev, cur = big[5:45, 10:70], big[10:50, 20:80]
+    m = np.eye(3)
+    m[0, 2], m[1, 2] = 2.6, -1.4
+    motion = CameraMotion("translation", m, prev.shape)
+    outs = [np.zeros((10, 60), np.uint8) for _ in range(3)]
+    ToleratedReference(10, 60).write(motion, prev, cur, 4, outs[0])
+    ToleratedReference(10, 60, native=False).write(motion, prev, cur, 4, outs[1])
+    ToleratedReference(10, 60).write(motion, prev.astype(np.float32), cur, 4, outs[2])
+    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
 
 
 def test_python_fallback_when_turned_off():

@@ -17,6 +17,7 @@ from neuroflow_hil.vision.camera import (
     CameraMotion,
     CameraMotionEstimator,
     ChangeStats,
+    ToleratedReference,
     _model,
     fit_flow,
 )
@@ -112,6 +113,64 @@ def test_small_frames_are_tracked_as_finely_and_as_far():
     assert motion.residual_px < 0.1
     fast = np.roll(a, (6, -18), axis=(0, 1))  # the scene moves by (-18, +6)
     np.testing.assert_allclose(est.track(a, fast).matrix[:2, 2], [-18.0, 6.0], atol=0.3)
+
+
+def _range_by_hand(prev: np.ndarray, y: int, x: int, px: int) -> tuple[int, int]:
+    h, w = prev.shape
+    part = prev[max(y - px, 0):min(y + px + 1, h), max(x - px, 0):min(x + px + 1, w)]
+    return int(part.min()), int(part.max())
+
+
+@pytest.mark.parametrize("native", [None, False])
+def test_the_tolerated_reference_is_the_range_around_the_moved_pixel(native):
+    """Each sampled pixel of the current frame against the range of the previous frame
+    within a pixel of where the model puts it (its block's offset, to the nearest pixel),
+    counted by hand; the current pixel itself where that lies outside the frame."""
+    rng = np.random.default_rng(4)
+    h, w, step = 37, 53, 3
+    prev = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    cur = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    rows = -(-h // step)
+    for shift, offset in (((4.3, -2.6), 0), ((-7.6, 1.2), 30), ((0.0, 0.0), -50)):
+        m = np.eye(3)
+        m[0, 2], m[1, 2] = shift
+        motion = CameraMotion("translation", m, (h, w)) if any(shift) else \
+            CameraMotion.still((h, w))
+        out = np.empty((rows, w), np.uint8)
+        ToleratedReference(rows, w, 1, native=native).write(motion, prev, cur, step, out, offset)
+        dx, dy = (int(np.floor(-v + 0.5)) for v in shift)  # the source is x - shift
+        for s in range(rows):
+            y = s * step
+            for x in range(w):
+                sx, sy = x + dx, y + dy
+                if not (0 <= sx < w and 0 <= sy < h):
+                    assert out[s, x] == cur[y, x]
+                    continue
+                lo, hi = (min(max(v + offset, 0), 255) for v in _range_by_hand(prev, sy, sx, 1))
+                assert out[s, x] == min(max(int(cur[y, x]), lo), hi), (shift, s, x)
+
+
+def test_a_sub_pixel_pan_leaves_no_tolerated_change_and_a_mover_keeps_its_own():
+    """The previous frame panned by a fraction of a pixel more than the model says (its
+    residual error): every pixel lies within the range around where the model puts it, so
+    the change is zero; a square moving 4 px further on its own still changes."""
+    a = cv2.GaussianBlur(_texture((H, W), seed=2), (0, 0), 1.2)
+    true = np.float64([[1, 0, 6.4], [0, 1, -3.3]])
+    b = cv2.warpAffine(a, true, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    b[200:260, 300:360] = a[200:260, 290:350]  # 10 px where the pan moves it 6.4
+    model = np.eye(3)
+    model[:2, 2] = (6.0, -3.0)  # 0.4 and 0.3 px short of the truth
+    out = np.empty((H // 4, W), np.uint8)
+    ToleratedReference(H // 4, W, 1).write(CameraMotion("translation", model, (H, W)), a, b,
+                                           4, out)
+    change = cv2.absdiff(b[::4], out)
+    inner = np.ones_like(change, bool)
+    inner[:, :12] = inner[:, -12:] = False
+    inner[:3] = inner[-3:] = False
+    square = np.zeros_like(inner)
+    square[50:65, 300:360] = True
+    assert change[inner & ~square].max() <= 1  # rounding of the bilinear pan
+    assert np.mean(change[square] > 8) > 0.3
 
 
 def test_the_camera_field_is_the_model_everywhere():

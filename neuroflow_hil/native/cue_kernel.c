@@ -821,3 +821,114 @@ int nf_speck_cell(const uint8_t *old, ptrdiff_t old_stride, const uint8_t *cur,
                                  step, q[0], q[1], q[2], q[3], level, offset);
     return count < 0 ? -2 : count;
 }
+
+/* ------------------------------------------------------------------------------------------
+ * The tolerated reference (vision/camera.py ToleratedReference, the twin of its numpy code)
+ */
+
+/* Pixels per block: a block of a sampled row takes the offset of the camera model at its
+ * centre, to the nearest pixel. */
+#define TOL_BLOCK 16
+
+static inline uint8_t sat_add(int v, int offset) {
+    v += offset;
+    return (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
+}
+
+/* floor(d + 0.5), clamped to +-2^20 (far outside any frame), in the numpy twin's steps: the
+ * truncation of a positive double rather than floor(), which SSE2 has no instruction for. */
+static inline int nearest(double d) {
+    double t = (d + 0.5) + 1048576.0;
+    t = t >= 0.0 ? (t > 2097152.0 ? 2097152.0 : t) : 0.0; /* NaN (a degenerate model) too */
+    return (int)t - 1048576;
+}
+
+/* The offsets of the blocks of row y: round(H^-1 (xc, y) - (xc, y)) at each block's centre
+ * xc, hinv row-major, into ox[0..blocks), oy[0..blocks). */
+static void block_offsets(const double *hinv, int W, double y, int blocks, int *ox, int *oy) {
+    for (int b = 0; b < blocks; b++) {
+        const int x0 = b * TOL_BLOCK, n = W - x0 < TOL_BLOCK ? W - x0 : TOL_BLOCK;
+        const double xc = (double)x0 + 0.5 * (double)(n - 1);
+        const double w = hinv[6] * xc + hinv[7] * y + hinv[8];
+        ox[b] = nearest((hinv[0] * xc + hinv[1] * y + hinv[2]) / w - xc);
+        oy[b] = nearest((hinv[3] * xc + hinv[4] * y + hinv[5]) / w - y);
+    }
+}
+
+/* For every step-th row s of cur (rows of them), into row s of out: the current pixel
+ * clamped into the range of prev within px pixels (rows and columns, inside the frame) of
+ * its source, the pixel moved by its block's offset, that range shifted by `offset` grey
+ * levels (saturating); the current pixel itself where the source lies outside prev. Frames
+ * H x W. Returns 0, or -1 when out of memory. */
+int nf_tolerated(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
+                 ptrdiff_t cur_stride, int H, int W, int step, int rows, const double *hinv,
+                 int px, int offset, uint8_t *out, ptrdiff_t out_stride) {
+    const int span = W + 2 * px, blocks = (W + TOL_BLOCK - 1) / TOL_BLOCK;
+    uint8_t *buf = malloc((size_t)4 * (size_t)span + 2 * sizeof(int) * (size_t)blocks);
+    if (!buf) return -1;
+    uint8_t *vlo = buf, *vhi = buf + span, *lo = buf + 2 * span, *hi = buf + 3 * span;
+    int *bx = (int *)(void *)(buf + 4 * (size_t)span), *by = bx + blocks;
+    for (int s = 0; s < rows; s++) {
+        const int y = s * step;
+        const uint8_t *c = cur + (ptrdiff_t)y * cur_stride;
+        uint8_t *o = out + (ptrdiff_t)s * out_stride;
+        memcpy(o, c, (size_t)W);
+        block_offsets(hinv, W, (double)y, blocks, bx, by);
+        int b = 0;
+        while (b < blocks) {
+            const int ox = bx[b], oy = by[b];
+            int e = b + 1;
+            while (e < blocks && bx[e] == ox && by[e] == oy) e++;
+            /* pixels xa..xb-1 of blocks b..e-1 whose source lies inside prev */
+            int xa = b * TOL_BLOCK, xb = e * TOL_BLOCK < W ? e * TOL_BLOCK : W;
+            b = e;
+            const int sy = y + oy;
+            if (sy < 0 || sy >= H) continue;
+            if (xa < -ox) xa = -ox;
+            if (xb > W - ox) xb = W - ox;
+            if (xa >= xb) continue;
+            const int r0 = sy - px < 0 ? 0 : sy - px, r1 = sy + px >= H ? H - 1 : sy + px;
+            /* columns ca..cb-1 of prev around them, at vlo[j + px]; beyond the frame the
+             * sentinels that leave min and max alone */
+            const int ca = xa + ox - px, cb = xb + ox + px;
+            const int ia = ca < 0 ? 0 : ca, ib = cb > W ? W : cb;
+            for (int j = ca; j < ia; j++) vlo[j + px] = 255, vhi[j + px] = 0;
+            for (int j = ib; j < cb; j++) vlo[j + px] = 255, vhi[j + px] = 0;
+            const uint8_t *p0 = prev + (ptrdiff_t)r0 * prev_stride;
+            memcpy(vlo + ia + px, p0 + ia, (size_t)(ib - ia));
+            memcpy(vhi + ia + px, p0 + ia, (size_t)(ib - ia));
+            for (int r = r0 + 1; r <= r1; r++) {
+                const uint8_t *p = prev + (ptrdiff_t)r * prev_stride;
+                uint8_t *l = vlo + px, *h = vhi + px;
+                for (int j = ia; j < ib; j++) {
+                    const uint8_t v = p[j];
+                    l[j] = v < l[j] ? v : l[j];
+                    h[j] = v > h[j] ? v : h[j];
+                }
+            }
+            /* pixel x: columns x + ox - px .. x + ox + px, at vlo[x + ox .. x + ox + 2 px] */
+            const uint8_t *l0 = vlo + ox, *h0 = vhi + ox;
+            memcpy(lo + xa, l0 + xa, (size_t)(xb - xa));
+            memcpy(hi + xa, h0 + xa, (size_t)(xb - xa));
+            for (int k = 1; k <= 2 * px; k++) {
+                const uint8_t *l = l0 + k, *h = h0 + k;
+                for (int x = xa; x < xb; x++) {
+                    lo[x] = l[x] < lo[x] ? l[x] : lo[x];
+                    hi[x] = h[x] > hi[x] ? h[x] : hi[x];
+                }
+            }
+            if (offset) {
+                for (int x = xa; x < xb; x++) {
+                    lo[x] = sat_add(lo[x], offset);
+                    hi[x] = sat_add(hi[x], offset);
+                }
+            }
+            for (int x = xa; x < xb; x++) {
+                const uint8_t v = c[x] > lo[x] ? c[x] : lo[x];
+                o[x] = v < hi[x] ? v : hi[x];
+            }
+        }
+    }
+    free(buf);
+    return 0;
+}

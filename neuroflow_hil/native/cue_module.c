@@ -24,6 +24,9 @@
  *       counts >= px and change under `strong`, through nf_speck_cell. ctx: int32 R, C, the
  *       R + 1 pixel row edges, C + 1 column edges, R + 1 sampled row edges; old, cur: the
  *       older and the current frame, whole; change: the sampled change image
+ *   tolerated(prev, cur, out, step, hinv, px, offset) -> None (nf_tolerated): the tolerated
+ *       reference of cur's every step-th row into out (rows x W, rows = ceil(H / step));
+ *       hinv: float64[9], the homography from the current frame back to the previous one
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -367,6 +370,51 @@ fail_old:
     return NULL;
 }
 
+static PyObject *py_tolerated(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "tolerated(prev, cur, out, step, hinv, px, offset)");
+        return NULL;
+    }
+    long step = PyLong_AsLong(args[3]);
+    long px = PyLong_AsLong(args[5]);
+    long offset = PyLong_AsLong(args[6]);
+    if (PyErr_Occurred()) return NULL;
+    Py_buffer prev, cur, out, hinv;
+    if (get(args[0], &prev, PyBUF_STRIDED_RO, "B", "prev")) return NULL;
+    if (get(args[1], &cur, PyBUF_STRIDED_RO, "B", "cur")) goto fail_prev;
+    if (get(args[2], &out, PyBUF_STRIDED, "B", "out")) goto fail_cur;
+    if (get(args[4], &hinv, PyBUF_C_CONTIGUOUS, "d", "hinv")) goto fail_out;
+    const int H = cur.ndim == 2 ? (int)cur.shape[0] : 0, W = cur.ndim == 2 ? (int)cur.shape[1] : 0;
+    const int rows = step >= 1 ? (int)((H + step - 1) / step) : 0;
+    int ok = check(H > 0 && W > 0 && cur.itemsize == 1 && cur.strides[1] == 1 &&
+                       cur.strides[0] > 0, "cur") &&
+             check(step >= 1 && prev.ndim == 2 && prev.strides[1] == 1 && prev.strides[0] > 0 &&
+                       prev.shape[0] == H && prev.shape[1] == W, "prev") &&
+             check(out.ndim == 2 && out.strides[1] == 1 && out.strides[0] > 0 &&
+                       out.shape[0] == rows && out.shape[1] == W, "out") &&
+             check(hinv.len == 9 * (Py_ssize_t)sizeof(double), "hinv") &&
+             check(px >= 1 && px <= 64 && offset >= -255 && offset <= 255, "px or offset");
+    if (ok && nf_tolerated(prev.buf, prev.strides[0], cur.buf, cur.strides[0], H, W, (int)step,
+                           rows, hinv.buf, (int)px, (int)offset, out.buf, out.strides[0]) != 0) {
+        PyErr_NoMemory();
+        ok = 0;
+    }
+    PyBuffer_Release(&hinv);
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&cur);
+    PyBuffer_Release(&prev);
+    if (!ok) return NULL;
+    Py_RETURN_NONE;
+fail_out:
+    PyBuffer_Release(&out);
+fail_cur:
+    PyBuffer_Release(&cur);
+fail_prev:
+    PyBuffer_Release(&prev);
+    return NULL;
+}
+
 static PyObject *py_layout(PyObject *self, PyObject *unused) {
     (void)self;
     (void)unused;
@@ -383,6 +431,8 @@ static PyMethodDef methods[] = {
      "threshold the currents and find the ROIs"},
     {"specks", (PyCFunction)(void (*)(void))py_specks, METH_FASTCALL,
      "per rectangle, the box of the specks and those of an older frame beyond the range"},
+    {"tolerated", (PyCFunction)(void (*)(void))py_tolerated, METH_FASTCALL,
+     "the tolerated reference of a frame's sampled rows"},
     {"layout", py_layout, METH_NOARGS, "struct sizes and offsets"},
     {NULL, NULL, 0, NULL},
 };

@@ -29,6 +29,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from neuroflow_hil.vision import cue_kernel
+
 #: Reduction factor (per side) of the frames the tracking works on ...
 FINE = 4
 #: ... at most, so that the reduced frame keeps this many pixels along its longer side: the
@@ -162,54 +164,76 @@ class CameraMotion:
                             borderMode=cv2.BORDER_TRANSPARENT)
 
 
+#: Pixels per block of a sampled row in the tolerated reference: a block takes the camera
+#: model's offset at its centre, to the nearest pixel (a 1 % zoom moves the ends of a block
+#: 0.08 px from that, far inside the tolerance), so its range is read from whole rows.
+TOL_BLOCK = 16
+
+
+def _nearest(d: F64) -> NDArray[np.int64]:
+    """floor(d + 0.5), clamped to +-2^20 (far outside any frame), as the compiled kernel
+    computes it (the truncation of a positive double)."""
+    t = np.nan_to_num((d + 0.5) + 1048576.0, nan=0.0)
+    return np.clip(t, 0.0, 2097152.0).astype(np.int64) - 1048576
+
+
 class ToleratedReference:
     """The previous frame moved with the camera, as the reference of a change that tolerates
     the estimate's residual error: each current pixel is compared with the range (min to max)
-    of the moved previous frame within `px` pixels of it. A pixel the camera model puts
-    within a pixel of where it was shows no change on texture, while things that moved on
-    their own by more than that still do. Written as the current pixel clamped into that
-    range, so |cur - reference| is the distance to it and the encoder's pass is unchanged."""
+    of the previous frame within `px` pixels of where the camera model puts it. A pixel the
+    model puts within a pixel of where it was shows no change on texture, while things that
+    moved on their own by more than that still do. Written as the current pixel clamped into
+    that range, so |cur - reference| is the distance to it and the encoder's pass is
+    unchanged. The compiled kernel (`cue_kernel.tolerated`) and the numpy code give the same
+    bytes; `native=False` keeps the numpy code."""
 
-    def __init__(self, rows: int, width: int, px: int = 1) -> None:
+    def __init__(self, rows: int, width: int, px: int = 1, native: bool | None = None) -> None:
         self.px = px
-        self._warped = [np.empty((rows, width), np.uint8) for _ in range(2 * px + 1)]
-        self._lo = np.empty((rows, width), np.uint8)
-        self._hi = np.empty((rows, width), np.uint8)
-        self._kernel = np.ones((1, 2 * px + 1), np.uint8)
+        self._kernel = cue_kernel.tolerated() if px >= 1 and native is not False else None
+        self._square = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
 
     def write(self, motion: CameraMotion, prev: NDArray[np.uint8], cur: NDArray[np.uint8],
               step: int, out: NDArray[np.uint8], offset: int = 0) -> None:
         """The reference for `cur`'s every `step`-th row into `out` (rows x W); `offset`
         (grey levels) brightens the moved previous frame first (the global brightness
         change)."""
-        rows = out.shape[0]
         if self.px == 0:
             motion.warp_rows(prev, cur, step, out)
             if offset:
                 (cv2.add if offset > 0 else cv2.subtract)(out, abs(offset), dst=out)
             return
-        if not motion.moving:  # the previous frame's own rows around each sampled one
-            H = prev.shape[0]
-            for k, warped in enumerate(self._warped):
-                ys = np.clip(np.arange(rows) * step + (k - self.px), 0, H - 1)
-                np.take(prev, ys, axis=0, out=warped)
-        else:
-            inverse = motion.inverse
-            for k, warped in enumerate(self._warped):
-                motion.warp_rows(prev, cur, step, warped, dy=float(k - self.px),
-                                 interpolation=cv2.INTER_NEAREST, inverse=inverse)
-        lo, hi = self._lo, self._hi
-        np.copyto(lo, self._warped[0])
-        np.copyto(hi, self._warped[0])
-        for warped in self._warped[1:]:
-            cv2.min(lo, warped, dst=lo)
-            cv2.max(hi, warped, dst=hi)
-        cv2.erode(lo, self._kernel, dst=lo)
-        cv2.dilate(hi, self._kernel, dst=hi)
-        if offset:
-            (cv2.add if offset > 0 else cv2.subtract)(lo, abs(offset), dst=lo)
-            (cv2.add if offset > 0 else cv2.subtract)(hi, abs(offset), dst=hi)
-        cv2.min(cv2.max(cur[::step][:rows], lo), hi, dst=out)
+        back = motion.inverse if motion.moving else STILL
+        if self._kernel is not None:
+            try:
+                self._kernel(prev, cur, out, step, back, self.px, offset)
+                return
+            except (TypeError, ValueError):  # not uint8, or a layout it cannot read
+                pass
+        self._numpy(back, prev, cur, step, out, offset)
+
+    def _numpy(self, back: F64, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
+               out: NDArray[np.uint8], offset: int) -> None:
+        H, W = cur.shape[:2]
+        rows = out.shape[0]
+        # each block's offset: round(H^-1 (xc, y) - (xc, y)) at its centre xc
+        x0 = np.arange(0, W, TOL_BLOCK)
+        xc = x0 + 0.5 * (np.minimum(W - x0, TOL_BLOCK) - 1)
+        y = (np.arange(rows) * step).astype(np.float64)[:, None]
+        h = back.ravel()
+        w = h[6] * xc + h[7] * y + h[8]
+        fx = (h[0] * xc + h[1] * y + h[2]) / w
+        fy = (h[3] * xc + h[4] * y + h[5]) / w
+        ox, oy = _nearest(fx - xc), _nearest(fy - y)
+        sx = np.arange(W) + np.repeat(ox, TOL_BLOCK, axis=1)[:, :W]
+        sy = y.astype(np.int64) + np.repeat(oy, TOL_BLOCK, axis=1)[:, :W]
+        inside = (sx >= 0) & (sx < W) & (sy >= 0) & (sy < H)
+        at = np.clip(sy, 0, H - 1), np.clip(sx, 0, W - 1)
+        # the range within px pixels, the frame's border left out (OpenCV's default border)
+        lo = cv2.erode(prev, self._square)[at].astype(np.int16) + offset
+        hi = cv2.dilate(prev, self._square)[at].astype(np.int16) + offset
+        now = cur[::step][:rows]
+        clamped = np.minimum(np.maximum(now, np.clip(lo, 0, 255)), np.clip(hi, 0, 255))
+        out[...] = np.where(inside, clamped, now)
 
 
 STILL = np.eye(3)

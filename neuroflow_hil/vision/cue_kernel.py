@@ -43,6 +43,13 @@ def status() -> str:
     return native.status(NAME)
 
 
+def tolerated() -> Callable[..., None] | None:
+    """`tolerated(prev, cur, out, step, hinv, px, offset)`, the compiled
+    `camera.ToleratedReference` (None where the kernel is not here)."""
+    mod = _kernel()
+    return None if mod is None else mod.tolerated
+
+
 class EncodeKernel:
     """Eq. 1-3 ("mean-abs" change, every `step`-th row) of a frame pair in one call."""
 

@@ -286,7 +286,9 @@ class Encoder:
         self._cm_rank = None if q is None or camera else min(int(q * (n_cells - 1)), n_cells - 1)
         self._camera = CameraMotionEstimator(frame_shape) if camera else None
         self._tolerated = ToleratedReference(-(-frame_shape[0] // step), frame_shape[1],
-                                             self.params.tolerance_px) if camera else None
+                                             self.params.tolerance_px,
+                                             native=False if native is False else None,
+                                             ) if camera else None
         self._open = np.ones((1, self.params.open_px), np.uint8) if self.params.open_px > 1 \
             else None
         self._still_tolerance = camera and self.params.tolerance_px > 0 \
