@@ -23,6 +23,8 @@ model of them, rather than by discarding change that covers many cells.
 from __future__ import annotations
 
 import bisect
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -279,13 +281,10 @@ class CameraMotionEstimator:
             self._reduce(prev), self._reduce(cur), pts, None, winSize=LK_WINDOW,
             maxLevel=self.levels)
         ok = status.ravel() == 1
-        sx, sy = self.scale
-        to_full = np.array([sx, sy], np.float64)
-        src = pts[ok, 0].astype(np.float64) * to_full
-        dst = moved[ok, 0].astype(np.float64) * to_full
-        if len(src) < MIN_TRACKS:
+        if int(ok.sum()) < MIN_TRACKS:
             return CameraMotion("static", STILL, self.frame_shape)  # nothing to go by
-        return _model(src, dst, self.frame_shape)
+        to_full = np.array(self.scale, np.float64)
+        return _model(pts[ok, 0] * to_full, moved[ok, 0] * to_full, self.frame_shape)
 
 
 def fine_factor(frame_shape: tuple[int, int]) -> int:
@@ -294,55 +293,63 @@ def fine_factor(frame_shape: tuple[int, int]) -> int:
     return max(1, min(FINE, max(frame_shape) // FINE_MIN_PX))
 
 
-def translation(shift: F64, spread: float, frame_shape: tuple[int, int],
+def translation(shift: tuple[float, float], spread: float, frame_shape: tuple[int, int],
                 outliers: float = 0.0) -> CameraMotion:
-    if float(np.hypot(*shift)) < STILL_PX:
+    if math.hypot(*shift) < STILL_PX:
         return CameraMotion("static", STILL, frame_shape, spread, outliers)
     m = np.eye(3)
     m[0, 2], m[1, 2] = shift
     return CameraMotion("translation", m, frame_shape, spread, outliers)
 
 
-def _still(h: F64, frame_shape: tuple[int, int]) -> bool:
+def _still(h: Sequence[Sequence[float]], frame_shape: tuple[int, int]) -> bool:
     """Whether homography `h` moves no pixel of the frame by STILL_PX or more. Checked at the
     corners and the centre: an affine motion's displacement has a convex length, largest at
     a corner, and a camera's homography between two frames is close to affine."""
     H, W = frame_shape
-    x = np.array([0.0, W - 1.0, 0.0, W - 1.0, 0.5 * (W - 1)])
-    y = np.array([0.0, 0.0, H - 1.0, H - 1.0, 0.5 * (H - 1)])
-    u, v = CameraMotion("homography", h, frame_shape).displacement(x, y)
-    return bool(np.all(np.hypot(u, v) < STILL_PX))
+    points = ((0.0, 0.0), (W - 1.0, 0.0), (0.0, H - 1.0), (W - 1.0, H - 1.0),
+              (0.5 * (W - 1), 0.5 * (H - 1)))
+    return all(_distance(h, x, y, x, y) < STILL_PX for x, y in points)
 
 
-def _median(values: F64) -> float:
-    """The median of a few values (numpy's median costs more than the sort)."""
-    ordered = np.sort(values)
+def _distance(h: Sequence[Sequence[float]], x: float, y: float, u: float, v: float) -> float:
+    """How far homography `h` puts point (x, y) from point (u, v)."""
+    w = h[2][0] * x + h[2][1] * y + h[2][2]
+    return math.hypot((h[0][0] * x + h[0][1] * y + h[0][2]) / w - u,
+                      (h[1][0] * x + h[1][1] * y + h[1][2]) / w - v)
+
+
+def _median(values: Sequence[float]) -> float:
+    """The median of a few values (plain floats: numpy's calls cost more than the work)."""
+    ordered = sorted(values)
     n = len(ordered)
     return float(ordered[n // 2]) if n % 2 else 0.5 * float(ordered[n // 2 - 1] + ordered[n // 2])
 
 
 def _model(src: F64, dst: F64, frame_shape: tuple[int, int]) -> CameraMotion:
-    """The camera model of point motions src -> dst (full resolution): their median
+    """The camera model of point motions src -> dst (full resolution, N x 2): their median
     translation where it explains them to within TRANSLATION_FIT_PX, else a homography
-    (USAC: RANSAC with local optimisation and a final least-squares fit on the inliers)."""
-    step = dst - src
-    shift = np.array([_median(step[:, 0]), _median(step[:, 1])])
-    off = np.hypot(step[:, 0] - shift[0], step[:, 1] - shift[1])
+    (USAC: RANSAC with local optimisation and a final least-squares fit on the inliers).
+    The few points are worked on as plain floats, apart from the fit."""
+    a, b = src.tolist(), dst.tolist()
+    du = [q[0] - p[0] for p, q in zip(a, b, strict=True)]
+    dv = [q[1] - p[1] for p, q in zip(a, b, strict=True)]
+    shift = (_median(du), _median(dv))
+    off = [math.hypot(u - shift[0], v - shift[1]) for u, v in zip(du, dv, strict=True)]
     spread = _median(off)
-    shifted = float(np.mean(off > OUTLIER_PX))
+    shifted = sum(d > OUTLIER_PX for d in off) / len(off)
     if spread <= TRANSLATION_FIT_PX:
         return translation(shift, spread, frame_shape, shifted)
     h, inliers = cv2.findHomography(src, dst, cv2.USAC_FAST, HOMOGRAPHY_FIT_PX)
     if h is None or inliers is None or int(inliers.sum()) < MIN_TRACKS:
         return translation(shift, spread, frame_shape, shifted)
-    if _still(h, frame_shape):  # tracks scattered about no motion at all
+    hl = h.tolist()
+    if _still(hl, frame_shape):  # tracks scattered about no motion at all
         return CameraMotion("static", STILL, frame_shape, spread, shifted)
-    keep = inliers.ravel().astype(bool)
-    w = src @ h[2, :2] + h[2, 2]
-    resid = (src @ h[:2, :2].T + h[:2, 2]) / w[:, None] - dst
-    dist = np.hypot(resid[:, 0], resid[:, 1])
-    return CameraMotion("homography", h, frame_shape, _median(dist[keep]),
-                        float(np.mean(dist > OUTLIER_PX)))
+    dist = [_distance(hl, p[0], p[1], q[0], q[1]) for p, q in zip(a, b, strict=True)]
+    kept = [d for d, k in zip(dist, inliers.ravel().tolist(), strict=True) if k]
+    return CameraMotion("homography", h, frame_shape, _median(kept),
+                        sum(d > OUTLIER_PX for d in dist) / len(dist))
 
 
 def fit_flow(flow: NDArray[np.float32]) -> CameraMotion:
