@@ -855,6 +855,66 @@ static void block_offsets(const double *hinv, int W, double y, int blocks, int *
     }
 }
 
+static inline uint8_t min3(uint8_t a, uint8_t b, uint8_t c) {
+    const uint8_t m = a < b ? a : b;
+    return m < c ? m : c;
+}
+
+static inline uint8_t max3(uint8_t a, uint8_t b, uint8_t c) {
+    const uint8_t m = a > b ? a : b;
+    return m > c ? m : c;
+}
+
+/* Pixels xa..xb-1 of a row with the 3 x 3 range (px = 1) around (x + ox, sy), which lies
+ * inside the frame, in one pass: a row or column of it beyond the frame's border is read as
+ * the border's own, which leaves the range as it is. */
+static void tolerated_one(const uint8_t *prev, ptrdiff_t stride, int H, int W, int sy, int ox,
+                          int xa, int xb, const uint8_t *c, int offset, uint8_t *o) {
+    const uint8_t *p0 = prev + (ptrdiff_t)(sy > 0 ? sy - 1 : 0) * stride + ox;
+    const uint8_t *p1 = prev + (ptrdiff_t)sy * stride + ox;
+    const uint8_t *p2 = prev + (ptrdiff_t)(sy < H - 1 ? sy + 1 : sy) * stride + ox;
+    /* the pixels whose columns x + ox - 1 and x + ox + 1 both lie inside */
+    const int ia = xa > 1 - ox ? xa : 1 - ox, ib = xb < W - 1 - ox ? xb : W - 1 - ox;
+    for (int x = xa; x < xb; x++) {
+        if (x == ia && ia < ib) x = ib; /* the inner run below */
+        if (x >= xb) break;
+        const int l = x + ox > 0 ? x - 1 : x, r = x + ox < W - 1 ? x + 1 : x;
+        int lo = min3(min3(p0[l], p0[x], p0[r]), min3(p1[l], p1[x], p1[r]),
+                      min3(p2[l], p2[x], p2[r]));
+        int hi = max3(max3(p0[l], p0[x], p0[r]), max3(p1[l], p1[x], p1[r]),
+                      max3(p2[l], p2[x], p2[r]));
+        lo = sat_add(lo, offset);
+        hi = sat_add(hi, offset);
+        const int v = c[x] > lo ? c[x] : lo;
+        o[x] = (uint8_t)(v < hi ? v : hi);
+    }
+    if (offset == 0) {
+        for (int x = ia; x < ib; x++) {
+            const uint8_t lo = min3(min3(p0[x - 1], p0[x], p0[x + 1]),
+                                    min3(p1[x - 1], p1[x], p1[x + 1]),
+                                    min3(p2[x - 1], p2[x], p2[x + 1]));
+            const uint8_t hi = max3(max3(p0[x - 1], p0[x], p0[x + 1]),
+                                    max3(p1[x - 1], p1[x], p1[x + 1]),
+                                    max3(p2[x - 1], p2[x], p2[x + 1]));
+            const uint8_t v = c[x] > lo ? c[x] : lo;
+            o[x] = v < hi ? v : hi;
+        }
+        return;
+    }
+    for (int x = ia; x < ib; x++) {
+        int lo = min3(min3(p0[x - 1], p0[x], p0[x + 1]), min3(p1[x - 1], p1[x], p1[x + 1]),
+                      min3(p2[x - 1], p2[x], p2[x + 1])) + offset;
+        int hi = max3(max3(p0[x - 1], p0[x], p0[x + 1]), max3(p1[x - 1], p1[x], p1[x + 1]),
+                      max3(p2[x - 1], p2[x], p2[x + 1])) + offset;
+        lo = lo < 0 ? 0 : lo;
+        lo = lo > 255 ? 255 : lo;
+        hi = hi < 0 ? 0 : hi;
+        hi = hi > 255 ? 255 : hi;
+        const int v = c[x] > lo ? c[x] : lo;
+        o[x] = (uint8_t)(v < hi ? v : hi);
+    }
+}
+
 /* For every step-th row s of cur (rows of them), into row s of out: the current pixel
  * clamped into the range of prev within px pixels (rows and columns, inside the frame) of
  * its source, the pixel moved by its block's offset, that range shifted by `offset` grey
@@ -887,6 +947,10 @@ int nf_tolerated(const uint8_t *prev, ptrdiff_t prev_stride, const uint8_t *cur,
             if (xa < -ox) xa = -ox;
             if (xb > W - ox) xb = W - ox;
             if (xa >= xb) continue;
+            if (px == 1) {
+                tolerated_one(prev, prev_stride, H, W, sy, ox, xa, xb, c, offset, o);
+                continue;
+            }
             const int r0 = sy - px < 0 ? 0 : sy - px, r1 = sy + px >= H ? H - 1 : sy + px;
             /* columns ca..cb-1 of prev around them, at vlo[j + px]; beyond the frame the
              * sentinels that leave min and max alone */
