@@ -26,6 +26,7 @@ from neuroflow_hil.vision.encoder import Encoder, EncoderParams, joined_cells
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.frames import Frame, GroundTruth
 from neuroflow_hil.vision.pipeline import Pipeline
+from neuroflow_hil.vision.sources import open_source
 
 H, W = 480, 640
 
@@ -171,6 +172,27 @@ def test_a_sub_pixel_pan_leaves_no_tolerated_change_and_a_mover_keeps_its_own():
     square[50:65, 300:360] = True
     assert change[inner & ~square].max() <= 1  # rounding of the bilinear pan
     assert np.mean(change[square] > 8) > 0.3
+
+
+def test_a_streamed_pan_is_tracked_when_its_frames_are_freed(tmp_path):
+    """A stream holds only the last frames: a freed frame's id comes back for a new one. A
+    reduction cached by id alone then stood for the wrong frame: this pan came out as
+    -9, +9 and +4 px translations, and full-frame calls, instead of -4 px and no ROI."""
+    scene = _texture((H + 200, W + 200), seed=7)
+    for t in range(10):  # the camera pans 4 px a frame (the scene moves left)
+        shifted = cv2.warpAffine(scene, np.float64([[1, 0, -20 - 4 * t], [0, 1, -100]]), (W, H))
+        cv2.imwrite(str(tmp_path / f"f{t:03d}.png"), shifted)
+    with open_chip("sim://") as chip, open_source(str(tmp_path)) as src:
+        pipe = Pipeline(make_engine("farneback"), chip=chip)
+        prev, shifts, shares = None, [], []
+        for f in src:  # as a user's loop does: the frame before kept, older ones freed
+            r = pipe.step(f)
+            if prev is not None:
+                shifts.append(r.camera.matrix[0, 2] if r.camera is not None else 0.0)
+                shares.append(r.roi_fraction)
+            prev = f
+    np.testing.assert_allclose(shifts, -4.0, atol=0.2)
+    assert max(shares) == 0.0
 
 
 def test_the_camera_field_is_the_model_everywhere():

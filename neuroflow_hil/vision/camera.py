@@ -259,18 +259,19 @@ class CameraMotionEstimator:
         xs = margin + gx * (w - 2 * margin) / max(TRACK_GRID[1] - 1, 1)
         ys = margin + gy * (h - 2 * margin) / max(TRACK_GRID[0] - 1, 1)
         self._points = np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32)[:, None, :]
-        self._reduced: dict[int, NDArray[np.uint8]] = {}
+        # (frame, its reduction) of the last two frames reduced: the frame is held, so it is
+        # the same array when it comes back (an id alone can be a freed frame's)
+        self._reduced: list[tuple[NDArray[np.uint8], NDArray[np.uint8]]] = []
 
     def _reduce(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.fine_shape == frame.shape[:2]:
             return frame
-        small = self._reduced.get(id(frame))
-        if small is None:
-            if len(self._reduced) >= 2:
-                self._reduced.pop(next(iter(self._reduced)))
-            h, w = self.fine_shape
-            small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_LINEAR)
-            self._reduced[id(frame)] = small
+        for seen, small in self._reduced:
+            if seen is frame:
+                return small
+        h, w = self.fine_shape
+        small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_LINEAR)
+        self._reduced = [*self._reduced[-1:], (frame, small)]
         return small
 
     def track(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8]) -> CameraMotion:
