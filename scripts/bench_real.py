@@ -347,6 +347,10 @@ def main() -> None:
     ap.add_argument("--flow", default=DEFAULT_FLOW, help=f"flow engines (default {DEFAULT_FLOW})")
     ap.add_argument("--frames", type=int, default=None, help="at most N frames per sequence "
                     "(default: all)")
+    ap.add_argument("--stride", type=int, default=1, metavar="N",
+                    help="every N-th frame of each sequence: a lower frame rate, so everything "
+                         "moves N times as far between frames (flow truth is left out; "
+                         "default 1)")
     ap.add_argument("--chip", default="sim://")
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1)")
     ap.add_argument("--out", type=Path, default=None,
@@ -359,6 +363,8 @@ def main() -> None:
     prog = Path(sys.argv[0]).name
     if args.frames is not None and args.frames < 2:
         fail(prog, "--frames must be at least 2")
+    if args.stride < 1:
+        fail(prog, "--stride must be at least 1")
     engines = [e for e in args.flow.split(",") if e]
     if not engines:
         fail(prog, "--flow names no engine")
@@ -377,11 +383,13 @@ def main() -> None:
             bar.set_postfix_str(seq.name)
             try:
                 result = run_bench(seq.source, engines, gt=seq.gt, chip_url=args.chip,
-                                   frames=args.frames, threads=args.threads, progress=True)
+                                   frames=args.frames, threads=args.threads, progress=True,
+                                   stride=args.stride)
                 if result["frames"] <= SHORT_FRAMES and args.repeat_short > 1:
                     more = [run_bench(seq.source, engines, gt=seq.gt, chip_url=args.chip,
                                       frames=args.frames, threads=args.threads,
-                                      progress=False) for _ in range(args.repeat_short - 1)]
+                                      progress=False, stride=args.stride)
+                            for _ in range(args.repeat_short - 1)]
                     repeat_ratios(result, more)
             except (ChipError, OSError, ValueError, cv2.error) as e:
                 errors[seq.name] = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -396,6 +404,7 @@ def main() -> None:
         "chip": args.chip,
         "flow": engines,
         "frames_cap": args.frames,
+        "stride": args.stride,
         "kernels": kernels(),
         "sequences": {name: {engine: engine_summary(r, e) for engine, e in r["engines"].items()}
                       for name, r in results.items()},

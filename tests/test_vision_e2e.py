@@ -16,6 +16,7 @@ from click.testing import CliRunner
 
 from neuroflow_hil.cli import cli
 from neuroflow_hil.driver.registry import open_chip
+from neuroflow_hil.vision.bench import load_frames
 from neuroflow_hil.vision.flow import make_engine
 from neuroflow_hil.vision.pipeline import Pipeline
 from neuroflow_hil.vision.sources import open_source
@@ -189,6 +190,28 @@ def test_image_folder_with_mask_truth(tmp_path):
     for mode in ("conventional", "neuromorphic"):
         assert e[mode]["pa"] > 0.9 and e[mode]["iou"] is not None
         assert e[mode]["epe_moving"] is None  # masks only, no flow truth
+
+
+def test_stride_takes_every_nth_frame_and_keeps_only_the_truth_that_still_holds():
+    """`--stride 3`: frames 0, 3, 6, ... (the object moves three times as far between them);
+    their masks still hold, the flow truth (frame to next frame) does not and is left out."""
+    plain = load_frames("synthetic:vehicle", None, 7)
+    strided = load_frames("synthetic:vehicle", None, 7, stride=3)
+    assert [f.index for f in strided] == [0, 3, 6, 9, 12, 15, 18]
+    assert all(f.gt.flow is None and f.gt.mask is not None for f in strided)
+    assert np.array_equal(strided[1].gt.mask, load_frames("synthetic:vehicle", None, 4)[3].gt.mask)
+    assert all(f.gt.flow is not None for f in plain)
+    res = CliRunner().invoke(cli, ["bench", "--source", "synthetic:vehicle", "--frames", "6",
+                                   "--stride", "3", "--flow", "dis-ultrafast", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    e = out["engines"]["dis-ultrafast"]
+    assert out["stride"] == 3 and out["frames"] == 6
+    assert e["recall"] >= 0.99 and e["neuromorphic"]["epe_moving"] is None
+    assert e["neuromorphic"]["f_measure"] is not None
+    short = CliRunner().invoke(cli, ["bench", "--source", "synthetic:vehicle?frames=5",
+                                     "--stride", "5"])
+    assert short.exit_code == 2 and "gave 1 frame" in short.output
 
 
 def test_video_with_mask_truth(tmp_path):

@@ -25,6 +25,10 @@ from neuroflow_hil.vision.encoder import EncoderParams
                    "tvl1, deepflow (opencv-contrib), raft:WEIGHTS.pt.")
 @click.option("--frames", default=30, show_default=True, type=click.IntRange(2, None),
               help="Frames to read from the source.")
+@click.option("--stride", default=1, show_default=True, type=click.IntRange(1, None),
+              help="Every N-th frame of the source: a lower frame rate, so everything moves "
+                   "N times as far between frames (flow truth is then left out). --frames "
+                   "counts the frames taken.")
 @click.option("--threads", default=1, show_default=True, type=click.IntRange(1, None),
               help="OpenCV threads (both modes).")
 @click.option("--roi-workers", default=1, show_default=True, type=click.IntRange(1, None),
@@ -44,7 +48,8 @@ from neuroflow_hil.vision.encoder import EncoderParams
                    "the cue stage's ROI rules, timed and scored beside the chip's cues; "
                    "--no-peer leaves it out (each engine's peer is then null).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, threads: int,
+def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, stride: int,
+          threads: int,
           roi_workers: int, encoder: str, cues: str, passes: str, overlap: bool, peer: bool,
           as_json: bool) -> None:
     """Run both modes per flow engine and report times, ROI fraction, accuracy and ratios."""
@@ -52,7 +57,8 @@ def bench(source: str, gt: str | None, chip_url: str, flow: str, frames: int, th
     result = run_bench(source, engines, gt=gt, chip_url=chip_url, frames=frames,
                        threads=threads, roi_workers=roi_workers, progress=not as_json,
                        encoder_params=EncoderParams.parse(encoder), passes=passes,
-                       overlap=overlap, cue_settings=parse_cue_settings(cues), peer=peer)
+                       overlap=overlap, cue_settings=parse_cue_settings(cues), peer=peer,
+                       stride=stride)
     if encoder:
         result["encoder"] = encoder
     if cues:

@@ -4,7 +4,9 @@ Both modes see the same frames, one after the other per frame (so load on the ma
 alike), with the same engine, settings and OpenCV thread count; the conventional mode is the
 plain full-frame call. `passes="separate"` runs every frame through the neuromorphic loop
 first and then through the conventional one instead, so neither mode starts a frame right after
-the other's work (the same ROIs and scores, other times). `cue_ms` is the cue stage inside the
+the other's work (the same ROIs and scores, other times). `stride=N` takes every N-th frame
+of the source, as a camera at 1/N of its frame rate would see it (flow truth, which holds from
+one frame to the next, is left out). `cue_ms` is the cue stage inside the
 loop (after the flow engine and the tasks of the previous frame have had the caches);
 `cue_only_ms` the same stage run frame after frame on its own. Times are medians in ms over the
 frames after the warm-up; the ratios are medians of per-frame ratios (flow cost is linear in
@@ -51,6 +53,7 @@ from __future__ import annotations
 import statistics
 from collections.abc import Callable, Generator, Mapping, Sequence
 from contextlib import ExitStack
+from dataclasses import replace
 from typing import Any
 
 import cv2
@@ -112,9 +115,22 @@ def _quantile(xs: Sequence[float], q: float) -> float | None:
     return float(ordered[min(int(q * len(ordered)), len(ordered) - 1)])
 
 
-def load_frames(source: str, gt: str | None, frames: int | None) -> list[Frame]:
-    with open_source(source, gt=gt, max_frames=frames) as src:
-        out = list(src)
+def load_frames(source: str, gt: str | None, frames: int | None,
+                stride: int = 1) -> list[Frame]:
+    """`frames` frames of `source` (all if None), every `stride`-th one: a lower frame
+    rate, things moving `stride` times as far between frames. Flow truth, which holds from a
+    frame to the next, is dropped from strided frames; masks and boxes stay."""
+    if stride < 1:
+        raise ConfigError(f"the stride must be at least 1, got {stride}")
+    read = None if frames is None else (frames - 1) * stride + 1
+    with open_source(source, gt=gt, max_frames=read) as src:
+        out = list(src)[::stride]
+    if stride > 1:
+        for f in out:
+            if f.gt is not None and f.gt.flow is not None:
+                f.gt = replace(f.gt, flow=None, flow_valid=None)
+                if f.gt.mask is None and not f.gt.boxes:
+                    f.gt = None
     if len(out) < 2:
         raise ConfigError(f"{source!r} gave {len(out)} frame(s); the benchmark needs at least 2")
     return out
@@ -439,9 +455,11 @@ def run_bench(
     overlap: bool = False,
     cue_settings: Mapping[str, Any] | None = None,
     peer: bool = True,
+    stride: int = 1,
 ) -> dict[str, Any]:
     """The whole benchmark as the JSON contract of `neuroflow-hil bench --json`; `peer=False`
-    leaves out the software peer (each engine's `peer` is then null)."""
+    leaves out the software peer (each engine's `peer` is then null); `stride`: every
+    stride-th frame of the source (`load_frames`)."""
     if not engines:
         raise ConfigError("name at least one flow engine")
     if passes not in PASSES:
@@ -453,7 +471,7 @@ def run_bench(
             array = list(chip.shape)
             if overlap:
                 _open_second_chip(chip_url).close()
-            data = load_frames(source, gt, frames)
+            data = load_frames(source, gt, frames, stride)
             # The settings against this chip and frame size (its pulse limits, the
             # calibration's pulse signs, the array against the frame).
             Pipeline(probes[0], chip=chip, encoder_params=encoder_params,
@@ -463,7 +481,8 @@ def run_bench(
             engine.close()
     if threads is not None:
         cv2.setNumThreads(int(threads))
-    out: dict[str, Any] = {"source": source, "frames": len(data), "chip": chip_url,
+    out: dict[str, Any] = {"source": source, "frames": len(data), "stride": stride,
+                           "chip": chip_url,
                            "frame": list(data[0].image.shape[:2]),
                            "array": array, "threads": cv2.getNumThreads(), "passes": passes,
                            "overlap": overlap, "peer": peer, "kernels": kernels(),
@@ -489,8 +508,9 @@ def _fmt(v: Any, spec: str = ".3f") -> str:
 
 def format_table(result: dict[str, Any]) -> str:
     """The benchmark as a text table like the paper's STable 2/3."""
-    lines = [f"source {result['source']}  frames {result['frames']}  chip {result['chip']}  "
-             f"OpenCV threads {result['threads']}"
+    lines = [f"source {result['source']}  frames {result['frames']}"
+             + (f" (every {result['stride']}th)" if result.get("stride", 1) > 1 else "")
+             + f"  chip {result['chip']}  OpenCV threads {result['threads']}"
              + (f"  passes {result['passes']}" if result.get("passes", "interleaved") != "interleaved"
                 else "")
              + ("  overlap on" if result.get("overlap") else "")]
