@@ -146,8 +146,15 @@ class CameraMotion:
 
     @property
     def inverse(self) -> F64:
-        """The homography back from the current frame to the previous one."""
-        return np.linalg.inv(self.matrix)
+        """The homography back from the current frame to the previous one (the 3 x 3
+        closed form on plain floats: a general inversion costs more than the arithmetic)."""
+        (a, b, c), (d, e, f), (g, h, i) = self.matrix.tolist()
+        A, B, C = e * i - f * h, c * h - b * i, b * f - c * e
+        det = a * A + d * B + g * C
+        k = 1.0 / det if det else 1.0  # a singular model maps nothing back: left unscaled
+        return np.array([[A * k, B * k, C * k],
+                         [(f * g - d * i) * k, (a * i - c * g) * k, (c * d - a * f) * k],
+                         [(d * h - e * g) * k, (b * g - a * h) * k, (a * e - b * d) * k]])
 
     def warp_rows(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
                   out: NDArray[np.uint8], dy: float = 0.0,

@@ -543,15 +543,21 @@ class Encoder:
 def joined_cells(cells: Sequence[float], shape: tuple[int, int], strong: float,
                  weak: float) -> tuple[int, ...]:
     """The cells (row-major) over `weak` but not over `strong` that reach a cell over
-    `strong` through cells over `weak`, 8-connected."""
-    change = np.asarray(cells, np.float64).reshape(shape)
-    over = change > strong
-    if not over.any():
-        return ()
-    n, labels = cv2.connectedComponents((change > weak).astype(np.uint8), connectivity=8)
-    reached = np.zeros(n, np.bool_)
-    reached[labels[over]] = True  # a strong cell is over `weak` too: never label 0
-    return tuple(np.flatnonzero(reached[labels] & ~over).tolist())
+    `strong` through cells over `weak`, 8-connected. Walked on the plain list: a few cells,
+    where numpy's and OpenCV's calls cost more than the walk."""
+    R, C = shape
+    todo = [i for i, v in enumerate(cells) if v > strong]
+    reached = set(todo)
+    while todo:
+        i = todo.pop()
+        r, c = divmod(i, C)
+        for y in range(max(r - 1, 0), min(r + 2, R)):
+            for x in range(max(c - 1, 0), min(c + 2, C)):
+                j = y * C + x
+                if j not in reached and cells[j] > weak:
+                    reached.add(j)
+                    todo.append(j)
+    return tuple(sorted(i for i in reached if not cells[i] > strong))
 
 
 def _offset(stats: ChangeStats) -> int:
