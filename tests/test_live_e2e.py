@@ -72,6 +72,23 @@ def test_real_traffic_video_in_real_time(fixture_data: Path, tmp_path: Path) -> 
     assert cap.read()[1].shape == (240, 320, 3)
 
 
+def test_real_panning_camera_through_the_demo_with_its_truth(fixture_data: Path,
+                                                              tmp_path: Path) -> None:
+    """The committed DAVIS cut (the camera pans after the dog) streamed with `--gt`: each
+    frame is scored against its mask, as `bench --gt` scores it."""
+    davis = fixture_data / "davis_dog"
+    out = tmp_path / "davis"
+    res = CliRunner().invoke(cli, ["demo", "--source", str(davis / "JPEGImages"), "--gt",
+                                   str(davis / "Annotations"), "--flow", "dis-fast", "--out",
+                                   str(out), "--frames", "10"])
+    assert res.exit_code == 0, res.output
+    log, summary = _check_outputs(out, 10)
+    assert summary["recall"] >= 0.99 and summary["roi_fraction"] <= 0.45
+    wrong = CliRunner().invoke(cli, ["demo", "--source", "synthetic:uav", "--gt",
+                                     str(davis / "Annotations"), "--out", str(tmp_path / "x")])
+    assert wrong.exit_code == 2 and "drop --gt" in wrong.output
+
+
 def _drops(out: Path) -> int:
     return json.loads((out / "summary.json").read_text())["drops"]
 

@@ -26,6 +26,10 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
 @click.command()
 @click.option("--source", default="synthetic:vehicle", show_default=True,
               help="Frames: synthetic:vehicle|uav|pingpong|grasp, a video, an image folder, camera:N.")
+@click.option("--gt", default=None,
+              help="Ground truth of a file or folder source, as bench --gt takes it (PNG "
+                   "masks, CDnet groundtruth/, DAVIS Annotations/, KITTI flow_occ/, .flo); "
+                   "with --score each frame is scored against it.")
 @click.option("--chip", "chip_url", default="sim://", show_default=True, help=CHIP_OPTION_HELP)
 @click.option("--out", "out_dir", default="out/demo", show_default=True, help="Output folder.")
 @click.option("--frames", default=None, type=click.IntRange(2, None),
@@ -51,7 +55,7 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
               help="Draw and record every N-th frame only.")
 @click.option("--record-scale", type=click.FloatRange(0.05, 1.0), default=1.0,
               show_default=True, help="Draw and record at this share of the frame's size.")
-def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
+def demo(source: str, gt: str | None, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
          realtime: bool, fps: float | None, show: bool, score: bool, encoder: str, cues: str,
          snapshot: int | None, serve: str | None, record_every: int,
          record_scale: float) -> None:
@@ -63,7 +67,7 @@ def demo(source: str, chip_url: str, out_dir: str, frames: int | None, engine: s
     if frames is None and not source.startswith("camera:"):
         frames = 20
     report = run_configured(
-        RunConfig(source=source, chip_url=chip_url, engine=engine, task=task,
+        RunConfig(source=source, gt=gt, chip_url=chip_url, engine=engine, task=task,
                       out_dir=out_dir, frames=frames, realtime=realtime, fps=fps, show=show,
                       score=score, snapshot=snapshot, encoder=encoder, cues=cues,
                       record_every=record_every, record_scale=record_scale, serve=serve),

@@ -55,6 +55,7 @@ colour_code = FlowColours(OVERLAY_MAX_FLOW)
 @dataclass
 class RunConfig:
     source: str = "synthetic:vehicle"
+    gt: str | None = None  # ground truth of a file or folder source (`open_source`'s gt)
     chip_url: str = "sim://"
     engine: str = "dis-fast"
     task: str = "all"
@@ -196,7 +197,7 @@ def run_configured(cfg: RunConfig, say: Callable[[str], None] = print) -> LiveRe
     cue_settings = parse_cue_settings(cfg.cues)
     engine = make_engine(cfg.engine)
     live = cfg.source.startswith("camera:")
-    with open_source(cfg.source, max_frames=cfg.frames) as src:
+    with open_source(cfg.source, gt=cfg.gt, max_frames=cfg.frames) as src:
         chip = open_chip(cfg.chip_url)
         try:
             timed = TimedChip(chip)
