@@ -151,6 +151,27 @@ def test_the_tolerated_reference_is_the_range_around_the_moved_pixel(native):
                 assert out[s, x] == min(max(int(cur[y, x]), lo), hi), (shift, s, x)
 
 
+def test_without_tolerance_the_reference_is_the_moved_previous_frame():
+    """`tolerance_px=0`: the previous frame moved by the model (bilinear, so a whole-pixel
+    pan moves it exactly) and brightened by the offset; the current pixel where nothing of
+    the previous frame arrives."""
+    rng = np.random.default_rng(6)
+    h, w, step = 40, 60, 4
+    prev = rng.integers(0, 240, (h, w), dtype=np.uint8)
+    cur = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    m = np.eye(3)
+    m[0, 2], m[1, 2] = 3.0, -2.0  # the scene moves right 3 and up 2
+    out = np.empty((h // step, w), np.uint8)
+    ToleratedReference(h // step, w, 0).write(CameraMotion("translation", m, (h, w)), prev,
+                                              cur, step, out, 10)
+    for s in range(h // step):
+        y = s * step
+        for x in range(w):
+            sy, sx = y + 2, x - 3
+            want = int(prev[sy, sx]) + 10 if 0 <= sx < w and 0 <= sy < h else cur[y, x]
+            assert out[s, x] == want, (s, x)
+
+
 def test_a_sub_pixel_pan_leaves_no_tolerated_change_and_a_mover_keeps_its_own():
     """The previous frame panned by a fraction of a pixel more than the model says (its
     residual error): every pixel lies within the range around where the model puts it, so

@@ -18,6 +18,9 @@ model of them, rather than by discarding change that covers many cells.
   a homography is fitted to them (PROSAC, then least squares on its inliers).
 - `CameraMotion` warps the previous frame onto the sampled rows of the current one, and gives
   the camera's flow field for the background outside the ROIs.
+- `ToleratedReference` (the default, a pixel's tolerance) compares each sampled pixel with the
+  range of the previous frame around where the model puts it, each 16-pixel block of a row
+  moved by the model's offset at its centre (compiled: `cue_kernel.c`, `nf_tolerated`).
 """
 
 from __future__ import annotations
@@ -157,19 +160,17 @@ class CameraMotion:
                          [(d * h - e * g) * k, (b * g - a * h) * k, (a * e - b * d) * k]])
 
     def warp_rows(self, prev: NDArray[np.uint8], cur: NDArray[np.uint8], step: int,
-                  out: NDArray[np.uint8], dy: float = 0.0,
-                  interpolation: int = cv2.INTER_LINEAR, inverse: F64 | None = None) -> None:
-        """The previous frame moved with the camera, on every `step`-th row of the current
-        frame (shifted by `dy` rows), into `out` (rows x W). Where the moved frame has no
-        pixel (it came into view), the current frame's own pixel is kept: no change there."""
+                  out: NDArray[np.uint8]) -> None:
+        """The previous frame moved with the camera (bilinear), on every `step`-th row of the
+        current frame, into `out` (rows x W). Where the moved frame has no pixel (it came
+        into view), the current frame's own pixel is kept: no change there."""
         rows = out.shape[0]
         np.copyto(out, cur[::step][:rows])
-        # out(x, s) = prev(H^-1 (x, s * step + dy)): the inverse map of H^-1 composed with
-        # the row sampling.
-        sample = np.array([[1.0, 0.0, 0.0], [0.0, float(step), dy], [0.0, 0.0, 1.0]])
-        back = (self.inverse if inverse is None else inverse) @ sample
-        cv2.warpPerspective(prev, back, (out.shape[1], rows), dst=out,
-                            flags=interpolation | cv2.WARP_INVERSE_MAP,
+        # out(x, s) = prev(H^-1 (x, s * step)): the inverse map of H^-1 composed with the row
+        # sampling.
+        sample = np.array([[1.0, 0.0, 0.0], [0.0, float(step), 0.0], [0.0, 0.0, 1.0]])
+        cv2.warpPerspective(prev, self.inverse @ sample, (out.shape[1], rows), dst=out,
+                            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_TRANSPARENT)
 
 
@@ -206,10 +207,10 @@ class ToleratedReference:
         """The reference for `cur`'s every `step`-th row into `out` (rows x W); `offset`
         (grey levels) brightens the moved previous frame first (the global brightness
         change)."""
-        if self.px == 0:
-            motion.warp_rows(prev, cur, step, out)
+        if self.px == 0:  # brightened first, so what came into view keeps no change
             if offset:
-                (cv2.add if offset > 0 else cv2.subtract)(out, abs(offset), dst=out)
+                prev = (cv2.add if offset > 0 else cv2.subtract)(prev, abs(offset))
+            motion.warp_rows(prev, cur, step, out)
             return
         back = motion.inverse if motion.moving else STILL
         if self._kernel is not None:
