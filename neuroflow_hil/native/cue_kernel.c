@@ -1,7 +1,9 @@
-/* The cue stage's host side in C: Eq. 1-3 of a frame pair, and active cells to ROIs.
+/* The cue stage's host side in C: Eq. 1-3 of a frame pair, active cells to ROIs, the specks'
+ * test and the moving camera's tolerated reference.
  *
- * A line-by-line twin of vision/encoder.py (`Encoder.encode`, change "mean-abs") and
- * vision/cues.py (`CueDetector.detect_with_cores` without region expansion): the same
+ * A line-by-line twin of vision/encoder.py (`Encoder.encode`, change "mean-abs"),
+ * vision/cues.py (`CueDetector.detect_with_cores` without region expansion), vision/specks.py
+ * and vision/camera.py (`ToleratedReference`, against its numpy code): the same
  * integer sums, the same double arithmetic in the same order (built without FMA
  * contraction), the same loops, so the results equal the Python code's bit for bit.
  * tests/test_cue_kernel.py checks that on the synthetic scenes and on random inputs.

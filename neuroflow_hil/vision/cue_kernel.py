@@ -1,8 +1,9 @@
 """Bindings of the compiled cue stage (`neuroflow_hil/native/cue_kernel.c`, as the
 extension module `cue_module.c`).
 
-`Encoder` and `CueDetector` call these when the kernel is available (`native.extension`) and
-their settings are ones it covers; their results equal the Python code's bit for bit. What
+`Encoder`, `CueDetector`, `SpeckDetector` and `camera.ToleratedReference` call these when the
+kernel is available (`native.extension`) and their settings are ones it covers; their results
+equal the Python code's bit for bit. What
 does not change per frame is packed once into a context, so a frame costs one call each with
 the arrays as they are plus the conversion of its few results.
 """
