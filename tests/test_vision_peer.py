@@ -159,3 +159,36 @@ def test_bench_reports_the_peer_beside_the_chip_and_no_peer_leaves_it_null():
     quiet = CliRunner().invoke(cli, ["bench", "--source", "synthetic:vehicle", "--frames", "4",
                                      "--flow", "dis-ultrafast", "--no-peer"])
     assert quiet.exit_code == 0 and "software peer" not in quiet.output
+
+
+@pytest.mark.parametrize("passes", ["interleaved", "blocks", "separate"])
+def test_neither_mode_runs_right_after_the_peers_work(monkeypatch, passes):
+    """The peer runs in a pass of its own after the two modes' frames: placed right before
+    the conventional step, its flow and tasks slowed that call (Middlebury Grove2, DIS-fast:
+    inference ratio 0.87 against 1.00 without the peer). The real steps run; they are only
+    logged in the order the benchmark calls them."""
+    from neuroflow_hil.vision import bench
+    from neuroflow_hil.vision.pipeline import Pipeline
+
+    order: list[str] = []
+    step, peer_step = Pipeline.step, PeerPipeline.step
+
+    def logged(self, frame):
+        order.append(self.mode)
+        return step(self, frame)
+
+    def peer_logged(self, frame):
+        order.append("peer")
+        return peer_step(self, frame)
+
+    monkeypatch.setattr(Pipeline, "step", logged)
+    monkeypatch.setattr(PeerPipeline, "step", peer_logged)
+    frames = bench.load_frames("synthetic:vehicle", None, 12)
+    bench.bench_engine(frames, "dis-ultrafast", passes=passes)
+    modes = [m for m in order if m != "peer"]
+    assert modes.count("conventional") == modes.count("neuromorphic") == 12
+    assert order.count("peer") == 12
+    after_peer = [b for a, b in zip(order[:-1], order[1:], strict=True)
+                  if a == "peer" and b != "peer"]
+    # only the next batch's first step may follow the peer's pass, and batches are long
+    assert len(after_peer) <= 12 // bench.batch_frames(frames[0].image.shape[:2])

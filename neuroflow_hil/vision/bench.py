@@ -39,8 +39,9 @@ worker: GIL contention, which `cue_wait_ms` cannot see).
 
 `peer=True` (the default) also runs a software peer of the chip's cue stage
 (`vision.peer.PeerPipeline`: host-only frame differencing, the chip's ROI rules, its own
-engine of the same name, the same tasks and scores), frame by frame between the neuromorphic
-and the conventional step; each engine's `peer` holds its `cue_ms` (median detection time),
+engine of the same name, the same tasks and scores), in a pass of its own after the two
+modes' frames of each scoring batch (so neither mode's call follows the peer's work); each
+engine's `peer` holds its `cue_ms` (median detection time),
 `roi_fraction` (mean share of the frame in its flow ROIs), `recall` (mean ROI recall of the
 moving pixels, the chip's truth), `recall_min`, `recall_pixels`, `roi_precision`,
 `inference_ratio` and `processing_ratio` (medians of per-frame peer / conventional times, as
@@ -207,8 +208,9 @@ def bench_engine(
     one mode, then the same frames of the other, in turn (each mode mostly follows its own
     previous frame, and the two see the machine's load within a second). `overlap`: the
     overlapped neuromorphic loop as a third, between the two (its worker runs only beside its
-    own flow and tasks). `peer`: the software peer (`vision.peer`) as another, right before
-    the conventional step."""
+    own flow and tasks). `peer`: the software peer (`vision.peer`) in a pass of its own after
+    the two modes' frames of each scoring batch, so that neither mode's call follows its
+    work."""
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
     neuro_engine = make_engine(engine_name, workers=roi_workers)
@@ -281,9 +283,14 @@ def bench_engine(
             run = {"interleaved": 1, "blocks": BLOCK_FRAMES}.get(passes, len(chunk))
             for first in range(chunk.start, chunk.stop, run):
                 block = range(first, min(first + run, chunk.stop))
-                for step in (neuro_step, ovl_step, peer_step, conv_step):
+                for step in (neuro_step, ovl_step, conv_step):
                     for i in block:
                         step(i)
+            # The peer in a pass of its own after the two modes': right before the
+            # conventional step, its flow and tasks slowed that step's call (Middlebury
+            # Grove2, DIS-fast: inference ratio 0.87 with it there, 1.00 without it).
+            for i in chunk:
+                peer_step(i)
             for queue in queues:
                 queue.flush()
     neuro_engine.close()
