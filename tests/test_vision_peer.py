@@ -162,33 +162,39 @@ def test_bench_reports_the_peer_beside_the_chip_and_no_peer_leaves_it_null():
 
 
 @pytest.mark.parametrize("passes", ["interleaved", "blocks", "separate"])
-def test_neither_mode_runs_right_after_the_peers_work(monkeypatch, passes):
-    """The peer runs in a pass of its own after the two modes' frames: placed right before
-    the conventional step, its flow and tasks slowed that call (Middlebury Grove2, DIS-fast:
-    inference ratio 0.87 against 1.00 without the peer). The real steps run; they are only
-    logged in the order the benchmark calls them."""
+def test_neither_mode_runs_right_after_the_peers_or_the_overlapped_loops_work(monkeypatch,
+                                                                              passes):
+    """The peer and the overlapped loop run in passes of their own after the two modes'
+    frames: right before the conventional step, the peer's flow and tasks slowed that call
+    (Middlebury Grove2, DIS-fast: inference ratio 0.87 against 1.00 without the peer). The
+    real calls run; they are only logged, by the pipeline making them, in the order the
+    benchmark makes them."""
     from neuroflow_hil.vision import bench
     from neuroflow_hil.vision.pipeline import Pipeline
 
-    order: list[str] = []
-    step, peer_step = Pipeline.step, PeerPipeline.step
+    order: list[object] = []
+    flow_and_tasks, peer_step = Pipeline.flow_and_tasks, PeerPipeline.step
 
-    def logged(self, frame):
-        order.append(self.mode)
-        return step(self, frame)
+    def logged(self, *args, **kwargs):
+        order.append(self)
+        return flow_and_tasks(self, *args, **kwargs)
 
     def peer_logged(self, frame):
         order.append("peer")
         return peer_step(self, frame)
 
-    monkeypatch.setattr(Pipeline, "step", logged)
+    monkeypatch.setattr(Pipeline, "flow_and_tasks", logged)
     monkeypatch.setattr(PeerPipeline, "step", peer_logged)
     frames = bench.load_frames("synthetic:vehicle", None, 12)
-    bench.bench_engine(frames, "dis-ultrafast", passes=passes)
-    modes = [m for m in order if m != "peer"]
-    assert modes.count("conventional") == modes.count("neuromorphic") == 12
-    assert order.count("peer") == 12
-    after_peer = [b for a, b in zip(order[:-1], order[1:], strict=True)
-                  if a == "peer" and b != "peer"]
-    # only the next batch's first step may follow the peer's pass, and batches are long
-    assert len(after_peer) <= 12 // bench.batch_frames(frames[0].image.shape[:2])
+    bench.bench_engine(frames, "dis-ultrafast", passes=passes, overlap=True)
+    modes = {id(p): p.mode for p in order if p != "peer"}
+    conv = [p for p in order if p != "peer" and p.mode == "conventional"]
+    neuro = [p for p in order if p != "peer" and p.mode == "neuromorphic"]
+    assert len(conv) == 11 and len(neuro) == 22 and order.count("peer") == 12
+    inline = neuro[0]  # the in-line loop's first flow comes before the overlapped loop's
+    role = ["peer" if p == "peer" else "overlapped" if modes[id(p)] == "neuromorphic"
+            and p is not inline else modes[id(p)] for p in order]
+    after = [b for a, b in zip(role[:-1], role[1:], strict=True)
+             if a in ("peer", "overlapped") and b in ("neuromorphic", "conventional")]
+    # only the next batch's first step may follow those passes, and batches are long
+    assert len(after) <= 12 // bench.batch_frames(frames[0].image.shape[:2])

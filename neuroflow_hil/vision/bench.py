@@ -28,7 +28,8 @@ pay.
 
 `overlap=True` also runs the neuromorphic mode through `vision.overlap.OverlappedPipeline`
 (the next frame's cue stage on one Python worker thread while the main thread computes this
-frame's flow), on its own chip of the same URL, frame by frame beside the other two: the
+frame's flow), on its own chip of the same URL, in a pass of its own after the two modes'
+frames of each scoring batch (as the peer below): the
 in-line `cue_ms` stays, `cue_ms_overlapped` is the same stage timed inside the worker,
 `cue_wait_ms` how long the main thread waited for it, `wall_ms` the per-frame wall time of the
 conventional, in-line and overlapped loops, `processing_ratio_overlapped` the median
@@ -207,9 +208,9 @@ def bench_engine(
     not right after the other mode's full-frame work). `"blocks"`: `BLOCK_FRAMES` frames of
     one mode, then the same frames of the other, in turn (each mode mostly follows its own
     previous frame, and the two see the machine's load within a second). `overlap`: the
-    overlapped neuromorphic loop as a third, between the two (its worker runs only beside its
-    own flow and tasks). `peer`: the software peer (`vision.peer`) in a pass of its own after
-    the two modes' frames of each scoring batch, so that neither mode's call follows its
+    overlapped neuromorphic loop as a third (its worker runs only beside its own flow and
+    tasks), and `peer`: the software peer (`vision.peer`), each in a pass of its own after the
+    two modes' frames of each scoring batch, so that neither mode's call follows their
     work."""
     if passes not in PASSES:
         raise ConfigError(f"passes must be one of {', '.join(PASSES)}, got {passes!r}")
@@ -283,14 +284,16 @@ def bench_engine(
             run = {"interleaved": 1, "blocks": BLOCK_FRAMES}.get(passes, len(chunk))
             for first in range(chunk.start, chunk.stop, run):
                 block = range(first, min(first + run, chunk.stop))
-                for step in (neuro_step, ovl_step, conv_step):
+                for step in (neuro_step, conv_step):
                     for i in block:
                         step(i)
-            # The peer in a pass of its own after the two modes': right before the
-            # conventional step, its flow and tasks slowed that step's call (Middlebury
-            # Grove2, DIS-fast: inference ratio 0.87 with it there, 1.00 without it).
-            for i in chunk:
-                peer_step(i)
+            # The overlapped loop and the peer in passes of their own after the two modes':
+            # right before the conventional step, the peer's flow and tasks slowed that
+            # step's call (Middlebury Grove2, DIS-fast: inference ratio 0.87 with it there,
+            # 1.00 without it), and the overlapped loop's work is of the same kind.
+            for extra in (ovl_step, peer_step):
+                for i in chunk:
+                    extra(i)
             for queue in queues:
                 queue.flush()
     neuro_engine.close()
