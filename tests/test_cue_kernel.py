@@ -222,7 +222,7 @@ def test_tolerated_reference_native_equals_numpy(seed, shape, step, px, offset, 
     got = []
     for native in (None, False):
         out = np.zeros((rows, w), np.uint8)
-        ToleratedReference(rows, w, px, native=native).write(motion, prev, cur, step, out,
+        ToleratedReference(px, native=native).write(motion, prev, cur, step, out,
                                                               offset)
         got.append(out)
     assert np.array_equal(*got)
@@ -239,9 +239,9 @@ def test_tolerated_reference_kernel_is_used_and_reads_views():
     m[0, 2], m[1, 2] = 2.6, -1.4
     motion = CameraMotion("translation", m, prev.shape)
     outs = [np.zeros((10, 60), np.uint8) for _ in range(3)]
-    ToleratedReference(10, 60).write(motion, prev, cur, 4, outs[0])
-    ToleratedReference(10, 60, native=False).write(motion, prev, cur, 4, outs[1])
-    ToleratedReference(10, 60).write(motion, prev.astype(np.float32), cur, 4, outs[2])
+    ToleratedReference().write(motion, prev, cur, 4, outs[0])
+    ToleratedReference(native=False).write(motion, prev, cur, 4, outs[1])
+    ToleratedReference().write(motion, prev.astype(np.float32), cur, 4, outs[2])
     assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
 
 

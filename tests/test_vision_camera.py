@@ -138,7 +138,7 @@ def test_the_tolerated_reference_is_the_range_around_the_moved_pixel(native):
         motion = CameraMotion("translation", m, (h, w)) if any(shift) else \
             CameraMotion.still((h, w))
         out = np.empty((rows, w), np.uint8)
-        ToleratedReference(rows, w, 1, native=native).write(motion, prev, cur, step, out, offset)
+        ToleratedReference(1, native=native).write(motion, prev, cur, step, out, offset)
         dx, dy = (int(np.floor(-v + 0.5)) for v in shift)  # the source is x - shift
         for s in range(rows):
             y = s * step
@@ -162,7 +162,7 @@ def test_without_tolerance_the_reference_is_the_moved_previous_frame():
     m = np.eye(3)
     m[0, 2], m[1, 2] = 3.0, -2.0  # the scene moves right 3 and up 2
     out = np.empty((h // step, w), np.uint8)
-    ToleratedReference(h // step, w, 0).write(CameraMotion("translation", m, (h, w)), prev,
+    ToleratedReference(0).write(CameraMotion("translation", m, (h, w)), prev,
                                               cur, step, out, 10)
     for s in range(h // step):
         y = s * step
@@ -183,7 +183,7 @@ def test_a_sub_pixel_pan_leaves_no_tolerated_change_and_a_mover_keeps_its_own():
     model = np.eye(3)
     model[:2, 2] = (6.0, -3.0)  # 0.4 and 0.3 px short of the truth
     out = np.empty((H // 4, W), np.uint8)
-    ToleratedReference(H // 4, W, 1).write(CameraMotion("translation", model, (H, W)), a, b,
+    ToleratedReference(1).write(CameraMotion("translation", model, (H, W)), a, b,
                                            4, out)
     change = cv2.absdiff(b[::4], out)
     inner = np.ones_like(change, bool)

@@ -55,8 +55,9 @@ def _exit_code(reason: str, signal_name: str | None) -> int:
               help="Draw and record every N-th frame only.")
 @click.option("--record-scale", type=click.FloatRange(0.05, 1.0), default=1.0,
               show_default=True, help="Draw and record at this share of the frame's size.")
-def demo(source: str, gt: str | None, chip_url: str, out_dir: str, frames: int | None, engine: str, task: str,
-         realtime: bool, fps: float | None, show: bool, score: bool, encoder: str, cues: str,
+def demo(source: str, gt: str | None, chip_url: str, out_dir: str, frames: int | None,
+         engine: str, task: str, realtime: bool, fps: float | None, show: bool, score: bool,
+         encoder: str, cues: str,
          snapshot: int | None, serve: str | None, record_every: int,
          record_scale: float) -> None:
     """Stream a source through the chip and the ROI pipeline: annotated MP4, per-frame JSONL

@@ -102,11 +102,7 @@ class CameraMotion:
 
     def displacement(self, x: F64, y: F64) -> tuple[F64, F64]:
         """(u, v) of the previous frame's pixels (x, y)."""
-        h = self.matrix
-        w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
-        u = (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w - x
-        v = (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w - y
-        return u, v
+        return displacement(self.matrix, x, y)
 
     def median_px(self) -> float:
         """Median displacement over a grid of the frame (px)."""
@@ -174,6 +170,15 @@ class CameraMotion:
                             borderMode=cv2.BORDER_TRANSPARENT)
 
 
+def displacement(h: F64, x: F64, y: F64) -> tuple[F64, F64]:
+    """(u, v): how far homography `h` moves points (x, y) (the compiled tolerated reference
+    takes its block offsets in the same steps)."""
+    w = h[2, 0] * x + h[2, 1] * y + h[2, 2]
+    u = (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w - x
+    v = (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w - y
+    return u, v
+
+
 #: Pixels per block of a sampled row in the tolerated reference: a block takes the camera
 #: model's offset at its centre, to the nearest pixel (a 1 % zoom moves the ends of a block
 #: 0.08 px from that, far inside the tolerance), so its range is read from whole rows.
@@ -197,7 +202,7 @@ class ToleratedReference:
     unchanged. The compiled kernel (`cue_kernel.tolerated`) and the numpy code give the same
     bytes; `native=False` keeps the numpy code."""
 
-    def __init__(self, rows: int, width: int, px: int = 1, native: bool | None = None) -> None:
+    def __init__(self, px: int = 1, native: bool | None = None) -> None:
         self.px = px
         self._kernel = cue_kernel.tolerated() if px >= 1 and native is not False else None
         self._square = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
@@ -229,11 +234,8 @@ class ToleratedReference:
         x0 = np.arange(0, W, TOL_BLOCK)
         xc = x0 + 0.5 * (np.minimum(W - x0, TOL_BLOCK) - 1)
         y = (np.arange(rows) * step).astype(np.float64)[:, None]
-        h = back.ravel()
-        w = h[6] * xc + h[7] * y + h[8]
-        fx = (h[0] * xc + h[1] * y + h[2]) / w
-        fy = (h[3] * xc + h[4] * y + h[5]) / w
-        ox, oy = _nearest(fx - xc), _nearest(fy - y)
+        u, v = displacement(back, xc, y)
+        ox, oy = _nearest(u), _nearest(v)
         sx = np.arange(W) + np.repeat(ox, TOL_BLOCK, axis=1)[:, :W]
         sy = y.astype(np.int64) + np.repeat(oy, TOL_BLOCK, axis=1)[:, :W]
         inside = (sx >= 0) & (sx < W) & (sy >= 0) & (sy < H)

@@ -285,8 +285,7 @@ class Encoder:
         camera = self.params.reference == "camera"
         self._cm_rank = None if q is None or camera else min(int(q * (n_cells - 1)), n_cells - 1)
         self._camera = CameraMotionEstimator(frame_shape) if camera else None
-        self._tolerated = ToleratedReference(-(-frame_shape[0] // step), frame_shape[1],
-                                             self.params.tolerance_px,
+        self._tolerated = ToleratedReference(self.params.tolerance_px,
                                              native=False if native is False else None,
                                              ) if camera else None
         self._open = np.ones((1, self.params.open_px), np.uint8) if self.params.open_px > 1 \
